@@ -1,0 +1,340 @@
+"""The same law as :mod:`controller.law.step`, specialised to a 2-link planar arm and compiled
+with numba: scalar arithmetic on packed float arrays, no allocation in the hot path.
+
+For a square Jacobian ``ℳ⁻¹ J⁺ = J⁻¹ (I − A)⁻¹``, so the task-space reference velocity is
+``v_r = (I − A)⁻¹ y`` with ``y = ẋ_f − α κ δx``, ``q̇_r = J⁻¹ v_r`` and
+``q̈_r = J⁻¹ (v̇_r − J̇ q̇_r)`` with ``v̇_r = (I − A)⁻¹ (ẏ + Ȧ v_r)``. The general path computes
+``ℳ`` explicitly; the tests hold the two to rounding error.
+
+Layouts (indices are module constants):
+
+- ``P`` packed parameters, from :func:`pack`;
+- ``inp`` = ``q(2), q̇(2), f_h(2), x_des(2), ẋ_des(2), ẍ_des(2)``;
+- ``state`` = ``θ̂(5), anchor flag, anchor(2)``, updated in place;
+- ``out`` diagnostics, written in place (``OUT_*``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.arm.planar2 import TwoLinkParams
+from controller.law.params import LawParams
+
+# Packed parameter indices.
+(
+    P_AH, P_A, P_K1, P_ALPHA, P_KS1, P_KS2, P_L1, P_L2, P_L3, P_L4, P_L5, P_BETA, P_WS,
+    P_FLIM, P_TAU1, P_TAU2, P_EPS, P_AR, P_AT, P_AC, P_AG, P_CAPLO, P_CAPHI,
+    P_LINK1, P_LINK2, P_GRAV,
+) = range(26)  # fmt: skip
+N_PARAMS_PACKED = 26
+
+# Input layout.
+IN_Q, IN_QD, IN_FH, IN_XS, IN_XSD, IN_XSDD = 0, 2, 4, 6, 8, 10
+N_IN = 12
+
+# State layout.
+ST_THETA, ST_ANCHOR_SET, ST_ANCHOR = 0, 5, 6
+N_STATE = 8
+
+# Output layout.
+(
+    OUT_TAU, OUT_REGION, OUT_SECTOR, OUT_KAPPA, OUT_W, OUT_S, OUT_SX, OUT_DX, OUT_DELTA,
+    OUT_FALLOWED, OUT_GUARD, OUT_TSAT, OUT_FSAT, OUT_QDR, OUT_QDDR, OUT_X, OUT_XD, OUT_DET,
+    OUT_R,
+) = (0, 2, 3, 4, 5, 6, 8, 10, 12, 14, 16, 17, 18, 19, 21, 23, 25, 27, 28)  # fmt: skip
+N_OUT = 29
+
+
+def pack(params: LawParams, arm: TwoLinkParams) -> NDArray[np.float64]:
+    """Pack ``params`` and the arm's geometry for the compiled step."""
+    c = params._derived
+    k_s, tau = params.gains_for(2)
+    gains = params.adaptation_for(5)
+    cap = c.cap if c.cap is not None else (-1.0, -1.0)
+    values = [
+        params.a_h, params.a, params.k1, params.alpha, k_s[0], k_s[1], *gains, params.beta,
+        params.w_s, params.force_limit, tau[0], tau[1], params.guard_margin, c.a_r, c.a_t,
+        c.a_c, c.a_g, cap[0], cap[1], arm.l1, arm.l2, arm.gravity,
+    ]  # fmt: skip
+    out = np.array(values, dtype=np.float64)
+    assert out.shape == (N_PARAMS_PACKED,)
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _falling(z: float, z0: float, z1: float) -> tuple[float, float, float]:
+    span = z1 - z0
+    u = (z - z0) / span
+    if u <= 0.0:
+        return 1.0, 0.0, 0.0
+    if u >= 1.0:
+        return 0.0, 0.0, 0.0
+    u2 = u * u
+    s = u2 * u * (10.0 + u * (-15.0 + 6.0 * u))
+    ds = 30.0 * u2 * (1.0 - u) ** 2
+    dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+    return 1.0 - s, -ds / span, -dds / (span * span)
+
+
+@numba.njit(cache=True, inline="always")
+def _applied_stiffness(z: float, P: NDArray[np.float64]) -> tuple[float, float]:
+    a_c = P[P_AC]
+    if z >= a_c * a_c:
+        return 0.0, 0.0
+    a_h = P[P_AH]
+    if z <= a_h * a_h:
+        return 0.0, 0.0
+    v = math.exp(-P[P_A] * (z - a_h * a_h))
+    k = P[P_K1] * (1.0 - v) ** 2 * v
+    dk = -P[P_A] * P[P_K1] * v * (1.0 - v) * (1.0 - 3.0 * v)
+    lo, hi = P[P_CAPLO], P[P_CAPHI]
+    if lo > 0.0 and lo * lo < z < hi * hi:
+        rho = math.sqrt(z)
+        k = P[P_FLIM] / rho
+        dk = -0.5 * P[P_FLIM] / (rho * z)
+    a_r = P[P_AR]
+    if z > a_r * a_r:
+        g, dg, _ = _falling(z, a_r * a_r, a_c * a_c)
+        dk = dg * k + g * dk
+        k = g * k
+    return k, dk
+
+
+@numba.njit(cache=True, inline="always")
+def _sector_force(
+    fx: float, fy: float, sx: float, sy: float, beta: float
+) -> tuple[float, float, int]:
+    f_norm = math.sqrt(fx * fx + fy * fy)
+    s_norm = math.sqrt(sx * sx + sy * sy)
+    if f_norm == 0.0 or s_norm == 0.0:
+        return 0.0, 0.0, 0
+    e0x, e0y = -sx / s_norm, -sy / s_norm
+    fhx, fhy = fx / f_norm, fy / f_norm
+    cos_g = e0x * fhx + e0y * fhy
+    cos_g = min(1.0, max(-1.0, cos_g))
+    gamma = math.acos(cos_g)
+    if gamma <= beta:
+        return fx, fy, 0
+    if gamma >= beta + 0.5 * math.pi:
+        return 0.0, 0.0, 2
+    px, py = fhx - cos_g * e0x, fhy - cos_g * e0y
+    pn = math.sqrt(px * px + py * py)
+    px, py = px / pn, py / pn
+    cb, sb = math.cos(beta), math.sin(beta)
+    mag = f_norm * math.cos(gamma - beta) ** 2
+    return (cb * e0x + sb * px) * mag, (cb * e0y + sb * py) * mag, 1
+
+
+@numba.njit(cache=True)
+def step2(
+    P: NDArray[np.float64],
+    inp: NDArray[np.float64],
+    state: NDArray[np.float64],
+    dt: float,
+    out: NDArray[np.float64],
+) -> None:
+    """One control step: writes ``out`` and advances ``state`` (θ̂ and the anchor) in place."""
+    l1, l2, grav = P[P_LINK1], P[P_LINK2], P[P_GRAV]
+    q1, q2 = inp[IN_Q], inp[IN_Q + 1]
+    w1, w2 = inp[IN_QD], inp[IN_QD + 1]
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    sn2, cs2 = math.sin(q2), math.cos(q2)
+    # Kinematics.
+    x0 = l1 * c1 + l2 * c12
+    x1 = l1 * s1 + l2 * s12
+    j00, j01 = -l1 * s1 - l2 * s12, -l2 * s12
+    j10, j11 = l1 * c1 + l2 * c12, l2 * c12
+    w12 = w1 + w2
+    jd00, jd01 = -l1 * c1 * w1 - l2 * c12 * w12, -l2 * c12 * w12
+    jd10, jd11 = -l1 * s1 * w1 - l2 * s12 * w12, -l2 * s12 * w12
+    xd0 = j00 * w1 + j01 * w2
+    xd1 = j10 * w1 + j11 * w2
+    xs0, xs1 = inp[IN_XS], inp[IN_XS + 1]
+    xsd0, xsd1 = inp[IN_XSD], inp[IN_XSD + 1]
+    xsdd0, xsdd1 = inp[IN_XSDD], inp[IN_XSDD + 1]
+    # Weight and its gradient.
+    dx0, dx1 = x0 - xs0, x1 - xs1
+    dxd0, dxd1 = xd0 - xsd0, xd1 - xsd1
+    z = dx0 * dx0 + dx1 * dx1
+    zd = 2.0 * (dx0 * dxd0 + dx1 * dxd1)
+    a_r, a_t = P[P_AR], P[P_AT]
+    w, w_z, w_zz = _falling(z, a_r * a_r, a_t * a_t)
+    wd = w_z * zd
+    gw0, gw1 = 2.0 * w_z * dx0, 2.0 * w_z * dx1
+    gwd0 = 2.0 * w_zz * zd * dx0 + 2.0 * w_z * dxd0
+    gwd1 = 2.0 * w_zz * zd * dx1 + 2.0 * w_z * dxd1
+    # Anchor.
+    if w >= 1.0:
+        state[ST_ANCHOR_SET] = 0.0
+    elif state[ST_ANCHOR_SET] == 0.0:
+        state[ST_ANCHOR_SET] = 1.0
+        state[ST_ANCHOR] = xs0
+        state[ST_ANCHOR + 1] = xs1
+    if state[ST_ANCHOR_SET] != 0.0:
+        xo0, xo1 = state[ST_ANCHOR], state[ST_ANCHOR + 1]
+        bd0, bd1 = xsd0, xsd1
+    else:
+        xo0, xo1 = xs0, xs1
+        bd0, bd1 = 0.0, 0.0
+    b0, b1 = xs0 - xo0, xs1 - xo1
+    # A = c b ∇wᵀ with the singularity guard.
+    beta_s = gw0 * b0 + gw1 * b1
+    beta_sd = gwd0 * b0 + gwd1 * b1 + gw0 * bd0 + gw1 * bd1
+    eps = P[P_EPS]
+    guard = 1.0 - beta_s < eps
+    if guard:
+        sc = (1.0 - eps) / beta_s
+        scd = -(1.0 - eps) * beta_sd / (beta_s * beta_s)
+    else:
+        sc, scd = 1.0, 0.0
+    a00, a01, a10, a11 = sc * b0 * gw0, sc * b0 * gw1, sc * b1 * gw0, sc * b1 * gw1
+    ad00 = scd * b0 * gw0 + sc * (bd0 * gw0 + b0 * gwd0)
+    ad01 = scd * b0 * gw1 + sc * (bd0 * gw1 + b0 * gwd1)
+    ad10 = scd * b1 * gw0 + sc * (bd1 * gw0 + b1 * gwd0)
+    ad11 = scd * b1 * gw1 + sc * (bd1 * gw1 + b1 * gwd1)
+    xf0 = w * xsd0 - (a00 * xsd0 + a01 * xsd1)
+    xf1 = w * xsd1 - (a10 * xsd0 + a11 * xsd1)
+    xfd0 = wd * xsd0 + w * xsdd0 - (ad00 * xsd0 + ad01 * xsd1) - (a00 * xsdd0 + a01 * xsdd1)
+    xfd1 = wd * xsd1 + w * xsdd1 - (ad10 * xsd0 + ad11 * xsd1) - (a10 * xsdd0 + a11 * xsdd1)
+    # Weighted target and applied stiffness.
+    de0 = x0 - (xo0 + w * b0)
+    de1 = x1 - (xo1 + w * b1)
+    ded0 = xd0 - (wd * b0 + w * xsd0 + (1.0 - w) * (xsd0 - bd0))
+    ded1 = xd1 - (wd * b1 + w * xsd1 + (1.0 - w) * (xsd1 - bd1))
+    zeta = de0 * de0 + de1 * de1
+    zeta_d = 2.0 * (de0 * ded0 + de1 * ded1)
+    k_c, k_c_z = _applied_stiffness(zeta, P)
+    a_g = P[P_AG]
+    gate, gate_dz, _ = _falling(z, a_g * a_g, a_t * a_t)
+    kappa = gate * k_c
+    kappa_d = gate_dz * zd * k_c + gate * k_c_z * zeta_d
+    alpha = P[P_ALPHA]
+    y0 = xf0 - alpha * kappa * de0
+    y1 = xf1 - alpha * kappa * de1
+    yd0 = xfd0 - alpha * (kappa_d * de0 + kappa * ded0)
+    yd1 = xfd1 - alpha * (kappa_d * de1 + kappa * ded1)
+    # v_r = (I − A)⁻¹ y and its derivative.
+    m00, m01, m10, m11 = 1.0 - a00, -a01, -a10, 1.0 - a11
+    det_m = m00 * m11 - m01 * m10
+    vr0 = (m11 * y0 - m01 * y1) / det_m
+    vr1 = (-m10 * y0 + m00 * y1) / det_m
+    r0 = yd0 + ad00 * vr0 + ad01 * vr1
+    r1 = yd1 + ad10 * vr0 + ad11 * vr1
+    vrd0 = (m11 * r0 - m01 * r1) / det_m
+    vrd1 = (-m10 * r0 + m00 * r1) / det_m
+    det_j = j00 * j11 - j01 * j10
+    qdr0 = (j11 * vr0 - j01 * vr1) / det_j
+    qdr1 = (-j10 * vr0 + j00 * vr1) / det_j
+    t0 = vrd0 - (jd00 * qdr0 + jd01 * qdr1)
+    t1 = vrd1 - (jd10 * qdr0 + jd11 * qdr1)
+    qddr0 = (j11 * t0 - j01 * t1) / det_j
+    qddr1 = (-j10 * t0 + j00 * t1) / det_j
+    sv0, sv1 = w1 - qdr0, w2 - qdr1
+    sx0 = j00 * sv0 + j01 * sv1
+    sx1 = j10 * sv0 + j11 * sv1
+    # Region and interaction.
+    r = math.sqrt(z)
+    a_h = P[P_AH]
+    if r <= a_h:
+        region = 0
+    elif r <= a_r:
+        region = 1
+    elif r < a_t:
+        region = 2
+    else:
+        region = 3
+    fhx, fhy = inp[IN_FH], inp[IN_FH + 1]
+    if region >= 2:
+        fa0, fa1, sector = 0.0, 0.0, 2
+    else:
+        cx0, cx1, sector = _sector_force(fhx, fhy, sx0, sx1, P[P_BETA])
+        sn = math.sqrt(sx0 * sx0 + sx1 * sx1)
+        ws = P[P_WS]
+        mus = 1.0 if sn >= ws else math.sin(0.5 * math.pi * sn / ws) ** 2
+        mux = 1.0 if r <= a_h else math.sin(0.5 * math.pi * (a_r - r) / (a_r - a_h)) ** 2
+        fa0, fa1 = mus * mux * cx0, mus * mux * cx1
+    if fhx == 0.0 and fhy == 0.0:
+        sector = 0
+    c0, c1_ = fa0 - fhx, fa1 - fhy
+    cn = math.sqrt(c0 * c0 + c1_ * c1_)
+    fsat = cn > P[P_FLIM]
+    if fsat:
+        c0 *= P[P_FLIM] / cn
+        c1_ *= P[P_FLIM] / cn
+    # Regressor Y(q, q̇, q̇_r, q̈_r).
+    y00 = qddr0
+    y01 = qddr1
+    y02 = cs2 * (2.0 * qddr0 + qddr1) - sn2 * (w2 * qdr0 + w12 * qdr1)
+    y03 = grav * c1
+    y04 = grav * c12
+    y11 = qddr0 + qddr1
+    y12 = cs2 * qddr0 + sn2 * w1 * qdr0
+    th = state
+    yt0 = y00 * th[0] + y01 * th[1] + y02 * th[2] + y03 * th[3] + y04 * th[4]
+    yt1 = y11 * th[1] + y12 * th[2] + y04 * th[4]
+    # τ = −ℳᵀJᵀκδx − K_s s + Yθ̂ + JᵀC_x, with ℳᵀJᵀ = Jᵀ(I − A)ᵀ.
+    f0 = kappa * de0
+    f1 = kappa * de1
+    g0 = m00 * f0 + m10 * f1
+    g1 = m01 * f0 + m11 * f1
+    tau0 = -(j00 * g0 + j10 * g1) - P[P_KS1] * sv0 + yt0 + (j00 * c0 + j10 * c1_)
+    tau1 = -(j01 * g0 + j11 * g1) - P[P_KS2] * sv1 + yt1 + (j01 * c0 + j11 * c1_)
+    lim0, lim1 = P[P_TAU1], P[P_TAU2]
+    tsat = abs(tau0) > lim0 or abs(tau1) > lim1
+    tau0 = min(lim0, max(-lim0, tau0))
+    tau1 = min(lim1, max(-lim1, tau1))
+    # θ̂ ← θ̂ − dt L Yᵀ s.
+    th[0] -= dt * P[P_L1] * (y00 * sv0)
+    th[1] -= dt * P[P_L2] * (y01 * sv0 + y11 * sv1)
+    th[2] -= dt * P[P_L3] * (y02 * sv0 + y12 * sv1)
+    th[3] -= dt * P[P_L4] * (y03 * sv0)
+    th[4] -= dt * P[P_L5] * (y04 * sv0 + y04 * sv1)
+    out[OUT_TAU] = tau0
+    out[OUT_TAU + 1] = tau1
+    out[OUT_REGION] = region
+    out[OUT_SECTOR] = sector
+    out[OUT_KAPPA] = kappa
+    out[OUT_W] = w
+    out[OUT_S] = sv0
+    out[OUT_S + 1] = sv1
+    out[OUT_SX] = sx0
+    out[OUT_SX + 1] = sx1
+    out[OUT_DX] = dx0
+    out[OUT_DX + 1] = dx1
+    out[OUT_DELTA] = de0
+    out[OUT_DELTA + 1] = de1
+    out[OUT_FALLOWED] = fa0
+    out[OUT_FALLOWED + 1] = fa1
+    out[OUT_GUARD] = 1.0 if guard else 0.0
+    out[OUT_TSAT] = 1.0 if tsat else 0.0
+    out[OUT_FSAT] = 1.0 if fsat else 0.0
+    out[OUT_QDR] = qdr0
+    out[OUT_QDR + 1] = qdr1
+    out[OUT_QDDR] = qddr0
+    out[OUT_QDDR + 1] = qddr1
+    out[OUT_X] = x0
+    out[OUT_X + 1] = x1
+    out[OUT_XD] = xd0
+    out[OUT_XD + 1] = xd1
+    out[OUT_DET] = det_m
+    out[OUT_R] = r
+
+
+@numba.njit(cache=True)
+def damping2(
+    P: NDArray[np.float64], inp: NDArray[np.float64], state: NDArray[np.float64]
+) -> tuple[float, float]:
+    """Safety-stop torque ``−K_s q̇ + Y(q, q̇, 0, 0) θ̂`` (damping plus gravity estimate)."""
+    q1, q2 = inp[IN_Q], inp[IN_Q + 1]
+    grav = P[P_GRAV]
+    c1, c12 = math.cos(q1), math.cos(q1 + q2)
+    tau0 = -P[P_KS1] * inp[IN_QD] + grav * (c1 * state[3] + c12 * state[4])
+    tau1 = -P[P_KS2] * inp[IN_QD + 1] + grav * c12 * state[4]
+    lim0, lim1 = P[P_TAU1], P[P_TAU2]
+    return min(lim0, max(-lim0, tau0)), min(lim1, max(-lim1, tau1))

@@ -1,0 +1,544 @@
+"""Desired hand paths in the horizontal plane of a planar rehabilitation robot.
+
+Every trajectory is a closed geometric path ``p(φ)`` with analytic derivatives
+``p'(φ)`` and ``p''(φ)``, traversed with a phase ``φ(t)`` whose rate ramps up smoothly
+from rest. Positions are in metres (robot base frame), times in seconds.
+
+Phase law
+---------
+With ``ω = 2π / period`` and the C² quintic smoothstep ``S(u) = 6u⁵ − 15u⁴ + 10u³``::
+
+    t < ramp:  φ = ω·ramp·(u⁶ − 3u⁵ + 5u⁴/2),  φ̇ = ω S(u),  φ̈ = ω S'(u) / ramp,  u = t/ramp
+    t ≥ ramp:  φ = ω (t − ramp/2),             φ̇ = ω,       φ̈ = 0
+
+so the hand starts at rest (``ẋ = ẍ = 0`` at ``t = 0``) and the motion is C² at
+``t = ramp``. The Cartesian sample is ``x = p(φ)``, ``ẋ = p'(φ) φ̇`` and
+``ẍ = p''(φ) φ̇² + p'(φ) φ̈``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "TRAJECTORIES",
+    "Circle",
+    "Ellipse",
+    "FigureEight",
+    "Line",
+    "Trajectory",
+    "TrajectoryError",
+    "TrajectorySample",
+    "make_trajectory",
+    "validate",
+]
+
+FloatArray = NDArray[np.float64]
+
+_MAX_SPEED_SAMPLES = 4096  # multiple of 4: phases 0, π/2, π, 3π/2 are sampled exactly
+_VALIDATE_SAMPLES = 4000  # samples per period used by `validate`
+
+
+class TrajectoryError(ValueError):
+    """Invalid trajectory parameter, sample time or infeasible path."""
+
+
+@dataclass(frozen=True)
+class TrajectorySample:
+    """Desired hand state at ``N`` instants.
+
+    Attributes
+    ----------
+    x : NDArray[np.float64], shape (N, 2)
+        Position (m).
+    xd : NDArray[np.float64], shape (N, 2)
+        Velocity (m/s).
+    xdd : NDArray[np.float64], shape (N, 2)
+        Acceleration (m/s²).
+    """
+
+    x: FloatArray
+    xd: FloatArray
+    xdd: FloatArray
+
+    def __post_init__(self) -> None:
+        shape = np.shape(self.x)
+        for label in ("x", "xd", "xdd"):
+            arr = np.ascontiguousarray(getattr(self, label), dtype=np.float64)
+            if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape != shape:
+                raise TrajectoryError(
+                    f"TrajectorySample.{label} has shape {arr.shape}; expected (N, 2) "
+                    f"with the same N for x, xd and xdd (x has shape {shape})"
+                )
+            object.__setattr__(self, label, arr)
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _bad(owner: str, param: str, value: object, allowed: str) -> TrajectoryError:
+    return TrajectoryError(f"{owner}.{param} = {value!r} is invalid; allowed: {allowed}")
+
+
+def _real(owner: str, param: str, value: object, allowed: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise _bad(owner, param, value, allowed)
+    out = float(value)
+    if not math.isfinite(out):
+        raise _bad(owner, param, value, allowed)
+    return out
+
+
+def _positive(owner: str, param: str, value: object) -> float:
+    out = _real(owner, param, value, "a finite real number in (0, inf)")
+    if out <= 0.0:
+        raise _bad(owner, param, value, "a finite real number in (0, inf)")
+    return out
+
+
+def _non_negative(owner: str, param: str, value: object) -> float:
+    out = _real(owner, param, value, "a finite real number in [0, inf)")
+    if out < 0.0:
+        raise _bad(owner, param, value, "a finite real number in [0, inf)")
+    return out
+
+
+def _pair(owner: str, param: str, value: object, allowed: str) -> tuple[float, float]:
+    if isinstance(value, str | bytes) or not isinstance(value, Iterable):
+        raise _bad(owner, param, value, allowed)
+    try:
+        items: tuple[object, ...] = tuple(value)
+    except TypeError:  # e.g. a 0-d array
+        raise _bad(owner, param, value, allowed) from None
+    if len(items) != 2:
+        raise _bad(owner, param, value, allowed)
+    return (_real(owner, param, items[0], allowed), _real(owner, param, items[1], allowed))
+
+
+def _point(owner: str, param: str, value: object) -> tuple[float, float]:
+    return _pair(owner, param, value, "a pair (x, y) of finite real numbers, m")
+
+
+def _as_times(t: ArrayLike) -> FloatArray:
+    arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    if arr.ndim != 1:
+        raise TrajectoryError(f"t must be a 1-D array of times; got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise TrajectoryError("t must contain only finite times")
+    if arr.size and float(arr.min()) < 0.0:
+        raise TrajectoryError(f"t must be >= 0 s; got min(t) = {float(arr.min())!r}")
+    return arr
+
+
+# --------------------------------------------------------------------------- base class
+
+
+class Trajectory(ABC):
+    """Closed planar path ``p(φ)`` traversed with a smoothly ramped phase ``φ(t)``.
+
+    Concrete subclasses are frozen dataclasses that define the fields ``period`` (s, time
+    per lap after the ramp) and ``ramp`` (s, duration of the phase-rate ramp; 0 = none),
+    a class-level ``name`` and :meth:`path`.
+    """
+
+    name: ClassVar[str]
+    period: float
+    ramp: float
+
+    def _check_timing(self) -> None:
+        owner = type(self).__name__
+        object.__setattr__(self, "period", _positive(owner, "period", self.period))
+        object.__setattr__(self, "ramp", _non_negative(owner, "ramp", self.ramp))
+
+    @property
+    def omega(self) -> float:
+        """Phase rate after the ramp, ``2π / period`` (rad/s)."""
+        return 2.0 * math.pi / self.period
+
+    @abstractmethod
+    def path(self, phi: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Geometric path and its phase derivatives.
+
+        Parameters
+        ----------
+        phi : NDArray[np.float64], shape (N,)
+            Phase (rad); the path has period 2π in ``phi``.
+
+        Returns
+        -------
+        p, dp, ddp : NDArray[np.float64], shape (N, 2)
+            ``p(φ)`` (m), ``p'(φ)`` (m/rad) and ``p''(φ)`` (m/rad²).
+        """
+
+    def phase(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Phase and its time derivatives.
+
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Times ``t >= 0`` (s).
+
+        Returns
+        -------
+        phi, phid, phidd : NDArray[np.float64], shape (N,)
+            ``φ`` (rad), ``φ̇`` (rad/s) and ``φ̈`` (rad/s²).
+        """
+        t = _as_times(t)
+        omega = self.omega
+        if self.ramp == 0.0:
+            return omega * t, np.full_like(t, omega), np.zeros_like(t)
+        u = np.clip(t / self.ramp, 0.0, 1.0)
+        u2 = u * u
+        s = u2 * u * (10.0 + u * (-15.0 + 6.0 * u))
+        ds = 30.0 * u2 * (1.0 - u) ** 2
+        integral = u2 * u2 * (2.5 + u * (-3.0 + u))
+        phi = np.where(t < self.ramp, omega * self.ramp * integral, omega * (t - 0.5 * self.ramp))
+        return phi, omega * s, omega * ds / self.ramp
+
+    def sample(self, t: ArrayLike) -> TrajectorySample:
+        """Desired position, velocity and acceleration at the times ``t``.
+
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Times ``t >= 0`` (s); a scalar is treated as one sample.
+
+        Returns
+        -------
+        TrajectorySample
+            Arrays of shape (N, 2) in m, m/s and m/s².
+        """
+        phi, phid, phidd = self.phase(t)
+        p, dp, ddp = self.path(phi)
+        xd = dp * phid[:, None]
+        xdd = ddp * (phid * phid)[:, None] + dp * phidd[:, None]
+        return TrajectorySample(x=p, xd=xd, xdd=xdd)
+
+    def max_speed(self) -> float:
+        """Peak hand speed after the ramp (m/s).
+
+        Computed as ``ω · max‖p'(φ)‖`` over 4096 equally spaced phases (exact for the
+        built-in paths, whose speed maxima lie at multiples of π/2).
+        """
+        phi = np.linspace(0.0, 2.0 * math.pi, _MAX_SPEED_SAMPLES, endpoint=False)
+        _, dp, _ = self.path(phi)
+        return self.omega * float(np.max(np.hypot(dp[:, 0], dp[:, 1])))
+
+
+# --------------------------------------------------------------------------- paths
+
+
+@dataclass(frozen=True)
+class Circle(Trajectory):
+    """Circle ``p(φ) = c + r (cos φ, ±sin φ)``, starting at ``c + (r, 0)``.
+
+    Parameters
+    ----------
+    center : tuple of float
+        Centre ``c`` (m).
+    radius : float
+        Radius ``r > 0`` (m).
+    period : float
+        Time per lap after the ramp (s).
+    clockwise : bool
+        Direction of travel seen from above (+z up); False = counter-clockwise.
+    ramp : float
+        Duration of the phase-rate ramp (s); 0 = no ramp.
+    """
+
+    name: ClassVar[str] = "circle"
+
+    center: tuple[float, float] = (0.0, 0.45)
+    radius: float = 0.10
+    period: float = 8.0
+    clockwise: bool = False
+    ramp: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _point("Circle", "center", self.center))
+        object.__setattr__(self, "radius", _positive("Circle", "radius", self.radius))
+        if not isinstance(self.clockwise, bool | np.bool_):
+            raise _bad("Circle", "clockwise", self.clockwise, "True or False")
+        object.__setattr__(self, "clockwise", bool(self.clockwise))
+        self._check_timing()
+
+    def path(self, phi: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """See :meth:`Trajectory.path`."""
+        sign = -1.0 if self.clockwise else 1.0
+        r = self.radius
+        c, s = np.cos(phi), np.sin(phi)
+        p = np.stack([self.center[0] + r * c, self.center[1] + sign * r * s], axis=-1)
+        dp = np.stack([-r * s, sign * r * c], axis=-1)
+        ddp = np.stack([-r * c, -sign * r * s], axis=-1)
+        return p, dp, ddp
+
+
+@dataclass(frozen=True)
+class Ellipse(Trajectory):
+    """Ellipse ``p(φ) = c + R(angle) (a cos φ, b sin φ)``, counter-clockwise.
+
+    Parameters
+    ----------
+    center : tuple of float
+        Centre ``c`` (m).
+    semi_axes : tuple of float
+        Semi-axes ``(a, b)``, both > 0 (m); ``a`` lies along the rotated x axis.
+    angle : float
+        Rotation of the ``a`` axis from the world x axis (rad, counter-clockwise).
+    period : float
+        Time per lap after the ramp (s).
+    ramp : float
+        Duration of the phase-rate ramp (s); 0 = no ramp.
+    """
+
+    name: ClassVar[str] = "ellipse"
+
+    center: tuple[float, float] = (0.0, 0.45)
+    semi_axes: tuple[float, float] = (0.12, 0.07)
+    angle: float = 0.0
+    period: float = 8.0
+    ramp: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _point("Ellipse", "center", self.center))
+        allowed = "a pair (a, b) of finite real numbers in (0, inf), m"
+        axes = _pair("Ellipse", "semi_axes", self.semi_axes, allowed)
+        if min(axes) <= 0.0:
+            raise _bad("Ellipse", "semi_axes", self.semi_axes, allowed)
+        object.__setattr__(self, "semi_axes", axes)
+        angle = _real("Ellipse", "angle", self.angle, "a finite real number, rad")
+        object.__setattr__(self, "angle", angle)
+        self._check_timing()
+
+    def path(self, phi: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """See :meth:`Trajectory.path`."""
+        a, b = self.semi_axes
+        ca, sa = math.cos(self.angle), math.sin(self.angle)
+        rot = np.array([[ca, -sa], [sa, ca]])
+        c, s = np.cos(phi), np.sin(phi)
+        q = np.stack([a * c, b * s], axis=-1)
+        dq = np.stack([-a * s, b * c], axis=-1)
+        p = q @ rot.T + np.asarray(self.center)
+        return p, dq @ rot.T, -q @ rot.T
+
+
+@dataclass(frozen=True)
+class Line(Trajectory):
+    """Reach and return ``p(φ) = start + (end − start)(1 − cos φ)/2``.
+
+    The hand is at ``start`` at ``φ = 0 (mod 2π)`` and at ``end`` at ``φ = π``, with zero
+    speed at both ends: one reach out and back per period.
+
+    Parameters
+    ----------
+    start, end : tuple of float
+        End points (m); they must differ.
+    period : float
+        Time for one reach out and back after the ramp (s).
+    ramp : float
+        Duration of the phase-rate ramp (s); 0 = no ramp.
+    """
+
+    name: ClassVar[str] = "line"
+
+    start: tuple[float, float] = (-0.12, 0.45)
+    end: tuple[float, float] = (0.12, 0.45)
+    period: float = 6.0
+    ramp: float = 1.0
+
+    def __post_init__(self) -> None:
+        start = _point("Line", "start", self.start)
+        end = _point("Line", "end", self.end)
+        if start == end:
+            raise _bad("Line", "end", self.end, f"a point (x, y) in m different from start={start}")
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "end", end)
+        self._check_timing()
+
+    def path(self, phi: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """See :meth:`Trajectory.path`."""
+        start = np.asarray(self.start)
+        half = 0.5 * (np.asarray(self.end) - start)
+        c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+        return start + half * (1.0 - c), half * s, half * c
+
+
+@dataclass(frozen=True)
+class FigureEight(Trajectory):
+    """Figure eight: lemniscate of Gerono with horizontal lobes.
+
+    ``p(φ) = c + (w/2 · sin φ, h/2 · sin 2φ)``, which satisfies the Gerono equation
+    ``X⁴ = X² − Y²`` with ``X = 2(x − cx)/w`` and ``Y = (y − cy)/h``. It starts at the
+    crossing point ``c`` heading up and to the right (+x, +y), runs the right lobe
+    counter-clockwise and the left lobe clockwise, and spans ``w × h``.
+
+    Parameters
+    ----------
+    center : tuple of float
+        Crossing point ``c`` (m).
+    width, height : float
+        Total extent along x and y, both > 0 (m).
+    period : float
+        Time for both lobes after the ramp (s).
+    ramp : float
+        Duration of the phase-rate ramp (s); 0 = no ramp.
+    """
+
+    name: ClassVar[str] = "figure8"
+
+    center: tuple[float, float] = (0.0, 0.45)
+    width: float = 0.24
+    height: float = 0.12
+    period: float = 10.0
+    ramp: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _point("FigureEight", "center", self.center))
+        object.__setattr__(self, "width", _positive("FigureEight", "width", self.width))
+        object.__setattr__(self, "height", _positive("FigureEight", "height", self.height))
+        self._check_timing()
+
+    def path(self, phi: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """See :meth:`Trajectory.path`."""
+        hw, hh = 0.5 * self.width, 0.5 * self.height
+        s1, c1 = np.sin(phi), np.cos(phi)
+        s2, c2 = np.sin(2.0 * phi), np.cos(2.0 * phi)
+        p = np.stack([self.center[0] + hw * s1, self.center[1] + hh * s2], axis=-1)
+        dp = np.stack([hw * c1, 2.0 * hh * c2], axis=-1)
+        ddp = np.stack([-hw * s1, -4.0 * hh * s2], axis=-1)
+        return p, dp, ddp
+
+
+# --------------------------------------------------------------------------- feasibility
+
+
+def validate(traj: Trajectory, *, l1: float, l2: float, a_t: float, margin: float = 0.02) -> None:
+    """Check that a path is feasible for a 2-link planar arm with its base at the origin.
+
+    The path is sampled densely (4000 samples per period, plus proportionally many during
+    the ramp) over the ramp and one full period after it.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Path to check.
+    l1, l2 : float
+        Link lengths (m), > 0.
+    a_t : float
+        Half-width of the free, restoring and transitional regions around the path (m),
+        >= 0: any singularity must lie beyond it, in the safety-stop region.
+    margin : float
+        Extra clearance (m), >= 0.
+
+    Raises
+    ------
+    TrajectoryError
+        If a point leaves the reachable annulus
+        ``|l1 − l2| + margin <= ‖x‖ <= l1 + l2 − margin`` ("leaves the workspace"), or a
+        singular circle ``‖x‖ = l1 + l2`` or ``‖x‖ = |l1 − l2|`` (the base point when
+        ``l1 = l2``) is closer than ``a_t + margin`` to the path ("singularity").
+    """
+    if not isinstance(traj, Trajectory):
+        raise TrajectoryError(f"validate() needs a Trajectory; got {type(traj).__name__}")
+    l1 = _positive("validate", "l1", l1)
+    l2 = _positive("validate", "l2", l2)
+    a_t = _non_negative("validate", "a_t", a_t)
+    margin = _non_negative("validate", "margin", margin)
+    reach, inner = l1 + l2, abs(l1 - l2)
+    r_lo, r_hi = inner + margin, reach - margin
+    arm = f"l1 = {l1:.4g} m, l2 = {l2:.4g} m, margin = {margin:.4g} m"
+    if r_lo >= r_hi:
+        raise TrajectoryError(f"the reachable workspace is empty for {arm}")
+
+    n_ramp = math.ceil(_VALIDATE_SAMPLES * traj.ramp / traj.period)
+    t = np.linspace(0.0, traj.ramp + traj.period, n_ramp + _VALIDATE_SAMPLES + 1)
+    x = traj.sample(t).x
+    phi = traj.phase(t)[0]
+    r = np.hypot(x[:, 0], x[:, 1])
+
+    def where(i: int) -> str:
+        return (
+            f"at t = {t[i]:.3f} s (phase {math.fmod(phi[i], 2.0 * math.pi):.3f} rad): "
+            f"point ({x[i, 0]:.4f}, {x[i, 1]:.4f}) m is {r[i]:.4f} m from the base"
+        )
+
+    excess = np.maximum(r - r_hi, r_lo - r)
+    i = int(np.argmax(excess))
+    if excess[i] > 0.0:
+        raise TrajectoryError(
+            f"trajectory {traj.name!r} leaves the workspace {where(i)}, {excess[i]:.4f} m "
+            f"outside the reachable annulus [{r_lo:.4f}, {r_hi:.4f}] m ({arm})"
+        )
+
+    clearance = a_t + margin
+    d_outer = reach - r
+    d_inner = np.abs(r - inner)
+    i_out, i_in = int(np.argmin(d_outer)), int(np.argmin(d_inner))
+    if d_outer[i_out] <= d_inner[i_in]:
+        i, dist = i_out, float(d_outer[i_out])
+        which = f"outer-reach singularity ‖x‖ = l1 + l2 = {reach:.4f} m"
+    else:
+        i, dist = i_in, float(d_inner[i_in])
+        which = (
+            "base-point singularity ‖x‖ = 0 (l1 = l2)"
+            if inner == 0.0
+            else f"inner-reach singularity ‖x‖ = |l1 − l2| = {inner:.4f} m"
+        )
+    if dist < clearance:
+        raise TrajectoryError(
+            f"trajectory {traj.name!r} comes within {dist:.4f} m of the {which} {where(i)}; "
+            f"a singularity must be at least a_t + margin = {clearance:.4f} m from the path "
+            f"(a_t = {a_t:.4g} m, margin = {margin:.4g} m) so that it lies in the "
+            f"safety-stop region, not in the free, restoring or transitional region"
+        )
+
+
+# --------------------------------------------------------------------------- registry
+
+TRAJECTORIES: dict[str, type[Trajectory]] = {
+    "circle": Circle,
+    "ellipse": Ellipse,
+    "line": Line,
+    "figure8": FigureEight,
+}
+
+
+def make_trajectory(name: str, **kwargs: Any) -> Trajectory:
+    """Build a registered trajectory by name.
+
+    Parameters
+    ----------
+    name : str
+        One of the keys of :data:`TRAJECTORIES`.
+    **kwargs
+        Parameters of that trajectory class.
+
+    Raises
+    ------
+    TrajectoryError
+        For an unknown name, an unknown parameter or an invalid value.
+    """
+    cls = TRAJECTORIES.get(name)
+    if cls is None:
+        raise TrajectoryError(
+            f"unknown trajectory {name!r}; valid names: {', '.join(sorted(TRAJECTORIES))}"
+        )
+    params = inspect.signature(cls).parameters
+    unknown = sorted(set(kwargs) - set(params))
+    if unknown:
+        raise TrajectoryError(
+            f"unknown parameter(s) {', '.join(unknown)} for trajectory {name!r}; "
+            f"valid parameters: {', '.join(params)}"
+        )
+    return cls(**kwargs)
