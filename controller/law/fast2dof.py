@@ -1,17 +1,16 @@
-"""The same law as :mod:`controller.law.step`, specialised to a 2-link planar arm and compiled
-with numba: scalar arithmetic on packed float arrays, no allocation in the hot path.
+"""The same law as :mod:`controller.law.step` (``target = "clock"``), specialised to a 2-link
+planar arm and compiled with numba: scalar arithmetic on packed float arrays, no allocation.
 
-For a square Jacobian ``ℳ⁻¹ J⁺ = J⁻¹ (I − A)⁻¹``, so the task-space reference velocity is
-``v_r = (I − A)⁻¹ y`` with ``y = ẋ_f − α κ δx``, ``q̇_r = J⁻¹ v_r`` and
-``q̈_r = J⁻¹ (v̇_r − J̇ q̇_r)`` with ``v̇_r = (I − A)⁻¹ (ẏ + Ȧ v_r)``. The general path computes
-``ℳ`` explicitly; the tests hold the two to rounding error.
+With ``A = 0`` and a square Jacobian, ``q̇_r = J⁻¹ y`` with ``y = ẋ_d − α κ δx`` and
+``q̈_r = J⁻¹ (ẏ − J̇ q̇_r)``; the general path goes through ``ℳ`` and the pseudo-inverse,
+and the tests hold the two to rounding error.
 
 Layouts (indices are module constants):
 
 - ``P`` packed parameters, from :func:`pack`;
-- ``inp`` = ``q(2), q̇(2), f_h(2), x_des(2), ẋ_des(2), ẍ_des(2)``;
-- ``state`` = ``θ̂(5), anchor flag, anchor(2)``, updated in place;
-- ``out`` diagnostics, written in place (``OUT_*``).
+- ``inp`` = ``q(2), q̇(2), f_h(2), x_des(2), x_des'(2), x_des''(2)`` (the exercise at ``τ``);
+- ``state`` = ``θ̂(5)``, updated in place;
+- ``out`` diagnostics, written in place (``OUT_*``); ``OUT_W`` is also the clock rate.
 """
 
 from __future__ import annotations
@@ -38,8 +37,8 @@ IN_Q, IN_QD, IN_FH, IN_XS, IN_XSD, IN_XSDD = 0, 2, 4, 6, 8, 10
 N_IN = 12
 
 # State layout.
-ST_THETA, ST_ANCHOR_SET, ST_ANCHOR = 0, 5, 6
-N_STATE = 8
+ST_THETA = 0
+N_STATE = 5
 
 # Output layout.
 (
@@ -52,6 +51,8 @@ N_OUT = 29
 
 def pack(params: LawParams, arm: TwoLinkParams) -> NDArray[np.float64]:
     """Pack ``params`` and the arm's geometry for the compiled step."""
+    if params.target != "clock":
+        raise ValueError("the compiled 2-DOF path implements target='clock' only")
     c = params._derived
     k_s, tau = params.gains_for(2)
     gains = params.adaptation_for(5)
@@ -138,7 +139,7 @@ def step2(
     dt: float,
     out: NDArray[np.float64],
 ) -> None:
-    """One control step: writes ``out`` and advances ``state`` (θ̂ and the anchor) in place."""
+    """One control step: writes ``out`` and advances ``state`` (θ̂) in place."""
     l1, l2, grav = P[P_LINK1], P[P_LINK2], P[P_GRAV]
     q1, q2 = inp[IN_Q], inp[IN_Q + 1]
     w1, w2 = inp[IN_QD], inp[IN_QD + 1]
@@ -156,83 +157,35 @@ def step2(
     xd0 = j00 * w1 + j01 * w2
     xd1 = j10 * w1 + j11 * w2
     xs0, xs1 = inp[IN_XS], inp[IN_XS + 1]
-    xsd0, xsd1 = inp[IN_XSD], inp[IN_XSD + 1]
-    xsdd0, xsdd1 = inp[IN_XSDD], inp[IN_XSDD + 1]
-    # Weight and its gradient.
+    xt0, xt1 = inp[IN_XSD], inp[IN_XSD + 1]
+    xtt0, xtt1 = inp[IN_XSDD], inp[IN_XSDD + 1]
+    # Weight; the target x_d = x_des(τ) moves at w·x_des'(τ).
     dx0, dx1 = x0 - xs0, x1 - xs1
-    dxd0, dxd1 = xd0 - xsd0, xd1 - xsd1
     z = dx0 * dx0 + dx1 * dx1
-    zd = 2.0 * (dx0 * dxd0 + dx1 * dxd1)
     a_r, a_t = P[P_AR], P[P_AT]
-    w, w_z, w_zz = _falling(z, a_r * a_r, a_t * a_t)
+    w, w_z, _ = _falling(z, a_r * a_r, a_t * a_t)
+    vd0, vd1 = w * xt0, w * xt1
+    ded0, ded1 = xd0 - vd0, xd1 - vd1
+    zd = 2.0 * (dx0 * ded0 + dx1 * ded1)
     wd = w_z * zd
-    gw0, gw1 = 2.0 * w_z * dx0, 2.0 * w_z * dx1
-    gwd0 = 2.0 * w_zz * zd * dx0 + 2.0 * w_z * dxd0
-    gwd1 = 2.0 * w_zz * zd * dx1 + 2.0 * w_z * dxd1
-    # Anchor.
-    if w >= 1.0:
-        state[ST_ANCHOR_SET] = 0.0
-    elif state[ST_ANCHOR_SET] == 0.0:
-        state[ST_ANCHOR_SET] = 1.0
-        state[ST_ANCHOR] = xs0
-        state[ST_ANCHOR + 1] = xs1
-    if state[ST_ANCHOR_SET] != 0.0:
-        xo0, xo1 = state[ST_ANCHOR], state[ST_ANCHOR + 1]
-        bd0, bd1 = xsd0, xsd1
-    else:
-        xo0, xo1 = xs0, xs1
-        bd0, bd1 = 0.0, 0.0
-    b0, b1 = xs0 - xo0, xs1 - xo1
-    # A = c b ∇wᵀ with the singularity guard.
-    beta_s = gw0 * b0 + gw1 * b1
-    beta_sd = gwd0 * b0 + gwd1 * b1 + gw0 * bd0 + gw1 * bd1
-    eps = P[P_EPS]
-    guard = 1.0 - beta_s < eps
-    if guard:
-        sc = (1.0 - eps) / beta_s
-        scd = -(1.0 - eps) * beta_sd / (beta_s * beta_s)
-    else:
-        sc, scd = 1.0, 0.0
-    a00, a01, a10, a11 = sc * b0 * gw0, sc * b0 * gw1, sc * b1 * gw0, sc * b1 * gw1
-    ad00 = scd * b0 * gw0 + sc * (bd0 * gw0 + b0 * gwd0)
-    ad01 = scd * b0 * gw1 + sc * (bd0 * gw1 + b0 * gwd1)
-    ad10 = scd * b1 * gw0 + sc * (bd1 * gw0 + b1 * gwd0)
-    ad11 = scd * b1 * gw1 + sc * (bd1 * gw1 + b1 * gwd1)
-    xf0 = w * xsd0 - (a00 * xsd0 + a01 * xsd1)
-    xf1 = w * xsd1 - (a10 * xsd0 + a11 * xsd1)
-    xfd0 = wd * xsd0 + w * xsdd0 - (ad00 * xsd0 + ad01 * xsd1) - (a00 * xsdd0 + a01 * xsdd1)
-    xfd1 = wd * xsd1 + w * xsdd1 - (ad10 * xsd0 + ad11 * xsd1) - (a10 * xsdd0 + a11 * xsdd1)
-    # Weighted target and applied stiffness.
-    de0 = x0 - (xo0 + w * b0)
-    de1 = x1 - (xo1 + w * b1)
-    ded0 = xd0 - (wd * b0 + w * xsd0 + (1.0 - w) * (xsd0 - bd0))
-    ded1 = xd1 - (wd * b1 + w * xsd1 + (1.0 - w) * (xsd1 - bd1))
-    zeta = de0 * de0 + de1 * de1
-    zeta_d = 2.0 * (de0 * ded0 + de1 * ded1)
-    k_c, k_c_z = _applied_stiffness(zeta, P)
+    ad0 = wd * xt0 + w * w * xtt0
+    ad1 = wd * xt1 + w * w * xtt1
+    # Applied stiffness κ = gate(‖Δx‖)·k_c(‖δx‖), with δx = Δx.
+    k_c, k_c_z = _applied_stiffness(z, P)
     a_g = P[P_AG]
     gate, gate_dz, _ = _falling(z, a_g * a_g, a_t * a_t)
     kappa = gate * k_c
-    kappa_d = gate_dz * zd * k_c + gate * k_c_z * zeta_d
+    kappa_d = (gate_dz * k_c + gate * k_c_z) * zd
     alpha = P[P_ALPHA]
-    y0 = xf0 - alpha * kappa * de0
-    y1 = xf1 - alpha * kappa * de1
-    yd0 = xfd0 - alpha * (kappa_d * de0 + kappa * ded0)
-    yd1 = xfd1 - alpha * (kappa_d * de1 + kappa * ded1)
-    # v_r = (I − A)⁻¹ y and its derivative.
-    m00, m01, m10, m11 = 1.0 - a00, -a01, -a10, 1.0 - a11
-    det_m = m00 * m11 - m01 * m10
-    vr0 = (m11 * y0 - m01 * y1) / det_m
-    vr1 = (-m10 * y0 + m00 * y1) / det_m
-    r0 = yd0 + ad00 * vr0 + ad01 * vr1
-    r1 = yd1 + ad10 * vr0 + ad11 * vr1
-    vrd0 = (m11 * r0 - m01 * r1) / det_m
-    vrd1 = (-m10 * r0 + m00 * r1) / det_m
+    y0 = vd0 - alpha * kappa * dx0
+    y1 = vd1 - alpha * kappa * dx1
+    yd0 = ad0 - alpha * (kappa_d * dx0 + kappa * ded0)
+    yd1 = ad1 - alpha * (kappa_d * dx1 + kappa * ded1)
     det_j = j00 * j11 - j01 * j10
-    qdr0 = (j11 * vr0 - j01 * vr1) / det_j
-    qdr1 = (-j10 * vr0 + j00 * vr1) / det_j
-    t0 = vrd0 - (jd00 * qdr0 + jd01 * qdr1)
-    t1 = vrd1 - (jd10 * qdr0 + jd11 * qdr1)
+    qdr0 = (j11 * y0 - j01 * y1) / det_j
+    qdr1 = (-j10 * y0 + j00 * y1) / det_j
+    t0 = yd0 - (jd00 * qdr0 + jd01 * qdr1)
+    t1 = yd1 - (jd10 * qdr0 + jd11 * qdr1)
     qddr0 = (j11 * t0 - j01 * t1) / det_j
     qddr1 = (-j10 * t0 + j00 * t1) / det_j
     sv0, sv1 = w1 - qdr0, w2 - qdr1
@@ -278,11 +231,9 @@ def step2(
     th = state
     yt0 = y00 * th[0] + y01 * th[1] + y02 * th[2] + y03 * th[3] + y04 * th[4]
     yt1 = y11 * th[1] + y12 * th[2] + y04 * th[4]
-    # τ = −ℳᵀJᵀκδx − K_s s + Yθ̂ + JᵀC_x, with ℳᵀJᵀ = Jᵀ(I − A)ᵀ.
-    f0 = kappa * de0
-    f1 = kappa * de1
-    g0 = m00 * f0 + m10 * f1
-    g1 = m01 * f0 + m11 * f1
+    # τ = −Jᵀκδx − K_s s + Yθ̂ + JᵀC_x  (ℳ = I).
+    g0 = kappa * dx0
+    g1 = kappa * dx1
     tau0 = -(j00 * g0 + j10 * g1) - P[P_KS1] * sv0 + yt0 + (j00 * c0 + j10 * c1_)
     tau1 = -(j01 * g0 + j11 * g1) - P[P_KS2] * sv1 + yt1 + (j01 * c0 + j11 * c1_)
     lim0, lim1 = P[P_TAU1], P[P_TAU2]
@@ -307,11 +258,11 @@ def step2(
     out[OUT_SX + 1] = sx1
     out[OUT_DX] = dx0
     out[OUT_DX + 1] = dx1
-    out[OUT_DELTA] = de0
-    out[OUT_DELTA + 1] = de1
+    out[OUT_DELTA] = dx0
+    out[OUT_DELTA + 1] = dx1
     out[OUT_FALLOWED] = fa0
     out[OUT_FALLOWED + 1] = fa1
-    out[OUT_GUARD] = 1.0 if guard else 0.0
+    out[OUT_GUARD] = 0.0
     out[OUT_TSAT] = 1.0 if tsat else 0.0
     out[OUT_FSAT] = 1.0 if fsat else 0.0
     out[OUT_QDR] = qdr0
@@ -322,19 +273,29 @@ def step2(
     out[OUT_X + 1] = x1
     out[OUT_XD] = xd0
     out[OUT_XD + 1] = xd1
-    out[OUT_DET] = det_m
+    out[OUT_DET] = 1.0
     out[OUT_R] = r
 
 
 @numba.njit(cache=True)
 def damping2(
-    P: NDArray[np.float64], inp: NDArray[np.float64], state: NDArray[np.float64]
+    P: NDArray[np.float64], inp: NDArray[np.float64], state: NDArray[np.float64], cancel: bool
 ) -> tuple[float, float]:
-    """Safety-stop torque ``−K_s q̇ + Y(q, q̇, 0, 0) θ̂`` (damping plus gravity estimate)."""
+    """Safety-stop torque ``−K_s q̇ + Y(q, q̇, 0, 0) θ̂`` (damping plus model compensation),
+    plus ``−Jᵀ f_h`` (capped at the force limit) when ``cancel``: the law's torque in SS-SR."""
+    l1, l2, grav = P[P_LINK1], P[P_LINK2], P[P_GRAV]
     q1, q2 = inp[IN_Q], inp[IN_Q + 1]
-    grav = P[P_GRAV]
-    c1, c12 = math.cos(q1), math.cos(q1 + q2)
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
     tau0 = -P[P_KS1] * inp[IN_QD] + grav * (c1 * state[3] + c12 * state[4])
     tau1 = -P[P_KS2] * inp[IN_QD + 1] + grav * c12 * state[4]
+    if cancel:
+        f0, f1 = -inp[IN_FH], -inp[IN_FH + 1]
+        fn = math.sqrt(f0 * f0 + f1 * f1)
+        if fn > P[P_FLIM]:
+            f0 *= P[P_FLIM] / fn
+            f1 *= P[P_FLIM] / fn
+        tau0 += (-l1 * s1 - l2 * s12) * f0 + (l1 * c1 + l2 * c12) * f1
+        tau1 += -l2 * s12 * f0 + l2 * c12 * f1
     lim0, lim1 = P[P_TAU1], P[P_TAU2]
     return min(lim0, max(-lim0, tau0)), min(lim1, max(-lim1, tau1))

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
 ARReading = Literal["paper", "exact"]
+Target = Literal["clock", "paper"]
 
 
 class ParameterError(ValueError):
@@ -110,9 +111,15 @@ class LawParams:
     a_r_reading : {"paper", "exact"}
         ``paper`` solves ``k_p / k1 = p`` with ``(1 − v)² ≈ 1`` as the paper did; ``exact``
         takes the exact root of ``v (1 − v)² = p``.
+    target : {"clock", "paper"}
+        How the desired point is weighted outside R-DR (errata §5). ``clock`` (the product):
+        the target stays on the path and the exercise clock runs at rate ``w``, so the
+        target slows down across TS-SR and stops in SS-SR; ``A = 0`` and ``ℳ = I``.
+        ``paper``: the printed ``x_d = w x_des`` sliding to the robot base, with ``A``, ``ℳ``
+        and the singularity guard; kept for comparison, general path only.
     guard_margin : float
         Smallest ``det(I − A)`` the law lets ``ℳ`` reach before the singularity guard
-        rescales ``A``.
+        rescales ``A`` (``target = "paper"``).
     """
 
     a_h: float = 0.0
@@ -129,12 +136,13 @@ class LawParams:
     torque_limit: tuple[float, ...] = (60.0,)
     speed_limit: float = 2.0
     a_r_reading: ARReading = "paper"
+    target: Target = "clock"
     guard_margin: float = 0.1
     _derived: Any = field(init=False, repr=False, compare=False, hash=False, default=None)
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name in ("a_r_reading", "_derived"):
+            if f.name in ("a_r_reading", "target", "_derived"):
                 continue
             value = getattr(self, f.name)
             checked: object
@@ -145,6 +153,8 @@ class LawParams:
             object.__setattr__(self, f.name, checked)
         if self.a_r_reading not in ("paper", "exact"):
             raise ValueError(f"a_r_reading = {self.a_r_reading!r} must be 'paper' or 'exact'")
+        if self.target not in ("clock", "paper"):
+            raise ValueError(f"target = {self.target!r} must be 'clock' or 'paper'")
         from controller.law.constants import derive
 
         object.__setattr__(self, "_derived", derive(self))

@@ -3,13 +3,20 @@
 Notation (paper eq. 2–7 with the errata applied):
 
 - ``Δx = x − x_des``, ``r = ‖Δx‖``; weight ``w(r)`` and ``∇w = 2 w_z Δx``.
-- Weighted target ``x_d = w x_des + (1 − w) x_o``. The anchor ``x_o`` is where the target
-  slides to (errata §5): the desired point at the instant the hand left R-DR, latched in
-  :class:`LawState` until it returns (the paper's ``x_o = 0``, the robot base, pulls the arm
-  towards the base). ``b = x_des − x_o``, ``A = b ∇wᵀ``.
+- Weighted target ``x_d`` (errata §5), by ``params.target``:
+
+  ``clock`` (the product). The target is the desired point itself, ``x_d = x_des(τ)``,
+  read at the exercise time ``τ`` whose clock runs at ``τ̇ = w``: the target slows down
+  across TS-SR and halts in SS-SR. Its velocity is ``ẋ_d = w x_des'(τ)``, exactly the
+  paper's ``ẋ_f = w ẋ_des`` with ``A = 0`` and ``ℳ = I``: no singularity, nothing slides
+  towards the robot base. The caller advances ``τ`` by ``w·dt`` (:attr:`Reference.rate`).
+
+  ``paper`` (comparison only). The printed ``x_d = w x_des + (1 − w) x_o`` with
+  ``x_o = 0``, ``b = x_des − x_o``, ``A = b ∇wᵀ``, ``ẋ_f = w ẋ_des − A ẋ_des`` (the paper
+  prints ``+``), ``ℳ = I − J⁺ A J`` with the singularity guard that rescales ``A`` so that
+  ``det(I − A) ≥ ε``; the exercise clock runs at rate 1.
+
 - ``δx = x − x_d``; applied stiffness ``κ = gate(r) · k_c(‖δx‖)``.
-- ``ẋ_f = w ẋ_des − A ẋ_des`` (the paper prints ``+``), so ``ẋ_d = A ẋ + ẋ_f``.
-- ``ℳ = I − J⁺ A J``; the singularity guard rescales ``A`` so that ``det(I − A) ≥ ε``.
 - ``q̇_r = ℳ⁻¹ J⁺ (ẋ_f − α κ δx)`` depends on ``(q, t)`` only; ``q̈_r`` is its exact time
   derivative along ``(q̇, 1)`` (chain rule, no ``q̈`` or ``ẍ``).
 - ``s = q̇ − q̇_r``, ``s_x = J s``; ``J ℳ s = δẋ + α κ δx`` (the identity passivity needs).
@@ -39,7 +46,8 @@ Mat = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Desired:
-    """Desired hand state at one instant: position (m), velocity (m/s), acceleration (m/s²)."""
+    """The exercise at the exercise time ``τ``: position (m) and its first and second
+    derivatives with respect to ``τ`` (m/s, m/s²)."""
 
     x: Vec
     xd: Vec
@@ -48,10 +56,9 @@ class Desired:
 
 @dataclass(frozen=True)
 class LawState:
-    """What the law carries from step to step: ``θ̂`` and the latched anchor ``x_o`` (m)."""
+    """What the law carries from step to step: the parameter estimate ``θ̂``."""
 
     theta_hat: Vec
-    anchor: Vec | None = None
 
 
 @dataclass(frozen=True)
@@ -77,7 +84,7 @@ class Reference:
     s: Vec
     s_x: Vec
     guard: bool
-    anchor: Vec | None
+    rate: float
 
 
 @dataclass(frozen=True)
@@ -96,79 +103,71 @@ class StepResult:
 
 def _pinv_and_dot(J: Mat, Jd: Mat) -> tuple[Mat, Mat]:
     """Right pseudo-inverse ``J⁺ = Jᵀ(JJᵀ)⁻¹`` (full row rank) and its time derivative."""
-    G = J @ J.T
-    G_inv = np.linalg.inv(G)
+    G_inv = np.linalg.inv(J @ J.T)
     J_pinv = J.T @ G_inv
     Gd = Jd @ J.T + J @ Jd.T
-    J_pinv_dot = Jd.T @ G_inv - J.T @ G_inv @ Gd @ G_inv
-    return J_pinv, J_pinv_dot
-
-
-def next_anchor(anchor: Vec | None, w: float, x_des: Vec) -> Vec | None:
-    """Latch ``x_o = x_des`` when the hand leaves R-DR (``w < 1``); release it when back."""
-    if w >= 1.0:
-        return None
-    return x_des.copy() if anchor is None else anchor
+    return J_pinv, Jd.T @ G_inv - J.T @ G_inv @ Gd @ G_inv
 
 
 def reference(
-    params: LawParams,
-    arm: ArmModel,
-    q: Vec,
-    qd: Vec,
-    desired: Desired,
-    anchor: Vec | None,
+    params: LawParams, arm: ArmModel, q: Vec, qd: Vec, desired: Desired
 ) -> Reference:
-    """Reference velocity ``q̇_r``, its derivative ``q̈_r`` and the sliding vector ``s``.
-
-    ``anchor`` is the latched ``x_o`` (``None`` inside R-DR, where it has no effect);
-    the returned ``anchor`` is the one to carry to the next step.
-    """
-    n = arm.n
+    """Reference velocity ``q̇_r``, its derivative ``q̈_r`` and the sliding vector ``s``."""
+    n, m = arm.n, arm.m
     x = arm.fk(q)
     J = arm.jacobian(q)
     Jd = arm.jacobian_dot(q, qd)
     xd = J @ qd
-    xs, xsd, xsdd = desired.x, desired.xd, desired.xdd
+    xs, xt, xtt = desired.x, desired.xd, desired.xdd
 
     dx = x - xs
-    dxd = xd - xsd
     z = float(dx @ dx)
-    zd = 2.0 * float(dx @ dxd)
     w, w_z, w_zz = weight_z(z, params)
-    wd = w_z * zd
-    grad_w = 2.0 * w_z * dx
-    grad_wd = 2.0 * w_zz * zd * dx + 2.0 * w_z * dxd
-
-    anchor = next_anchor(anchor, w, xs)
-    xo = xs if anchor is None else anchor
-    b = xs - xo
-    bd = xsd if anchor is not None else np.zeros_like(xsd)
-
-    beta_s = float(grad_w @ b)
-    beta_sd = float(grad_wd @ b + grad_w @ bd)
-    eps = params.guard_margin
-    guard = 1.0 - beta_s < eps
-    if guard:
-        scale, scale_d = (1.0 - eps) / beta_s, -(1.0 - eps) * beta_sd / beta_s**2
+    guard = False
+    if params.target == "clock":
+        rate = w
+        x_d_dot = w * xt
+        dxd = xd - x_d_dot
+        zd = 2.0 * float(dx @ dxd)
+        wd = w_z * zd
+        x_d_ddot = wd * xt + w * w * xtt
+        A = np.zeros((m, m))
+        Ad = np.zeros((m, m))
+        grad_w = 2.0 * w_z * dx
+        x_d, delta_x, delta_xd = xs, dx, dxd
+        xf_dot, xf_ddot = x_d_dot, x_d_ddot
     else:
-        scale, scale_d = 1.0, 0.0
-    A = scale * np.outer(b, grad_w)
-    Ad = scale_d * np.outer(b, grad_w) + scale * (np.outer(bd, grad_w) + np.outer(b, grad_wd))
+        rate = 1.0
+        dxd = xd - xt
+        zd = 2.0 * float(dx @ dxd)
+        wd = w_z * zd
+        grad_w = 2.0 * w_z * dx
+        grad_wd = 2.0 * w_zz * zd * dx + 2.0 * w_z * dxd
+        b, bd = xs, xt  # x_o = 0, the robot base
+        beta_s = float(grad_w @ b)
+        beta_sd = float(grad_wd @ b + grad_w @ bd)
+        eps = params.guard_margin
+        guard = 1.0 - beta_s < eps
+        if guard:
+            scale, scale_d = (1.0 - eps) / beta_s, -(1.0 - eps) * beta_sd / beta_s**2
+        else:
+            scale, scale_d = 1.0, 0.0
+        A = scale * np.outer(b, grad_w)
+        Ad = scale_d * np.outer(b, grad_w) + scale * (
+            np.outer(bd, grad_w) + np.outer(b, grad_wd)
+        )
+        xf_dot = w * xt - A @ xt
+        xf_ddot = wd * xt + w * xtt - Ad @ xt - A @ xtt
+        x_d = w * xs
+        delta_x = x - x_d
+        delta_xd = xd - (wd * xs + w * xt)
 
-    xf_dot = w * xsd - A @ xsd
-    xf_ddot = wd * xsd + w * xsdd - Ad @ xsd - A @ xsdd
-
-    x_d = xo + w * b
-    x_d_dot = wd * b + w * xsd + (1.0 - w) * (xsd - bd)  # ẋ_o = ẋ_des − ḃ
-    delta_x = x - x_d
-    delta_xd = xd - x_d_dot
     zeta = float(delta_x @ delta_x)
     zeta_d = 2.0 * float(delta_x @ delta_xd)
     k_c, k_c_z = applied_stiffness_z(zeta, params)
-    gate, gate_z_ = gate_z(z, params)
+    gate, gate_dz = gate_z(z, params)
     kappa = gate * k_c
-    kappa_d = gate_z_ * zd * k_c + gate * k_c_z * zeta_d
+    kappa_d = gate_dz * zd * k_c + gate * k_c_z * zeta_d
 
     y = xf_dot - params.alpha * kappa * delta_x
     yd = xf_ddot - params.alpha * (kappa_d * delta_x + kappa * delta_xd)
@@ -201,7 +200,7 @@ def reference(
         s=s,
         s_x=J @ s,
         guard=guard,
-        anchor=anchor,
+        rate=rate,
     )
 
 
@@ -231,7 +230,7 @@ def control_step(
     dt : float
         Control period, s (integrates ``θ̂``).
     """
-    ref = reference(params, arm, q, qd, desired, state.anchor)
+    ref = reference(params, arm, q, qd, desired)
     region = region_of(ref.r, params)
     f_allowed, sector = interaction(f_h, ref.s_x, ref.r, params)
     c_x = f_allowed - f_h
@@ -254,7 +253,7 @@ def control_step(
     theta_next = state.theta_hat - dt * gains * (Y.T @ ref.s)
     return StepResult(
         tau=tau,
-        state=replace(state, theta_hat=theta_next, anchor=ref.anchor),
+        state=replace(state, theta_hat=theta_next),
         ref=ref,
         region=region,
         sector=sector if np.any(f_h) else Sector.RR,

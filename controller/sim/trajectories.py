@@ -426,8 +426,8 @@ class FigureEight(Trajectory):
 def validate(traj: Trajectory, *, l1: float, l2: float, a_t: float, margin: float = 0.02) -> None:
     """Check that a path is feasible for a 2-link planar arm with its base at the origin.
 
-    The path is sampled densely (4000 samples per period, plus proportionally many during
-    the ramp) over the ramp and one full period after it.
+    The path is sampled densely over the ramp and one full period after it: 4000 samples
+    per period, plus proportionally many (at most 40000) during the ramp.
 
     Parameters
     ----------
@@ -461,7 +461,8 @@ def validate(traj: Trajectory, *, l1: float, l2: float, a_t: float, margin: floa
     if r_lo >= r_hi:
         raise TrajectoryError(f"the reachable workspace is empty for {arm}")
 
-    n_ramp = math.ceil(_VALIDATE_SAMPLES * traj.ramp / traj.period)
+    # the ramp retraces part of the same path, so its sample count may safely be capped
+    n_ramp = min(math.ceil(_VALIDATE_SAMPLES * traj.ramp / traj.period), 10 * _VALIDATE_SAMPLES)
     t = np.linspace(0.0, traj.ramp + traj.period, n_ramp + _VALIDATE_SAMPLES + 1)
     x = traj.sample(t).x
     phi = traj.phase(t)[0]

@@ -1,0 +1,153 @@
+"""The simulated rig: true 2-link dynamics with friction, actuator saturation and sensor noise.
+
+The plant's ``θ`` differs from the controller's initial ``θ̂`` (the controller does not know
+it). Friction is viscous plus Coulomb, the Coulomb part smoothed with ``tanh(q̇/v_eps)`` so
+RK4 sees a continuous right-hand side. The actuators saturate at ``actuator_limit``
+regardless of what the law commands.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.arm.planar2 import TwoLinkParams
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """The true rig (SI units).
+
+    Parameters
+    ----------
+    arm : TwoLinkParams
+        True geometry and inertia.
+    viscous : (2,) N·m·s/rad
+    coulomb : (2,) N·m
+    v_eps : rad/s, smoothing of the Coulomb term.
+    actuator_limit : (2,) N·m, motor saturation.
+    force_noise : N, standard deviation of the force-sensor noise per axis.
+    velocity_noise : rad/s, standard deviation of the joint-velocity estimate noise.
+    substeps : RK4 steps per control period.
+    """
+
+    arm: TwoLinkParams = TwoLinkParams()
+    viscous: tuple[float, float] = (0.3, 0.2)
+    coulomb: tuple[float, float] = (0.4, 0.25)
+    v_eps: float = 0.01
+    actuator_limit: tuple[float, float] = (40.0, 25.0)
+    force_noise: float = 0.3
+    velocity_noise: float = 0.002
+    substeps: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("viscous", "coulomb", "actuator_limit"):
+            values = getattr(self, name)
+            if len(values) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in values):
+                raise ValueError(f"{name} = {values!r} must be two finite non-negative numbers")
+        if min(self.actuator_limit) <= 0.0:
+            raise ValueError(f"actuator_limit = {self.actuator_limit!r} must be positive")
+        for name in ("v_eps", "force_noise", "velocity_noise"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} = {value!r} must be finite and non-negative")
+        if self.v_eps <= 0.0:
+            raise ValueError(f"v_eps = {self.v_eps!r} must be positive")
+        if not (1 <= self.substeps <= 50):
+            raise ValueError(f"substeps = {self.substeps!r} must lie in [1, 50]")
+
+    @classmethod
+    def ideal(cls, arm: TwoLinkParams | None = None, substeps: int = 2) -> PlantParams:
+        """A plant with no friction, no noise and actuators that never saturate."""
+        return cls(
+            arm=arm or TwoLinkParams(),
+            viscous=(0.0, 0.0),
+            coulomb=(0.0, 0.0),
+            actuator_limit=(1e9, 1e9),
+            force_noise=0.0,
+            velocity_noise=0.0,
+            substeps=substeps,
+        )
+
+    def pack(self) -> NDArray[np.float64]:
+        """``[θ(5), l1, l2, gravity, Fv(2), Fc(2), v_eps, τ_max(2)]`` for the compiled loop."""
+        return np.array(
+            [
+                *self.arm.theta(),
+                self.arm.l1,
+                self.arm.l2,
+                self.arm.gravity,
+                *self.viscous,
+                *self.coulomb,
+                self.v_eps,
+                *self.actuator_limit,
+            ],
+            dtype=np.float64,
+        )
+
+
+@numba.njit(cache=True, inline="always")
+def hand(P: NDArray[np.float64], q0: float, q1: float) -> tuple[float, float]:
+    """Forward kinematics with the plant's link lengths."""
+    l1, l2 = P[5], P[6]
+    return l1 * math.cos(q0) + l2 * math.cos(q0 + q1), l1 * math.sin(q0) + l2 * math.sin(q0 + q1)
+
+
+@numba.njit(cache=True, inline="always")
+def hand_velocity(
+    P: NDArray[np.float64], q0: float, q1: float, w0: float, w1: float
+) -> tuple[float, float]:
+    l1, l2 = P[5], P[6]
+    s1, c1 = math.sin(q0), math.cos(q0)
+    s12, c12 = math.sin(q0 + q1), math.cos(q0 + q1)
+    return (
+        (-l1 * s1 - l2 * s12) * w0 - l2 * s12 * w1,
+        (l1 * c1 + l2 * c12) * w0 + l2 * c12 * w1,
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def accel(
+    P: NDArray[np.float64],
+    q0: float,
+    q1: float,
+    w0: float,
+    w1: float,
+    t0: float,
+    t1: float,
+    fx: float,
+    fy: float,
+) -> tuple[float, float]:
+    """``q̈ = M⁻¹(τ + Jᵀ f − C q̇ − g − friction)`` of the true plant."""
+    th0, th1, th2, th3, th4 = P[0], P[1], P[2], P[3], P[4]
+    l1, l2, grav = P[5], P[6], P[7]
+    s2, c2 = math.sin(q1), math.cos(q1)
+    s1, c1 = math.sin(q0), math.cos(q0)
+    s12, c12 = math.sin(q0 + q1), math.cos(q0 + q1)
+    m00 = th0 + 2.0 * th2 * c2
+    m01 = th1 + th2 * c2
+    m11 = th1
+    h = th2 * s2
+    cq0 = -h * w1 * w0 - h * (w0 + w1) * w1
+    cq1 = h * w0 * w0
+    g0 = grav * (th3 * c1 + th4 * c12)
+    g1 = grav * th4 * c12
+    fr0 = P[8] * w0 + P[10] * math.tanh(w0 / P[12])
+    fr1 = P[9] * w1 + P[11] * math.tanh(w1 / P[12])
+    jt0 = (-l1 * s1 - l2 * s12) * fx + (l1 * c1 + l2 * c12) * fy
+    jt1 = -l2 * s12 * fx + l2 * c12 * fy
+    r0 = t0 + jt0 - cq0 - g0 - fr0
+    r1 = t1 + jt1 - cq1 - g1 - fr1
+    det = m00 * m11 - m01 * m01
+    return (m11 * r0 - m01 * r1) / det, (-m01 * r0 + m00 * r1) / det
+
+
+@numba.njit(cache=True, inline="always")
+def true_inertia(P: NDArray[np.float64], q1: float) -> tuple[float, float, float]:
+    """``M11, M12, M22`` of the true plant."""
+    c2 = math.cos(q1)
+    return P[0] + 2.0 * P[2] * c2, P[1] + P[2] * c2, P[1]

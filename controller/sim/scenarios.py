@@ -1,0 +1,215 @@
+"""Named simulation scenarios and the runner that turns one into a :class:`SimResult`.
+
+Scenarios follow the paper's pilot tests — ``assistive`` (test i, ``a_h = 0``), ``parallel``
+and ``perpendicular`` (test ii), ``spike`` (test iii) — plus one per simulated patient. All run
+on the clinically sized preset of :mod:`controller.law.presets` with the rig of
+:class:`~controller.sim.plant.PlantParams` (friction, actuator limits, sensor noise) and a
+controller whose initial ``θ̂`` is the nominal arm, not the true one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
+from controller.law import LawParams, radii
+from controller.law.fast2dof import pack
+from controller.law.presets import SIM_DEFAULT
+from controller.sim import patients as pt
+from controller.sim.loop import N_COLS, STOP_REASONS, run_loop
+from controller.sim.plant import PlantParams
+from controller.sim.trajectories import Circle, Trajectory, validate
+
+#: The nominal arm the controller believes in (errata §7).
+NOMINAL_ARM = TwoLinkParams()
+#: The arm the plant really is: heavier forearm with handle and load cell.
+TRUE_ARM = TwoLinkParams(m1=3.3, m2=2.5, lc1=0.21, lc2=0.27, I1=0.045, I2=0.036)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named experiment: patient, H-DR radius, exercise and duration (s)."""
+
+    name: str
+    description: str
+    patient: Callable[[], pt.PatientModel]
+    a_h: float
+    duration: float = 20.0
+    trajectory: Callable[[], Trajectory] = Circle
+
+
+def _scenarios() -> dict[str, Scenario]:
+    band = 0.03
+    items = [
+        Scenario("assistive", "paper test (i): robot-dominant tracking of a passive arm, a_h = 0",
+                 pt.Passive, 0.0),
+        Scenario("parallel", "paper test (ii): the patient pushes 5 N along the path in H-DR",
+                 lambda: pt.Push(direction="parallel", magnitude=5.0, start=1.0), band),
+        Scenario("perpendicular", "paper test (ii): the patient pushes 5 N across the path",
+                 lambda: pt.Push(direction="perpendicular", magnitude=5.0, start=1.0), band),
+        Scenario("spike", "paper test (iii): a 150 N force spike drives the hand into S-SR",
+                 lambda: pt.Spike(time=4.0, duration=0.2, magnitude=150.0), band, 10.0),
+        Scenario("passive", "a passive arm in the free band", pt.Passive, band),
+        Scenario("intent", "the patient pulls toward their own, lagging idea of the path",
+                 lambda: pt.IntentFollowing(lag=0.4), band),
+        Scenario("tremor", "5 Hz, 3 N tremor on a passive arm",
+                 lambda: pt.Tremor(amplitude=3.0), band),
+        Scenario("spasticity", "velocity-dependent resistance above 0.05 m/s",
+                 lambda: pt.Spasticity(gain=40.0), band),
+        Scenario("fatigue", "intent-following whose strength decays with a 10 s time constant",
+                 lambda: pt.Fatigue(tau=10.0), band, 30.0),
+        Scenario("conflicting", "the patient pushes 8 N against the direction of motion",
+                 lambda: pt.Conflicting(mode="against"), band),
+    ]  # fmt: skip
+    return {s.name: s for s in items}
+
+
+SCENARIOS: dict[str, Scenario] = _scenarios()
+
+
+@dataclass
+class SimResult:
+    """Logged samples of one run (``log`` rows per control period, columns ``loop.COLUMNS``)."""
+
+    scenario: str
+    params: LawParams
+    plant: PlantParams
+    dt: float
+    log: NDArray[np.float64]
+    stop_reason: str
+    trajectory: Trajectory
+    patient_force_zero: NDArray[np.bool_]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def simulate(
+    params: LawParams,
+    trajectory: Trajectory,
+    patient: pt.PatientModel,
+    *,
+    duration: float,
+    plant: PlantParams | None = None,
+    dt: float = 1e-3,
+    seed: int = 0,
+    theta0: NDArray[np.float64] | None = None,
+    start_offset: tuple[float, float] = (0.0, 0.0),
+    start_velocity: tuple[float, float] = (0.0, 0.0),
+    name: str = "custom",
+) -> SimResult:
+    """Run the compiled loop for ``duration`` seconds at period ``dt``.
+
+    The hand starts at rest (or with ``start_velocity``, m/s) at ``x_des(0) + start_offset``
+    (m). ``theta0`` defaults to the nominal arm's ``θ``. Raises ``TrajectoryError`` for a path
+    that leaves the workspace or brings a singularity inside TS-SR.
+    """
+    plant = plant or PlantParams(arm=TRUE_ARM)
+    if not (1e-4 <= dt <= 0.01):
+        raise ValueError(f"dt = {dt!r} s must lie in [1e-4, 0.01]")
+    if not (0.0 < duration <= 3600.0):
+        raise ValueError(f"duration = {duration!r} s must lie in (0, 3600]")
+    arm = plant.arm
+    validate(trajectory, l1=arm.l1, l2=arm.l2, a_t=radii(params).a_t)
+    n = int(round(duration / dt))
+    t = np.arange(n) * dt
+    desired = trajectory.sample(t)
+    rng = np.random.default_rng(seed)
+    drive = patient.drive(t, desired, rng)
+    model = TwoLinkArm(NOMINAL_ARM if theta0 is None else arm)
+    theta_init = model.theta() if theta0 is None else np.asarray(theta0, dtype=float)
+    x_start = desired.x[0] + np.asarray(start_offset)
+    q0 = TwoLinkArm(arm).ik(x_start)
+    J = TwoLinkArm(arm).jacobian(q0)
+    qd0 = np.linalg.solve(J, np.asarray(start_velocity, dtype=float))
+    log = np.zeros((n, N_COLS))
+    stop = run_loop(
+        pack(params, arm),
+        plant.pack(),
+        dt,
+        plant.substeps,
+        q0,
+        qd0,
+        theta_init,
+        np.ascontiguousarray(np.hstack([desired.x, desired.xd, desired.xdd])),
+        drive.x_int,
+        drive.xd_int,
+        drive.k_int,
+        drive.d_int,
+        drive.f_ext,
+        drive.spastic_gain,
+        drive.spastic_threshold,
+        plant.force_noise,
+        plant.velocity_noise,
+        params.speed_limit,
+        seed,
+        log,
+    )
+    zero = (drive.k_int == 0.0) & (drive.d_int == 0.0) & ~np.any(drive.f_ext != 0.0, axis=1)
+    zero &= drive.spastic_gain == 0.0
+    return SimResult(
+        scenario=name,
+        params=params,
+        plant=plant,
+        dt=dt,
+        log=log,
+        stop_reason=STOP_REASONS[int(stop)],
+        trajectory=trajectory,
+        patient_force_zero=zero,
+    )
+
+
+def scenario_params(scenario: Scenario, **overrides: Any) -> LawParams:
+    """The preset law parameters with the scenario's ``a_h`` and any ``overrides``."""
+    values: dict[str, Any] = {"a_h": scenario.a_h}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return SIM_DEFAULT.replace(**values)
+
+
+def run_scenario(
+    name: str,
+    *,
+    duration: float | None = None,
+    seed: int = 0,
+    plant: PlantParams | None = None,
+    **overrides: Any,
+) -> SimResult:
+    """Run the named scenario; ``overrides`` replace law parameters (e.g. ``a_h=0.05``)."""
+    if name not in SCENARIOS:
+        valid = ", ".join(sorted(SCENARIOS))
+        raise KeyError(f"unknown scenario {name!r}; valid scenarios: {valid}")
+    scenario = SCENARIOS[name]
+    params = scenario_params(scenario, **overrides)
+    return simulate(
+        params,
+        scenario.trajectory(),
+        scenario.patient(),
+        duration=duration if duration is not None else scenario.duration,
+        plant=plant,
+        seed=seed,
+        name=name,
+    )
+
+
+def speed_of(result: SimResult) -> NDArray[np.float64]:
+    """Hand speed per sample, m/s."""
+    from controller.sim.loop import C_XD
+
+    log = result.log
+    return np.hypot(log[:, C_XD], log[:, C_XD + 1])
+
+
+__all__ = [
+    "NOMINAL_ARM",
+    "SCENARIOS",
+    "TRUE_ARM",
+    "Scenario",
+    "SimResult",
+    "math",
+    "run_scenario",
+    "simulate",
+]
