@@ -146,6 +146,7 @@ def run_loop(
         inp[3] = w1 + velocity_noise * np.random.standard_normal()
         inp[4], inp[5] = fm0, fm1
         _desired_at(desired, dt, tau_e, inp)
+        tau_now = tau_e
         finite = True
         for j in range(6):
             if not math.isfinite(inp[j]):
@@ -189,7 +190,7 @@ def run_loop(
         row[C_STOPPED] = stop
         row[C_R], row[C_DET] = out[F.OUT_R], out[F.OUT_DET]
         row[C_QR], row[C_QR + 1] = out[F.OUT_QDR], out[F.OUT_QDR + 1]
-        row[C_TAUE] = tau_e
+        row[C_TAUE] = tau_now
         if stop == STOP_NONFINITE:
             continue
         # RK4 with the torque held over the period.

@@ -1,0 +1,173 @@
+"""The ``rehab`` command: one entry point for the law, the simulator and the benchmarks."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from controller.law import LawParams, ParameterError, radii
+from controller.law.presets import SIM_DEFAULT
+
+
+def _law_arguments(parser: argparse.ArgumentParser, *, a_h_default: float | None) -> None:
+    defaults = LawParams()
+    parser.add_argument("--a-h", type=float, default=a_h_default, help="H-DR radius a_h, m")
+    parser.add_argument("--a", type=float, default=None, help="stiffness steepness a, 1/m²")
+    parser.add_argument("--k1", type=float, default=None, help="stiffness scale k1, N/m")
+    parser.add_argument("--p", type=float, default=None, help=f"R-DR threshold p (default {defaults.p:g})")
+    parser.add_argument("--h-t", type=float, default=None, help="TS-SR width h_t, m")
+    parser.add_argument("--beta", type=float, default=None, help="RR half-angle β, degrees")
+    parser.add_argument("--a-r-reading", choices=("paper", "exact"), default=None,
+                        help="how a_r solves k_p/k1 = p (default paper)")  # fmt: skip
+
+
+def _law_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    values = {
+        "a_h": args.a_h,
+        "a": args.a,
+        "k1": args.k1,
+        "p": args.p,
+        "h_t": args.h_t,
+        "beta": None if args.beta is None else math.radians(args.beta),
+        "a_r_reading": args.a_r_reading,
+    }
+    return {k: v for k, v in values.items() if v is not None}
+
+
+def _cmd_regions(args: argparse.Namespace) -> int:
+    params = LawParams(**_law_overrides(args))
+    r = radii(params)
+    if args.json:
+        print(json.dumps({**r.as_dict(), "a": params.a, "p": params.p, "h_t": params.h_t,
+                          "a_r_reading": params.a_r_reading}))  # fmt: skip
+        return 0
+    print(f"a = {params.a:g} 1/m², p = {params.p:g}, h_t = {params.h_t:g} m, "
+          f"a_r reading: {params.a_r_reading}")  # fmt: skip
+    print(f"  H-DR   free band        r ≤ a_h = {r.a_h:.4f} m")
+    print(f"  R-DR   restoring band   r ≤ a_r = {r.a_r:.4f} m  (stiffness peaks at a_i = {r.a_i:.4f} m)")
+    print(f"  TS-SR  transition       r < a_t = {r.a_t:.4f} m")
+    print(f"  SS-SR  safety stop      r ≥ a_t = {r.a_t:.4f} m")
+    return 0
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from controller.sim.metrics import metrics
+    from controller.sim.scenarios import SCENARIOS, run_scenario
+
+    if args.scenario not in SCENARIOS:
+        valid = ", ".join(sorted(SCENARIOS))
+        print(f"rehab sim: unknown scenario {args.scenario!r}; choose one of: {valid}", file=sys.stderr)
+        return 2
+    overrides = _law_overrides(args)
+    result = run_scenario(args.scenario, duration=args.duration, seed=args.seed, **overrides)
+    summary = metrics(result)
+    if args.plot:
+        from controller.sim.plot import plot_run
+
+        summary["plot"] = str(plot_run(result, args.plot))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def _print_summary(m: dict[str, Any]) -> None:
+    tf = m["time_fraction"]
+    sf = m["sector_fraction"]
+    r = m["radii_m"]
+    print(f"scenario {m['scenario']}: {m['duration_s']:.1f} s simulated")
+    print(f"  radii: a_h {r['a_h']:.3f}  a_i {r['a_i']:.3f}  a_r {r['a_r']:.3f}  a_t {r['a_t']:.3f} m")
+    print("  time per region: " + "  ".join(f"{k} {v * 100:.1f}%" for k, v in tf.items()))
+    print(f"  error to the desired point: RMS {m['rms_error_m'] * 100:.2f} cm, "
+          f"max {m['max_error_m'] * 100:.2f} cm")  # fmt: skip
+    print(f"  human force max {m['max_human_force_N']:.1f} N; restoring force max "
+          f"{m['max_restoring_force_N']:.1f} N; torque max {m['max_torque_Nm']:.2f} N·m")  # fmt: skip
+    print("  human force by sector: " + "  ".join(f"{k} {v * 100:.1f}%" for k, v in sf.items()))
+    print(f"  final region {m['final_region']}, final speed {m['final_speed_m_s']:.4f} m/s, "
+          f"stop: {m['stop_reason']}")  # fmt: skip
+    vdot = m["max_vdot_free_W"]
+    print(f"  guard fired {m['guard_count']}×; largest V̇ with f_h = 0: "
+          + ("n/a (the patient always pushes)" if vdot is None else f"{vdot:.3g} W"))
+    if "plot" in m:
+        print(f"  plot written to {m['plot']}")
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from controller.bench import run_all
+
+    figures = run_all()
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        for key, value in figures.items():
+            print(f"{key:28s} {value:12.3f}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from controller.sim.metrics import metrics
+    from controller.sim.plot import plot_run
+    from controller.sim.scenarios import SCENARIOS, run_scenario
+
+    out_dir = Path(args.out)
+    print("rehab demo: a simulated 2-link rig runs the paper's three tests "
+          f"on the clinical preset (a = {SIM_DEFAULT.a:g} 1/m², k1 = {SIM_DEFAULT.k1:g} N/m)\n")  # fmt: skip
+    for name in ("assistive", "perpendicular", "spike"):
+        print(f"{name}: {SCENARIOS[name].description}")
+        result = run_scenario(name)
+        summary = metrics(result)
+        summary["plot"] = str(plot_run(result, out_dir / f"{name}.png"))
+        _print_summary(summary)
+        print()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rehab", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("regions", help="region radii for given law parameters")
+    _law_arguments(p, a_h_default=0.0)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_regions)
+
+    p = sub.add_parser("sim", help="simulate a scenario on the 2-link rig")
+    p.add_argument("--scenario", required=True, help="assistive, parallel, perpendicular, spike, "
+                   "passive, intent, tremor, spasticity, fatigue, conflicting")  # fmt: skip
+    _law_arguments(p, a_h_default=None)
+    p.add_argument("--duration", type=float, default=None, help="seconds (default per scenario)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.add_argument("--plot", type=str, default=None, help="write a PNG of the run here")
+    p.set_defaults(func=_cmd_sim)
+
+    p = sub.add_parser("bench", help="measure the law and the simulator on this machine")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("demo", help="run the product on this machine with a simulated rig")
+    p.add_argument("--out", default="var/demo", help="folder for the plots")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except (ParameterError, ValueError, KeyError) as exc:
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"rehab {args.command}: {message}", file=sys.stderr)
+        return 2
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,263 @@
+"""Tests of the ``rehab`` command (controller.cli): regions, sim, bench and the console entry."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from controller.cli import main
+from controller.sim.scenarios import SCENARIOS
+
+REGIONS = ("H-DR", "R-DR", "TS-SR", "SS-SR")
+SECTORS = ("RR", "PR", "CR")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+REHAB = Path(sys.executable).parent / "rehab"  # the console script installed for [project.scripts]
+
+
+def run_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, Any]:
+    """Run ``rehab argv`` in-process; it must succeed and print exactly one JSON object."""
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    data = json.loads(out)  # fails on anything besides one JSON value
+    assert isinstance(data, dict)
+    return data
+
+
+def run_fail(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
+    """Run ``rehab argv`` in-process; it must exit 2 with a message on stderr only."""
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    assert code == 2
+    assert out == ""
+    assert "Traceback" not in err
+    return err
+
+
+def _exact_v(p: float) -> float:
+    """The root of v (1 − v)² = p on (0, 1/3), where k_p = k1 (1 − v)² v falls to p k1."""
+    lo, hi = 0.0, 1.0 / 3.0  # f(v) = v(1 − v)² − p increases from −p to 4/27 − p here
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid * (1.0 - mid) ** 2 < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+# --- rehab regions ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("a_h", "a_i", "a_r"),
+    [("0.2", 0.2768, 0.5199), ("0", 0.1914, 0.4799)],  # the paper's figures
+)
+def test_regions_paper_figures(
+    capsys: pytest.CaptureFixture[str], a_h: str, a_i: float, a_r: float
+) -> None:
+    data = run_json(capsys, "regions", "--a-h", a_h, "--json")
+    assert data["a_h"] == float(a_h)
+    assert round(data["a_i"], 4) == a_i
+    assert round(data["a_r"], 4) == a_r
+    assert data["a_r_reading"] == "paper"
+    # Independently: a_i = sqrt(a_h² + ln 3 / a), a_r = sqrt(a_h² + ln(1/p) / a).
+    a, p, ah = data["a"], data["p"], float(a_h)
+    assert data["a_i"] == pytest.approx(math.sqrt(ah**2 + math.log(3.0) / a), rel=1e-12)
+    assert data["a_r"] == pytest.approx(math.sqrt(ah**2 - math.log(p) / a), rel=1e-12)
+    assert data["a_t"] == pytest.approx(data["a_r"] + data["h_t"], rel=1e-12)
+
+
+@pytest.mark.parametrize("a_h", ["0.2", "0"])
+def test_regions_exact_reading_differs_in_fourth_digit(
+    capsys: pytest.CaptureFixture[str], a_h: str
+) -> None:
+    paper = run_json(capsys, "regions", "--a-h", a_h, "--json")
+    exact = run_json(capsys, "regions", "--a-h", a_h, "--a-r-reading", "exact", "--json")
+    assert exact["a_r_reading"] == "exact"
+    assert round(exact["a_r"], 4) != round(paper["a_r"], 4)
+    assert round(exact["a_r"], 3) == round(paper["a_r"], 3)
+    assert exact["a_i"] == paper["a_i"]  # the peak does not depend on the reading
+    # Independently: the exact root of v (1 − v)² = p.
+    ah, a = float(a_h), exact["a"]
+    expected = math.sqrt(ah**2 - math.log(_exact_v(exact["p"])) / a)
+    assert exact["a_r"] == pytest.approx(expected, rel=1e-9)
+
+
+def test_regions_text_output(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["regions", "--a-h", "0.2"]) == 0
+    out = capsys.readouterr().out
+    for name in REGIONS:
+        assert name in out
+    assert "0.2768" in out
+    assert "0.5199" in out
+
+
+@pytest.mark.parametrize("command", ["regions", "sim"])
+def test_a_h_out_of_range_exits_2(capsys: pytest.CaptureFixture[str], command: str) -> None:
+    argv = ["regions"] if command == "regions" else ["sim", "--scenario", "assistive"]
+    err = run_fail(capsys, *argv, "--a-h", "0.5")
+    assert "a_h" in err
+    assert "0.5" in err
+    assert "0.3" in err  # upper end of the allowed range [0, 0.3] m
+    assert "range" in err
+
+
+# --- rehab sim ----------------------------------------------------------------------------
+
+SIM_KEYS = {
+    "time_fraction",
+    "rms_error_m",
+    "max_error_m",
+    "max_human_force_N",
+    "max_torque_Nm",
+    "sector_fraction",
+    "final_region",
+    "final_speed_m_s",
+    "guard_count",
+    "max_vdot_free_W",
+}
+
+
+def _check_summary(data: dict[str, Any]) -> None:
+    assert SIM_KEYS <= data.keys()
+    tf = data["time_fraction"]
+    assert set(tf) == set(REGIONS)
+    assert all(0.0 <= v <= 1.0 for v in tf.values())
+    assert sum(tf.values()) == pytest.approx(1.0, abs=1e-9)
+    assert set(data["sector_fraction"]) == set(SECTORS)
+    assert all(0.0 <= v <= 1.0 for v in data["sector_fraction"].values())
+    assert data["final_region"] in REGIONS
+    assert 0.0 <= data["rms_error_m"] <= data["max_error_m"]
+    for key in ("max_human_force_N", "max_torque_Nm", "final_speed_m_s"):
+        assert math.isfinite(data[key])
+        assert data[key] >= 0.0
+    assert isinstance(data["guard_count"], int)
+    assert data["guard_count"] >= 0
+    assert data["max_vdot_free_W"] is None or math.isfinite(data["max_vdot_free_W"])
+
+
+def test_sim_assistive_json(capsys: pytest.CaptureFixture[str]) -> None:
+    data = run_json(capsys, "sim", "--scenario", "assistive", "--duration", "5", "--json")
+    _check_summary(data)
+    assert data["rms_error_m"] < 0.03
+    assert data["duration_s"] == pytest.approx(5.0, abs=0.01)
+
+
+def test_sim_spike_ends_in_safety_stop(capsys: pytest.CaptureFixture[str]) -> None:
+    data = run_json(capsys, "sim", "--scenario", "spike", "--json")
+    _check_summary(data)
+    assert data["final_region"] == "SS-SR"
+    assert data["final_speed_m_s"] < 1e-2
+    assert data["stop_reason"] == "entered SS-SR"
+    assert data["max_human_force_N"] > 100.0  # the 150 N spike was applied
+
+
+def test_sim_unknown_scenario_lists_valid_ones(capsys: pytest.CaptureFixture[str]) -> None:
+    err = run_fail(capsys, "sim", "--scenario", "nope")
+    assert "nope" in err
+    assert SCENARIOS  # the list below is not vacuous
+    for name in SCENARIOS:
+        assert name in err
+    for name in ("assistive", "parallel", "perpendicular", "spike"):
+        assert name in err
+
+
+def test_sim_plot_writes_png(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    target = tmp_path / "x.png"
+    assert main(["sim", "--scenario", "assistive", "--plot", str(target)]) == 0
+    out = capsys.readouterr().out
+    assert target.is_file()
+    content = target.read_bytes()
+    assert len(content) > len(PNG_SIGNATURE)
+    assert content.startswith(PNG_SIGNATURE)
+    assert str(target) in out
+
+
+def test_sim_plot_path_in_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    target = tmp_path / "y.png"
+    data = run_json(
+        capsys, "sim", "--scenario", "assistive", "--duration", "2", "--plot", str(target), "--json"
+    )
+    assert Path(data["plot"]) == target
+    assert target.read_bytes().startswith(PNG_SIGNATURE)
+
+
+def test_sim_requires_scenario(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["sim"])
+    assert info.value.code == 2
+    assert "--scenario" in capsys.readouterr().err
+
+
+# --- rehab bench --------------------------------------------------------------------------
+
+
+def test_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
+    data = run_json(capsys, "bench", "--json")
+    for key in (
+        "control_step_us_2dof",
+        "control_step_us_general",
+        "sim_step_us",
+        "sim_realtime_factor",
+    ):
+        value = data[key]
+        assert isinstance(value, float)
+        assert math.isfinite(value)
+        assert value > 0.0
+
+
+# --- the installed console entry ----------------------------------------------------------
+
+
+def test_console_entry_regions(tmp_path: Path) -> None:
+    assert REHAB.is_file(), f"console script missing: {REHAB}"
+    proc = subprocess.run(
+        [str(REHAB), "regions", "--a-h", "0.2", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert round(data["a_i"], 4) == 0.2768
+    assert round(data["a_r"], 4) == 0.5199
+
+
+def test_console_entry_error_has_no_traceback(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [str(REHAB), "regions", "--a-h", "0.5"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    assert "a_h" in proc.stderr
+    assert "0.5" in proc.stderr
+    assert "0.3" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_module_entry(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "controller.cli", "sim", "--scenario", "nope"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "assistive" in proc.stderr
+    assert "Traceback" not in proc.stderr
