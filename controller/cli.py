@@ -19,7 +19,9 @@ def _law_arguments(parser: argparse.ArgumentParser, *, a_h_default: float | None
     parser.add_argument("--a-h", type=float, default=a_h_default, help="H-DR radius a_h, m")
     parser.add_argument("--a", type=float, default=None, help="stiffness steepness a, 1/m²")
     parser.add_argument("--k1", type=float, default=None, help="stiffness scale k1, N/m")
-    parser.add_argument("--p", type=float, default=None, help=f"R-DR threshold p (default {defaults.p:g})")
+    parser.add_argument(
+        "--p", type=float, default=None, help=f"R-DR threshold p (default {defaults.p:g})"
+    )
     parser.add_argument("--h-t", type=float, default=None, help="TS-SR width h_t, m")
     parser.add_argument("--beta", type=float, default=None, help="RR half-angle β, degrees")
     parser.add_argument("--a-r-reading", choices=("paper", "exact"), default=None,
@@ -49,7 +51,10 @@ def _cmd_regions(args: argparse.Namespace) -> int:
     print(f"a = {params.a:g} 1/m², p = {params.p:g}, h_t = {params.h_t:g} m, "
           f"a_r reading: {params.a_r_reading}")  # fmt: skip
     print(f"  H-DR   free band        r ≤ a_h = {r.a_h:.4f} m")
-    print(f"  R-DR   restoring band   r ≤ a_r = {r.a_r:.4f} m  (stiffness peaks at a_i = {r.a_i:.4f} m)")
+    print(
+        f"  R-DR   restoring band   r ≤ a_r = {r.a_r:.4f} m"
+        f"  (stiffness peaks at a_i = {r.a_i:.4f} m)"
+    )
     print(f"  TS-SR  transition       r < a_t = {r.a_t:.4f} m")
     print(f"  SS-SR  safety stop      r ≥ a_t = {r.a_t:.4f} m")
     return 0
@@ -61,7 +66,10 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
     if args.scenario not in SCENARIOS:
         valid = ", ".join(sorted(SCENARIOS))
-        print(f"rehab sim: unknown scenario {args.scenario!r}; choose one of: {valid}", file=sys.stderr)
+        print(
+            f"rehab sim: unknown scenario {args.scenario!r}; choose one of: {valid}",
+            file=sys.stderr,
+        )
         return 2
     overrides = _law_overrides(args)
     result = run_scenario(args.scenario, duration=args.duration, seed=args.seed, **overrides)
@@ -82,18 +90,23 @@ def _print_summary(m: dict[str, Any]) -> None:
     sf = m["sector_fraction"]
     r = m["radii_m"]
     print(f"scenario {m['scenario']}: {m['duration_s']:.1f} s simulated")
-    print(f"  radii: a_h {r['a_h']:.3f}  a_i {r['a_i']:.3f}  a_r {r['a_r']:.3f}  a_t {r['a_t']:.3f} m")
+    print(
+        f"  radii: a_h {r['a_h']:.3f}  a_i {r['a_i']:.3f}  a_r {r['a_r']:.3f}  a_t {r['a_t']:.3f} m"
+    )
     print("  time per region: " + "  ".join(f"{k} {v * 100:.1f}%" for k, v in tf.items()))
     print(f"  error to the desired point: RMS {m['rms_error_m'] * 100:.2f} cm, "
           f"max {m['max_error_m'] * 100:.2f} cm")  # fmt: skip
     print(f"  human force max {m['max_human_force_N']:.1f} N; restoring force max "
-          f"{m['max_restoring_force_N']:.1f} N; torque max {m['max_torque_Nm']:.2f} N·m")  # fmt: skip
+          f"{m['max_restoring_force_N']:.1f} N; "
+          f"torque max {m['max_torque_Nm']:.2f} N·m")  # fmt: skip
     print("  human force by sector: " + "  ".join(f"{k} {v * 100:.1f}%" for k, v in sf.items()))
     print(f"  final region {m['final_region']}, final speed {m['final_speed_m_s']:.4f} m/s, "
           f"stop: {m['stop_reason']}")  # fmt: skip
     vdot = m["max_vdot_free_W"]
-    print(f"  guard fired {m['guard_count']}×; largest V̇ with f_h = 0: "
-          + ("n/a (the patient always pushes)" if vdot is None else f"{vdot:.3g} W"))
+    print(
+        f"  guard fired {m['guard_count']}×; largest V̇ with f_h = 0: "
+        + ("n/a (the patient always pushes)" if vdot is None else f"{vdot:.3g} W")
+    )
     if "plot" in m:
         print(f"  plot written to {m['plot']}")
 
@@ -117,7 +130,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     out_dir = Path(args.out)
     print("rehab demo: a simulated 2-link rig runs the paper's three tests "
-          f"on the clinical preset (a = {SIM_DEFAULT.a:g} 1/m², k1 = {SIM_DEFAULT.k1:g} N/m)\n")  # fmt: skip
+          f"on the clinical preset (a = {SIM_DEFAULT.a:g} 1/m², "
+          f"k1 = {SIM_DEFAULT.k1:g} N/m)\n")  # fmt: skip
     for name in ("assistive", "perpendicular", "spike"):
         print(f"{name}: {SCENARIOS[name].description}")
         result = run_scenario(name)

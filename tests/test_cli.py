@@ -126,7 +126,7 @@ SIM_KEYS = {
 
 
 def _check_summary(data: dict[str, Any]) -> None:
-    assert SIM_KEYS <= data.keys()
+    assert data.keys() >= SIM_KEYS
     tf = data["time_fraction"]
     assert set(tf) == set(REGIONS)
     assert all(0.0 <= v <= 1.0 for v in tf.values())

@@ -96,7 +96,10 @@ class TwoLinkArm:
         p = self.params
         q12 = q[0] + q[1]
         return np.array(
-            [p.l1 * math.cos(q[0]) + p.l2 * math.cos(q12), p.l1 * math.sin(q[0]) + p.l2 * math.sin(q12)]
+            [
+                p.l1 * math.cos(q[0]) + p.l2 * math.cos(q12),
+                p.l1 * math.sin(q[0]) + p.l2 * math.sin(q12),
+            ]
         )
 
     def ik(self, x: Vec, elbow: int = 1) -> Vec:
@@ -174,4 +177,4 @@ class TwoLinkArm:
     def forward_dynamics(self, q: Vec, qd: Vec, tau: Vec) -> Vec:
         """Joint acceleration ``q̈ = M⁻¹(τ − C q̇ − g)`` in rad/s²."""
         rhs = tau - self.coriolis(q, qd) @ qd - self.gravity(q)
-        return np.linalg.solve(self.mass(q), rhs)
+        return np.asarray(np.linalg.solve(self.mass(q), rhs), dtype=np.float64)

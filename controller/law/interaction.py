@@ -42,7 +42,7 @@ _SECTOR_ORDER = (Sector.RR, Sector.PR, Sector.CR)
 
 
 def mu_s(norm_sx: float, w_s: float) -> float:
-    """Saturation ``μ_s``: 1 for ``‖s_x‖ ≥ w_s``, ``sin²(‖s_x‖π/(2w_s))`` below (fades to 0 at 0)."""
+    """Saturation ``μ_s``: 1 for ``‖s_x‖ ≥ w_s``, else ``sin²(‖s_x‖π/(2w_s))`` (0 at 0)."""
     if norm_sx >= w_s:
         return 1.0
     return math.sin(0.5 * math.pi * norm_sx / w_s) ** 2

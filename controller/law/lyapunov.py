@@ -21,7 +21,8 @@ def lyapunov(
     delta_x: NDArray[np.float64],
     theta_error: NDArray[np.float64],
 ) -> float:
-    """``V`` in J from the true inertia ``M`` (n, n), ``s`` (n,), ``δx`` (m,), ``Δθ = θ − θ̂`` (p,)."""
+    """``V`` in J from the true inertia ``M`` (n, n), ``s`` (n,), ``δx`` (m,) and
+    ``Δθ = θ − θ̂`` (p,)."""
     gains = np.asarray(params.adaptation_for(theta_error.shape[0]))
     adaptive = np.where(gains > 0.0, theta_error**2 / np.where(gains > 0.0, gains, 1.0), 0.0)
     return float(
@@ -31,7 +32,9 @@ def lyapunov(
     )
 
 
-def dissipation(params: LawParams, s: NDArray[np.float64], kappa: float, delta_x: NDArray[np.float64]) -> float:
+def dissipation(
+    params: LawParams, s: NDArray[np.float64], kappa: float, delta_x: NDArray[np.float64]
+) -> float:
     """``W = sᵀ K_s s + α κ² ‖δx‖²`` in W: the power the law dissipates when ``f_h = 0``."""
     k_s, _ = params.gains_for(s.shape[0])
     return float(s @ (np.asarray(k_s) * s) + params.alpha * kappa**2 * float(delta_x @ delta_x))

@@ -31,7 +31,7 @@ _REGION_ORDER = (Region.HDR, Region.RDR, Region.TSSR, Region.SSSR)
 
 @dataclass(frozen=True)
 class Radii:
-    """Region radii in metres: H-DR ``a_h``, peak of ``k_p`` ``a_i``, R-DR ``a_r``, TS-SR ``a_t``."""
+    """Region radii (m): H-DR ``a_h``, peak of ``k_p`` ``a_i``, R-DR ``a_r``, TS-SR ``a_t``."""
 
     a_h: float
     a_i: float

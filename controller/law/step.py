@@ -109,9 +109,7 @@ def _pinv_and_dot(J: Mat, Jd: Mat) -> tuple[Mat, Mat]:
     return J_pinv, Jd.T @ G_inv - J.T @ G_inv @ Gd @ G_inv
 
 
-def reference(
-    params: LawParams, arm: ArmModel, q: Vec, qd: Vec, desired: Desired
-) -> Reference:
+def reference(params: LawParams, arm: ArmModel, q: Vec, qd: Vec, desired: Desired) -> Reference:
     """Reference velocity ``q̇_r``, its derivative ``q̈_r`` and the sliding vector ``s``."""
     n, m = arm.n, arm.m
     x = arm.fk(q)
@@ -153,9 +151,7 @@ def reference(
         else:
             scale, scale_d = 1.0, 0.0
         A = scale * np.outer(b, grad_w)
-        Ad = scale_d * np.outer(b, grad_w) + scale * (
-            np.outer(bd, grad_w) + np.outer(b, grad_wd)
-        )
+        Ad = scale_d * np.outer(b, grad_w) + scale * (np.outer(bd, grad_w) + np.outer(b, grad_wd))
         xf_dot = w * xt - A @ xt
         xf_ddot = wd * xt + w * xtt - Ad @ xt - A @ xtt
         x_d = w * xs
@@ -177,8 +173,8 @@ def reference(
     M_mod_dot = -(J_pinv_dot @ A @ J + J_pinv @ Ad @ J + J_pinv @ A @ Jd)
     u = J_pinv @ y
     ud = J_pinv_dot @ y + J_pinv @ yd
-    qd_r = np.linalg.solve(M_mod, u)
-    qdd_r = np.linalg.solve(M_mod, ud - M_mod_dot @ qd_r)
+    qd_r = np.asarray(np.linalg.solve(M_mod, u), dtype=np.float64)
+    qdd_r = np.asarray(np.linalg.solve(M_mod, ud - M_mod_dot @ qd_r), dtype=np.float64)
     s = qd - qd_r
     return Reference(
         x=x,

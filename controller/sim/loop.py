@@ -75,7 +75,9 @@ def _human_force(
 
 
 @numba.njit(cache=True, inline="always")
-def _desired_at(desired: NDArray[np.float64], dt: float, tau: float, inp: NDArray[np.float64]) -> None:
+def _desired_at(
+    desired: NDArray[np.float64], dt: float, tau: float, inp: NDArray[np.float64]
+) -> None:
     """Write ``x_des, x_des', x_des''`` at exercise time ``tau`` into ``inp[6:12]``."""
     n = desired.shape[0]
     pos = tau / dt
@@ -87,7 +89,6 @@ def _desired_at(desired: NDArray[np.float64], dt: float, tau: float, inp: NDArra
     u = min(1.0, max(0.0, pos - i))
     u2, u3 = u * u, u * u * u
     h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
-    g00, g10, g01, g11 = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u
     for j in range(2):
         p0, p1 = desired[i, j], desired[i + 1, j]
         v0, v1 = desired[i, 2 + j], desired[i + 1, 2 + j]
@@ -114,15 +115,13 @@ def run_loop(
     pat_f: NDArray[np.float64],
     sp_gain: float,
     sp_thr: float,
-    force_noise: float,
-    velocity_noise: float,
+    noise: NDArray[np.float64],
     speed_limit: float,
-    seed: int,
     log: NDArray[np.float64],
 ) -> int:
     """Simulate ``log.shape[0]`` control periods, one row of ``log`` each; returns the stop
-    reason (``STOP_*``). ``desired`` is (N, 6): ``x_des, ẋ_des, ẍ_des`` per period."""
-    np.random.seed(seed)
+    reason (``STOP_*``). ``desired`` is (N, 6): ``x_des, ẋ_des, ẍ_des`` on the wall-clock grid;
+    ``noise`` is (N, 4): force-sensor noise (N) and joint-velocity noise (rad/s) per period."""
     n = log.shape[0]
     state = theta_init.copy()
     inp = np.zeros(F.N_IN)
@@ -139,11 +138,11 @@ def run_loop(
         fh0, fh1 = _human_force(
             k, x0, x1, v0, v1, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain, sp_thr
         )
-        fm0 = fh0 + force_noise * np.random.standard_normal()
-        fm1 = fh1 + force_noise * np.random.standard_normal()
+        fm0 = fh0 + noise[k, 0]
+        fm1 = fh1 + noise[k, 1]
         inp[0], inp[1] = q0, q1
-        inp[2] = w0 + velocity_noise * np.random.standard_normal()
-        inp[3] = w1 + velocity_noise * np.random.standard_normal()
+        inp[2] = w0 + noise[k, 2]
+        inp[3] = w1 + noise[k, 3]
         inp[4], inp[5] = fm0, fm1
         _desired_at(desired, dt, tau_e, inp)
         tau_now = tau_e

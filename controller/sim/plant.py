@@ -9,7 +9,7 @@ regardless of what the law commands.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -35,7 +35,7 @@ class PlantParams:
     substeps : RK4 steps per control period.
     """
 
-    arm: TwoLinkParams = TwoLinkParams()
+    arm: TwoLinkParams = field(default_factory=TwoLinkParams)
     viscous: tuple[float, float] = (0.3, 0.2)
     coulomb: tuple[float, float] = (0.4, 0.25)
     v_eps: float = 0.01

@@ -9,7 +9,6 @@ controller whose initial ``θ̂`` is the nominal arm, not the true one.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -115,7 +114,7 @@ def simulate(
         raise ValueError(f"duration = {duration!r} s must lie in (0, 3600]")
     arm = plant.arm
     validate(trajectory, l1=arm.l1, l2=arm.l2, a_t=radii(params).a_t)
-    n = int(round(duration / dt))
+    n = round(duration / dt)
     t = np.arange(n) * dt
     desired = trajectory.sample(t)
     rng = np.random.default_rng(seed)
@@ -127,6 +126,10 @@ def simulate(
     J = TwoLinkArm(arm).jacobian(q0)
     qd0 = np.linalg.solve(J, np.asarray(start_velocity, dtype=float))
     log = np.zeros((n, N_COLS))
+    noise_rng = np.random.default_rng([seed, 1])
+    noise = noise_rng.standard_normal((n, 4)) * np.array(
+        [plant.force_noise, plant.force_noise, plant.velocity_noise, plant.velocity_noise]
+    )
     stop = run_loop(
         pack(params, arm),
         plant.pack(),
@@ -143,10 +146,8 @@ def simulate(
         drive.f_ext,
         drive.spastic_gain,
         drive.spastic_threshold,
-        plant.force_noise,
-        plant.velocity_noise,
+        noise,
         params.speed_limit,
-        seed,
         log,
     )
     zero = (drive.k_int == 0.0) & (drive.d_int == 0.0) & ~np.any(drive.f_ext != 0.0, axis=1)
@@ -193,23 +194,3 @@ def run_scenario(
         seed=seed,
         name=name,
     )
-
-
-def speed_of(result: SimResult) -> NDArray[np.float64]:
-    """Hand speed per sample, m/s."""
-    from controller.sim.loop import C_XD
-
-    log = result.log
-    return np.hypot(log[:, C_XD], log[:, C_XD + 1])
-
-
-__all__ = [
-    "NOMINAL_ARM",
-    "SCENARIOS",
-    "TRUE_ARM",
-    "Scenario",
-    "SimResult",
-    "math",
-    "run_scenario",
-    "simulate",
-]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 
@@ -30,7 +31,8 @@ from controller.law import LawParams, ParameterError
 )
 def test_bad_value_names_parameter_value_and_range(field: str, value: object) -> None:
     with pytest.raises(ParameterError) as info:
-        LawParams(**{field: value})
+        kwargs: dict[str, Any] = {field: value}
+        LawParams(**kwargs)
     message = str(info.value)
     assert field in message
     assert "allowed range" in message
@@ -45,7 +47,7 @@ def test_bad_value_names_parameter_value_and_range(field: str, value: object) ->
          "w_s": 0.05},
     ],
 )  # fmt: skip
-def test_documented_ranges_are_accepted(kwargs: dict[str, float]) -> None:
+def test_documented_ranges_are_accepted(kwargs: dict[str, Any]) -> None:
     params = LawParams(**kwargs)
     for key, value in kwargs.items():
         assert getattr(params, key) == pytest.approx(value)

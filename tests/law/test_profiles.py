@@ -56,7 +56,7 @@ def test_stiffness_is_non_negative_and_zero_in_hdr(params: LawParams, r: float) 
 def test_stiffness_derivative_matches_finite_difference(params: LawParams, r: float) -> None:
     z = r * r
     h = 1e-7
-    k, dk = stiffness_z(z, params)
+    _, dk = stiffness_z(z, params)
     numeric = (stiffness_z(z + h, params)[0] - stiffness_z(max(z - h, 0.0), params)[0]) / (
         z + h - max(z - h, 0.0)
     )
@@ -96,9 +96,9 @@ def test_paper_potential_has_the_closed_form_gradient() -> None:
     params = LawParams(a_h=0.1, a=30.0, k1=2000.0)
     for r in (0.15, 0.3, 0.5):
         h = 1e-6
-        numeric = (float(paper_potential(r + h, params)) - float(paper_potential(r - h, params))) / (
-            2 * h
-        )
+        numeric = (
+            float(paper_potential(r + h, params)) - float(paper_potential(r - h, params))
+        ) / (2 * h)
         assert numeric == pytest.approx(float(stiffness(r, params)) * r, rel=1e-6)
     assert float(paper_potential(10.0, params)) == pytest.approx(2000.0 / (6 * 30.0))
 

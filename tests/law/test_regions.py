@@ -12,9 +12,7 @@ from controller.law import LawParams, Region, radii, region_of, restoring_part, 
 from controller.law.constants import exact_threshold_root
 
 
-@pytest.mark.parametrize(
-    ("a_h", "a_i", "a_r"), [(0.0, 0.1914, 0.4799), (0.2, 0.2768, 0.5199)]
-)
+@pytest.mark.parametrize(("a_h", "a_i", "a_r"), [(0.0, 0.1914, 0.4799), (0.2, 0.2768, 0.5199)])
 def test_paper_radii_to_four_digits(a_h: float, a_i: float, a_r: float) -> None:
     r = radii(LawParams(a_h=a_h, a=30.0, p=1e-3, h_t=0.01))
     assert round(r.a_i, 4) == a_i

@@ -108,7 +108,9 @@ def test_analytic_qdd_r_equals_central_difference(
 
 @pytest.mark.parametrize("target", ["clock", "paper"])
 @given(states)
-def test_passivity_identity(target: str, state: tuple[float, float, float, tuple[float, float]]) -> None:
+def test_passivity_identity(
+    target: str, state: tuple[float, float, float, tuple[float, float]]
+) -> None:
     """``J ℳ s = δẋ + α κ δx`` wherever the guard is idle (errata §3)."""
     params = CLINICAL.replace(target=target)
     q, qd, d = hand_state(params, *state)
@@ -129,7 +131,9 @@ def test_printed_sign_breaks_the_identity_in_tssr() -> None:
     assert not ref.guard
     wrong_xf = ref.w * d.xd + ref.A @ d.xd
     J_inv = np.linalg.inv(ref.J)
-    qd_r_wrong = np.linalg.solve(ref.M_mod, J_inv @ (wrong_xf - params.alpha * ref.kappa * ref.delta_x))
+    qd_r_wrong = np.linalg.solve(
+        ref.M_mod, J_inv @ (wrong_xf - params.alpha * ref.kappa * ref.delta_x)
+    )
     s_wrong = qd - qd_r_wrong
     lhs = ref.J @ ref.M_mod @ s_wrong
     rhs = ref.delta_xd + params.alpha * ref.kappa * ref.delta_x
@@ -167,7 +171,7 @@ def test_walk_through_tssr_from_every_direction_with_the_paper_target() -> None:
                 continue
             arm = TwoLinkArm(ARM.params.__class__(l1=0.6, l2=0.6))
             q = arm.ik(x)
-            qd = np.linalg.solve(arm.jacobian(q), 0.2 * direction)
+            qd = np.asarray(np.linalg.solve(arm.jacobian(q), 0.2 * direction), dtype=float)
             ref = reference(params, arm, q, qd, d)
             grad_b = float(ref.grad_w @ d.x)
             raw_dets.append(1.0 - grad_b)
@@ -212,7 +216,9 @@ def test_safety_stop_region_is_damping_and_compensation_only(
 def test_torque_and_force_saturate() -> None:
     params = CLINICAL.replace(torque_limit=(1.0, 0.5), force_limit=10.0)
     q, qd, d = hand_state(params, 1.0, 0.05, 0.3, (1.5, -1.5))
-    result = control_step(params, ARM, q, qd, np.array([80.0, -80.0]), d, LawState(ARM.theta()), 1e-3)
+    result = control_step(
+        params, ARM, q, qd, np.array([80.0, -80.0]), d, LawState(ARM.theta()), 1e-3
+    )
     assert abs(result.tau[0]) <= 1.0 and abs(result.tau[1]) <= 0.5
     assert result.torque_saturated
     assert result.force_saturated

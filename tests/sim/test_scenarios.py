@@ -3,6 +3,8 @@ compiled loop against a plain-Python reference built from the general law."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -56,7 +58,9 @@ def test_limits_and_sector_logic_hold_in_every_scenario(name: str) -> None:
     result = run_scenario(name, duration=6.0)
     log, params = result.log, result.params
     limits = np.asarray(params.gains_for(2)[1])
-    assert np.all(np.abs(log[:, L.C_TAU : L.C_TAU + 2]) <= np.minimum(limits, result.plant.actuator_limit))
+    assert np.all(
+        np.abs(log[:, L.C_TAU : L.C_TAU + 2]) <= np.minimum(limits, result.plant.actuator_limit)
+    )
     restoring = log[:, L.C_KAPPA] * np.hypot(log[:, L.C_DL], log[:, L.C_DL + 1])
     assert np.all(restoring <= params.force_limit * (1 + 1e-12))
     power = np.sum(log[:, L.C_SX : L.C_SX + 2] * log[:, L.C_FA : L.C_FA + 2], axis=1)
@@ -64,7 +68,7 @@ def test_limits_and_sector_logic_hold_in_every_scenario(name: str) -> None:
     assert np.all(np.isfinite(log))
 
 
-OFFSETS = {
+OFFSETS: dict[str, tuple[Any, tuple[float, float]]] = {
     "H-DR at rest": ((0.01, 0.0), (0.0, 0.0)),
     "R-DR at rest": ((0.05, 0.0), (0.0, 0.0)),
     "R-DR moving": ((0.06, 0.02), (0.3, -0.2)),
@@ -121,13 +125,15 @@ def test_compiled_loop_matches_a_python_reference() -> None:
         f_h = drive.force(k, true.fk(q), true.jacobian(q) @ qd)
         tau_e = row[L.C_TAUE]
         d = traj.sample(np.array([tau_e]))
-        step = control_step(params, model, q, qd, f_h, Desired(d.x[0], d.xd[0], d.xdd[0]), state, dt)
+        step = control_step(
+            params, model, q, qd, f_h, Desired(d.x[0], d.xd[0], d.xdd[0]), state, dt
+        )
         assert np.allclose(row[L.C_TAU : L.C_TAU + 2], step.tau, atol=1e-6)
         state = step.state
 
-        def f(qq: np.ndarray, ww: np.ndarray) -> np.ndarray:
+        def f(qq: np.ndarray, ww: np.ndarray, k: int = k, tau: np.ndarray = step.tau) -> np.ndarray:
             force = drive.force(k, true.fk(qq), true.jacobian(qq) @ ww)
-            return true.forward_dynamics(qq, ww, step.tau + true.jacobian(qq).T @ force)
+            return true.forward_dynamics(qq, ww, tau + true.jacobian(qq).T @ force)
 
         k1q, k1w = qd, f(q, qd)
         k2q, k2w = qd + 0.5 * dt * k1w, f(q + 0.5 * dt * k1q, qd + 0.5 * dt * k1w)
