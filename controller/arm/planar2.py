@@ -110,8 +110,9 @@ class TwoLinkArm:
         p = self.params
         r2 = float(x[0] ** 2 + x[1] ** 2)
         c2 = (r2 - p.l1**2 - p.l2**2) / (2.0 * p.l1 * p.l2)
-        if not -1.0 <= c2 <= 1.0:
+        if not -1.0 - 1e-12 <= c2 <= 1.0 + 1e-12:
             raise ValueError(f"point {tuple(float(v) for v in x)} m is out of the arm's reach")
+        c2 = min(1.0, max(-1.0, c2))  # rounding at the fully stretched or folded boundary
         q2 = elbow * math.acos(c2)
         q1 = math.atan2(x[1], x[0]) - math.atan2(p.l2 * math.sin(q2), p.l1 + p.l2 * math.cos(q2))
         return np.array([q1, q2])

@@ -235,11 +235,6 @@ def test_ik_beyond_outer_radius_raises(p: TwoLinkParams, phi: float, excess: flo
         TwoLinkArm(p).ik(vec(r * math.cos(phi), r * math.sin(phi)))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="ik() compares the rounded cos q2 with [-1, 1] without tolerance, so some exactly "
-    "reachable fully stretched points (fk(q1, 0)) are rejected as out of reach",
-)
 def test_ik_accepts_every_fully_stretched_point() -> None:
     arm = TwoLinkArm()
     for q1 in np.linspace(-3.0, 3.0, 601):
