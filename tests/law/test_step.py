@@ -98,7 +98,9 @@ def test_analytic_qdd_r_equals_central_difference(
     q, qd, d = hand_state(params, *state)
     ref = reference(params, ARM, q, qd, d)
     best = math.inf
-    for h in (1e-5, 1e-6):
+    # The blends are C², so the central-difference error is O(h² · w'''); small h keeps it
+    # well below the tolerance even where the hand crosses TS-SR quickly.
+    for h in (1e-6, 1e-7):
         plus = reference(params, ARM, q + h * qd, qd, circle(t + h * ref.rate))
         minus = reference(params, ARM, q - h * qd, qd, circle(t - h * ref.rate))
         numeric = (plus.qd_r - minus.qd_r) / (2 * h)
