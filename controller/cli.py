@@ -142,6 +142,60 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_controller(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from controller.runtime.core import RuntimeLimits
+    from controller.runtime.node import RigNode, simulated_rig
+
+    if not args.sim:
+        print("rehab controller: only --sim is available here (no rig hardware); "
+              "controller.runtime.rig.HardwareRig takes a device driver",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    params = SIM_DEFAULT.replace(**{"a_h": 0.03, **_law_overrides(args)})
+    rig = simulated_rig(args.patient, seed=args.seed, rate_hz=args.rate)
+    limits = RuntimeLimits(link_policy=args.link_policy, link_grace_s=args.link_grace)
+    listen = [args.listen] if args.listen else []
+    connect = [args.connect] if args.connect else []
+    if not listen and not connect:
+        listen = ["tcp/127.0.0.1:7447"]
+    node = RigNode(args.rig, rig, params=params, limits=limits, rate_hz=args.rate,
+                   mode=args.mode, listen=listen, connect=connect,
+                   journal_dir=Path(args.journal) / args.rig)  # fmt: skip
+    done = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    with node:
+        print(f"rig {args.rig}: simulated, patient {args.patient}, {args.rate:g} Hz, "
+              f"zenoh {args.mode} listen={listen} connect={connect}", flush=True)  # fmt: skip
+        while not done.wait(5.0):
+            core = node.core
+            summary = node.loop.stats.summary()
+            print(f"  {core.state.value:8s} seq {core.seq:9d}  session {core.session_id or '-':12s}"
+                  f" jitter p99 {summary['jitter_p99_us']:.0f} µs  overruns "
+                  f"{node.loop.stats.overruns}", flush=True)  # fmt: skip
+    return 0
+
+
+def _cmd_router(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    import zenoh
+
+    from controller.runtime.link import zenoh_config
+
+    done = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    with zenoh.open(zenoh_config("router", listen=args.listen)):
+        print(f"zenoh router listening on {', '.join(args.listen)}", flush=True)
+        done.wait()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rehab", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -165,6 +219,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_bench)
 
+    p = sub.add_parser("controller", help="run one rig's controller and stream it over Zenoh")
+    p.add_argument("--rig", default="rig-1", help="rig id (A-Z a-z 0-9 _ . -)")
+    p.add_argument("--sim", action="store_true", help="drive the simulated rig")
+    p.add_argument("--patient", default="passive", help="simulated patient model")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (100–4000)")
+    _law_arguments(p, a_h_default=None)
+    p.add_argument("--mode", choices=("peer", "client"), default="peer")
+    p.add_argument("--listen", default=None, help="zenoh endpoint to listen on")
+    p.add_argument("--connect", default=None, help="zenoh endpoint to connect to (a router)")
+    p.add_argument("--journal", default="var/journal", help="folder for session journals")
+    p.add_argument("--link-policy", choices=("stop", "continue"), default="stop",
+                   help="what a running session does when the server disappears")  # fmt: skip
+    p.add_argument("--link-grace", type=float, default=10.0,
+                   help="seconds without the server before the link policy acts")  # fmt: skip
+    p.set_defaults(func=_cmd_controller)
+
+    p = sub.add_parser("router", help="run a Zenoh router (stands in for zenohd)")
+    p.add_argument("--listen", action="append", default=None,
+                   help="endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")  # fmt: skip
+    p.set_defaults(func=_cmd_router)
+
     p = sub.add_parser("demo", help="run the product on this machine with a simulated rig")
     p.add_argument("--out", default="var/demo", help="folder for the plots")
     p.set_defaults(func=_cmd_demo)
@@ -174,6 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "func", None) is _cmd_router and not args.listen:
+        args.listen = ["tcp/127.0.0.1:7447"]
     try:
         code: int = args.func(args)
     except (ParameterError, ValueError, KeyError) as exc:

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.law import fast2dof as F
-from controller.sim.plant import accel, hand, hand_velocity
+from controller.sim.plant import hand, hand_velocity, human_force, step_period
 
 COLUMNS = (
     "t", "q0", "q1", "qd0", "qd1", "x0", "x1", "xd0", "xd1", "xs0", "xs1",
@@ -47,31 +47,6 @@ STOP_REASONS = {
     STOP_SPEED: "speed limit",
     STOP_NONFINITE: "non-finite state",
 }
-
-
-@numba.njit(cache=True, inline="always")
-def _human_force(
-    k: int,
-    x0: float,
-    x1: float,
-    v0: float,
-    v1: float,
-    pat_x: NDArray[np.float64],
-    pat_xd: NDArray[np.float64],
-    pat_k: NDArray[np.float64],
-    pat_d: NDArray[np.float64],
-    pat_f: NDArray[np.float64],
-    sp_gain: float,
-    sp_thr: float,
-) -> tuple[float, float]:
-    fx = pat_k[k] * (pat_x[k, 0] - x0) + pat_d[k] * (pat_xd[k, 0] - v0) + pat_f[k, 0]
-    fy = pat_k[k] * (pat_x[k, 1] - x1) + pat_d[k] * (pat_xd[k, 1] - v1) + pat_f[k, 1]
-    speed = math.sqrt(v0 * v0 + v1 * v1)
-    if sp_gain > 0.0 and speed > sp_thr:
-        mag = sp_gain * (speed - sp_thr) / speed
-        fx -= mag * v0
-        fy -= mag * v1
-    return fx, fy
 
 
 @numba.njit(cache=True, inline="always")
@@ -131,11 +106,10 @@ def run_loop(
     lim0, lim1 = PP[13], PP[14]
     stop = STOP_NONE
     tau_e = 0.0
-    h = dt / substeps
     for k in range(n):
         x0, x1 = hand(PP, q0, q1)
         v0, v1 = hand_velocity(PP, q0, q1, w0, w1)
-        fh0, fh1 = _human_force(
+        fh0, fh1 = human_force(
             k, x0, x1, v0, v1, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain, sp_thr
         )
         fm0 = fh0 + noise[k, 0]
@@ -192,40 +166,6 @@ def run_loop(
         row[C_TAUE] = tau_now
         if stop == STOP_NONFINITE:
             continue
-        # RK4 with the torque held over the period.
-        for _ in range(substeps):
-            xa0, xa1 = hand(PP, q0, q1)
-            va0, va1 = hand_velocity(PP, q0, q1, w0, w1)
-            f0, f1 = _human_force(k, xa0, xa1, va0, va1, pat_x, pat_xd, pat_k, pat_d, pat_f,
-                                  sp_gain, sp_thr)  # fmt: skip
-            k1a0, k1a1 = accel(PP, q0, q1, w0, w1, a0, a1, f0, f1)
-            k1q0, k1q1 = w0, w1
-            qb0, qb1 = q0 + 0.5 * h * k1q0, q1 + 0.5 * h * k1q1
-            wb0, wb1 = w0 + 0.5 * h * k1a0, w1 + 0.5 * h * k1a1
-            xb0, xb1 = hand(PP, qb0, qb1)
-            vb0, vb1 = hand_velocity(PP, qb0, qb1, wb0, wb1)
-            f0, f1 = _human_force(k, xb0, xb1, vb0, vb1, pat_x, pat_xd, pat_k, pat_d, pat_f,
-                                  sp_gain, sp_thr)  # fmt: skip
-            k2a0, k2a1 = accel(PP, qb0, qb1, wb0, wb1, a0, a1, f0, f1)
-            k2q0, k2q1 = wb0, wb1
-            qc0, qc1 = q0 + 0.5 * h * k2q0, q1 + 0.5 * h * k2q1
-            wc0, wc1 = w0 + 0.5 * h * k2a0, w1 + 0.5 * h * k2a1
-            xc0, xc1 = hand(PP, qc0, qc1)
-            vc0, vc1 = hand_velocity(PP, qc0, qc1, wc0, wc1)
-            f0, f1 = _human_force(k, xc0, xc1, vc0, vc1, pat_x, pat_xd, pat_k, pat_d, pat_f,
-                                  sp_gain, sp_thr)  # fmt: skip
-            k3a0, k3a1 = accel(PP, qc0, qc1, wc0, wc1, a0, a1, f0, f1)
-            k3q0, k3q1 = wc0, wc1
-            qe0, qe1 = q0 + h * k3q0, q1 + h * k3q1
-            we0, we1 = w0 + h * k3a0, w1 + h * k3a1
-            xe0, xe1 = hand(PP, qe0, qe1)
-            ve0, ve1 = hand_velocity(PP, qe0, qe1, we0, we1)
-            f0, f1 = _human_force(k, xe0, xe1, ve0, ve1, pat_x, pat_xd, pat_k, pat_d, pat_f,
-                                  sp_gain, sp_thr)  # fmt: skip
-            k4a0, k4a1 = accel(PP, qe0, qe1, we0, we1, a0, a1, f0, f1)
-            k4q0, k4q1 = we0, we1
-            q0 += h / 6.0 * (k1q0 + 2.0 * k2q0 + 2.0 * k3q0 + k4q0)
-            q1 += h / 6.0 * (k1q1 + 2.0 * k2q1 + 2.0 * k3q1 + k4q1)
-            w0 += h / 6.0 * (k1a0 + 2.0 * k2a0 + 2.0 * k3a0 + k4a0)
-            w1 += h / 6.0 * (k1a1 + 2.0 * k2a1 + 2.0 * k3a1 + k4a1)
+        q0, q1, w0, w1 = step_period(PP, q0, q1, w0, w1, a0, a1, dt, substeps, k, pat_x, pat_xd,
+                                     pat_k, pat_d, pat_f, sp_gain, sp_thr)  # fmt: skip
     return stop

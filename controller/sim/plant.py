@@ -151,3 +151,86 @@ def true_inertia(P: NDArray[np.float64], q1: float) -> tuple[float, float, float
     """``M11, M12, M22`` of the true plant."""
     c2 = math.cos(q1)
     return P[0] + 2.0 * P[2] * c2, P[1] + P[2] * c2, P[1]
+
+
+@numba.njit(cache=True, inline="always")
+def human_force(
+    k: int,
+    x0: float,
+    x1: float,
+    v0: float,
+    v1: float,
+    pat_x: NDArray[np.float64],
+    pat_xd: NDArray[np.float64],
+    pat_k: NDArray[np.float64],
+    pat_d: NDArray[np.float64],
+    pat_f: NDArray[np.float64],
+    sp_gain: float,
+    sp_thr: float,
+) -> tuple[float, float]:
+    """The patient's force (N) at step ``k`` on a hand at ``x`` moving at ``v``."""
+    fx = pat_k[k] * (pat_x[k, 0] - x0) + pat_d[k] * (pat_xd[k, 0] - v0) + pat_f[k, 0]
+    fy = pat_k[k] * (pat_x[k, 1] - x1) + pat_d[k] * (pat_xd[k, 1] - v1) + pat_f[k, 1]
+    speed = math.sqrt(v0 * v0 + v1 * v1)
+    if sp_gain > 0.0 and speed > sp_thr:
+        mag = sp_gain * (speed - sp_thr) / speed
+        fx -= mag * v0
+        fy -= mag * v1
+    return fx, fy
+
+
+@numba.njit(cache=True)
+def step_period(
+    P: NDArray[np.float64],
+    q0: float,
+    q1: float,
+    w0: float,
+    w1: float,
+    a0: float,
+    a1: float,
+    dt: float,
+    substeps: int,
+    k: int,
+    pat_x: NDArray[np.float64],
+    pat_xd: NDArray[np.float64],
+    pat_k: NDArray[np.float64],
+    pat_d: NDArray[np.float64],
+    pat_f: NDArray[np.float64],
+    sp_gain: float,
+    sp_thr: float,
+) -> tuple[float, float, float, float]:
+    """Integrate one control period with RK4 (``substeps`` steps), torque ``(a0, a1)`` held and
+    the patient's force of step ``k`` evaluated at every stage; returns ``q, q̇``."""
+    h = dt / substeps
+    for _ in range(substeps):
+        xa0, xa1 = hand(P, q0, q1)
+        va0, va1 = hand_velocity(P, q0, q1, w0, w1)
+        f0, f1 = human_force(k, xa0, xa1, va0, va1, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain,
+                             sp_thr)  # fmt: skip
+        k1a0, k1a1 = accel(P, q0, q1, w0, w1, a0, a1, f0, f1)
+        qb0, qb1 = q0 + 0.5 * h * w0, q1 + 0.5 * h * w1
+        wb0, wb1 = w0 + 0.5 * h * k1a0, w1 + 0.5 * h * k1a1
+        xb0, xb1 = hand(P, qb0, qb1)
+        vb0, vb1 = hand_velocity(P, qb0, qb1, wb0, wb1)
+        f0, f1 = human_force(k, xb0, xb1, vb0, vb1, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain,
+                             sp_thr)  # fmt: skip
+        k2a0, k2a1 = accel(P, qb0, qb1, wb0, wb1, a0, a1, f0, f1)
+        qc0, qc1 = q0 + 0.5 * h * wb0, q1 + 0.5 * h * wb1
+        wc0, wc1 = w0 + 0.5 * h * k2a0, w1 + 0.5 * h * k2a1
+        xc0, xc1 = hand(P, qc0, qc1)
+        vc0, vc1 = hand_velocity(P, qc0, qc1, wc0, wc1)
+        f0, f1 = human_force(k, xc0, xc1, vc0, vc1, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain,
+                             sp_thr)  # fmt: skip
+        k3a0, k3a1 = accel(P, qc0, qc1, wc0, wc1, a0, a1, f0, f1)
+        qe0, qe1 = q0 + h * wc0, q1 + h * wc1
+        we0, we1 = w0 + h * k3a0, w1 + h * k3a1
+        xe0, xe1 = hand(P, qe0, qe1)
+        ve0, ve1 = hand_velocity(P, qe0, qe1, we0, we1)
+        f0, f1 = human_force(k, xe0, xe1, ve0, ve1, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain,
+                             sp_thr)  # fmt: skip
+        k4a0, k4a1 = accel(P, qe0, qe1, we0, we1, a0, a1, f0, f1)
+        q0 += h / 6.0 * (w0 + 2.0 * wb0 + 2.0 * wc0 + we0)
+        q1 += h / 6.0 * (w1 + 2.0 * wb1 + 2.0 * wc1 + we1)
+        w0 += h / 6.0 * (k1a0 + 2.0 * k2a0 + 2.0 * k3a0 + k4a0)
+        w1 += h / 6.0 * (k1a1 + 2.0 * k2a1 + 2.0 * k3a1 + k4a1)
+    return q0, q1, w0, w1

@@ -1,0 +1,150 @@
+"""Telemetry frames on the controller side: assembly in the loop, the in-memory ring and the
+on-disk session journal that the replay queryable serves from."""
+
+from __future__ import annotations
+
+import struct
+import threading
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.protocol.telemetry import SAMPLE_DTYPE, TelemetryFrame, decode_frame, encode_frame
+
+_LEN = struct.Struct("<I")
+
+
+class FrameBuilder:
+    """Collects samples into frames of ``size``; one preallocated array, reused."""
+
+    def __init__(self, rig: str, size: int = 50) -> None:
+        self.rig = rig
+        self.size = size
+        self._buf = np.zeros(size, dtype=SAMPLE_DTYPE)
+        self._n = 0
+        self._session = ""
+
+    def slot(self) -> NDArray[np.void]:
+        """The record to fill for the next sample (valid until :meth:`commit`)."""
+        return self._buf[self._n : self._n + 1]
+
+    def commit(self, session: str) -> TelemetryFrame | None:
+        """Count the filled slot; return a finished frame when full. A change of session
+        flushes first, so no frame mixes two sessions (call :meth:`flush` before that)."""
+        self._session = session
+        self._n += 1
+        if self._n == self.size:
+            return self.flush()
+        return None
+
+    def flush(self) -> TelemetryFrame | None:
+        """The partial frame, if any."""
+        if self._n == 0:
+            return None
+        frame = TelemetryFrame(self.rig, self._session, self._buf[: self._n].copy())
+        self._n = 0
+        return frame
+
+
+class FrameRing:
+    """The last ``capacity`` frames, thread-safe, looked up by sequence range."""
+
+    def __init__(self, capacity: int = 6000) -> None:
+        self._frames: deque[TelemetryFrame] = deque(maxlen=capacity)
+        self._lock = threading.Lock()
+
+    def append(self, frame: TelemetryFrame) -> None:
+        with self._lock:
+            self._frames.append(frame)
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def span(self) -> tuple[int, int] | None:
+        with self._lock:
+            if not self._frames:
+                return None
+            return self._frames[0].first_seq, self._frames[-1].last_seq
+
+    def collect(self, first: int, last: int) -> list[TelemetryFrame]:
+        """Frames overlapping ``[first, last]``, trimmed to it, in order."""
+        with self._lock:
+            frames = list(self._frames)
+        return [f for f in (trim(frame, first, last) for frame in frames) if f is not None]
+
+
+def trim(frame: TelemetryFrame, first: int, last: int) -> TelemetryFrame | None:
+    """The part of ``frame`` with ``first ≤ seq ≤ last``, or ``None``."""
+    if frame.last_seq < first or frame.first_seq > last:
+        return None
+    seq = frame.samples["seq"]
+    keep = (seq >= first) & (seq <= last)
+    if keep.all():
+        return frame
+    return TelemetryFrame(frame.rig, frame.session, frame.samples[keep])
+
+
+class SessionJournal:
+    """Append-only file of one session's frames (``u32`` length + frame bytes each), with an
+    in-memory index; survives controller restarts (the index is rebuilt on open)."""
+
+    def __init__(self, directory: Path, rig: str, session: str) -> None:
+        directory.mkdir(parents=True, exist_ok=True)
+        self.path = directory / f"{rig}.{session}.rtj"
+        self.session = session
+        self._index: list[tuple[int, int, int, int]] = []  # first, last, offset, length
+        self._lock = threading.Lock()
+        if self.path.exists():
+            self._rebuild()
+        self._file = self.path.open("ab")
+
+    def _rebuild(self) -> None:
+        data = self.path.read_bytes()
+        offset = 0
+        while offset + _LEN.size <= len(data):
+            (length,) = _LEN.unpack_from(data, offset)
+            start = offset + _LEN.size
+            if start + length > len(data):
+                break  # a torn last write: ignore it
+            frame = decode_frame(data[start : start + length])
+            self._index.append((frame.first_seq, frame.last_seq, start, length))
+            offset = start + length
+        with self.path.open("r+b") as f:
+            f.truncate(offset)
+
+    def append(self, frame: TelemetryFrame, payload: bytes | None = None) -> None:
+        raw = payload if payload is not None else encode_frame(frame)
+        with self._lock:
+            offset = self._file.tell() + _LEN.size
+            self._file.write(_LEN.pack(len(raw)) + raw)
+            self._file.flush()
+            self._index.append((frame.first_seq, frame.last_seq, offset, len(raw)))
+
+    @property
+    def last_seq(self) -> int | None:
+        with self._lock:
+            return self._index[-1][1] if self._index else None
+
+    def collect(self, first: int, last: int) -> list[TelemetryFrame]:
+        with self._lock:
+            wanted = [(o, n) for a, b, o, n in self._index if b >= first and a <= last]
+        if not wanted:
+            return []
+        out = []
+        with self.path.open("rb") as f:
+            for offset, length in wanted:
+                f.seek(offset)
+                frame = trim(decode_frame(f.read(length)), first, last)
+                if frame is not None:
+                    out.append(frame)
+        return out
+
+    def close(self) -> None:
+        with self._lock:
+            self._file.close()
+
+    def delete(self) -> None:
+        self.close()
+        self.path.unlink(missing_ok=True)

@@ -1,0 +1,135 @@
+"""The fixed-rate loop: wakes every period, runs one tick, keeps timing statistics.
+
+It sleeps until shortly before the deadline and spins the rest, so the period does not
+depend on the scheduler's sleep granularity. It never waits on anything but the clock.
+
+Python's cyclic garbage collector can stop every thread for milliseconds. The loop turns
+automatic collection off for the process (``manage_gc``) and runs the cheap young-generation
+collection itself, in the slack after a tick, once every ``gc_every`` ticks; the data the
+runtime allocates per tick (numpy arrays, small tuples) is freed by reference counting.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import os
+import sys
+import threading
+import time
+
+import numpy as np
+
+from controller.runtime.core import ControlCore
+
+
+class LoopStats:
+    """Periods and work times of the last ``window`` ticks (ns), overruns and missed periods."""
+
+    def __init__(self, period_ns: int, window: int = 10000) -> None:
+        self.period_ns = period_ns
+        self._periods = np.zeros(window, dtype=np.int64)
+        self._work = np.zeros(window, dtype=np.int64)
+        self._n = 0
+        self.overruns = 0  # ticks whose work took longer than a period
+        self.missed = 0  # deadlines skipped because the loop woke or finished late
+        self.ticks = 0
+
+    def record(self, period_ns: int, work_ns: int) -> None:
+        i = self._n % self._periods.size
+        self._periods[i] = period_ns
+        self._work[i] = work_ns
+        self._n += 1
+        self.ticks += 1
+
+    def summary(self) -> dict[str, float]:
+        """Mean period and jitter percentiles (|period − nominal|), µs."""
+        n = min(self._n, self._periods.size)
+        if n < 2:
+            return {"period_mean_us": 0.0, "jitter_p50_us": 0.0, "jitter_p99_us": 0.0,
+                    "jitter_max_us": 0.0, "work_p99_us": 0.0}  # fmt: skip
+        periods = self._periods[:n] if self._n <= self._periods.size else self._periods
+        jitter = np.abs(periods[1:] - self.period_ns) / 1000.0
+        return {
+            "period_mean_us": float(np.mean(periods[1:])) / 1000.0,
+            "jitter_p50_us": float(np.percentile(jitter, 50)),
+            "jitter_p99_us": float(np.percentile(jitter, 99)),
+            "jitter_max_us": float(np.max(jitter)),
+            "work_p99_us": float(np.percentile(self._work[:n], 99)) / 1000.0,
+        }
+
+
+class FixedRateLoop(threading.Thread):
+    """Calls ``core.tick()`` at ``rate_hz`` until :meth:`stop`."""
+
+    def __init__(
+        self,
+        core: ControlCore,
+        rate_hz: float = 1000.0,
+        spin_us: float = 250.0,
+        *,
+        manage_gc: bool = True,
+        gc_every: int = 500,
+    ) -> None:
+        super().__init__(name=f"loop-{core.rig_id}", daemon=True)
+        if not (100.0 <= rate_hz <= 4000.0):
+            raise ValueError(f"rate {rate_hz!r} Hz must lie in [100, 4000]")
+        self.core = core
+        self.period_ns = round(1e9 / rate_hz)
+        self.spin_ns = round(spin_us * 1000)
+        self.stats = LoopStats(self.period_ns)
+        self._halt = threading.Event()
+        self._streak = 0
+        self.manage_gc = manage_gc
+        self.gc_every = gc_every
+        self.error: BaseException | None = None
+
+    def stop(self) -> None:
+        self._halt.set()
+
+    def run(self) -> None:
+        sys.setswitchinterval(1e-4)
+        with contextlib.suppress(AttributeError, OSError, PermissionError):
+            # Real-time priority when privileged; otherwise the normal scheduler.
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        if self.manage_gc:
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        clock = time.perf_counter_ns
+        period = self.period_ns
+        deadline = clock() + period
+        last_start = deadline - period
+        try:
+            while not self._halt.is_set():
+                remaining = deadline - clock()
+                if remaining > self.spin_ns:
+                    time.sleep((remaining - self.spin_ns) / 1e9)
+                while clock() < deadline:
+                    pass
+                start = clock()
+                self.core.tick()
+                end = clock()
+                self.stats.record(start - last_start, end - start)
+                if end - start > period:
+                    self.stats.overruns += 1
+                    self._streak += 1
+                    if self._streak == self.core.limits.overrun_streak:
+                        self.core.fault(f"overrun streak of {self._streak} periods")
+                else:
+                    self._streak = 0
+                last_start = start
+                deadline += period
+                if end >= deadline:  # woke late or ran long: skip, never burst to catch up
+                    missed = (end - deadline) // period + 1
+                    self.stats.missed += int(missed)
+                    deadline += missed * period
+                elif (
+                    self.manage_gc
+                    and self.stats.ticks % self.gc_every == 0
+                    and deadline - clock() > period // 2
+                ):
+                    gc.collect(0)
+        except BaseException as exc:  # the loop must not die silently
+            self.error = exc
+            raise

@@ -1,0 +1,101 @@
+"""A rig controller process: the core, its fixed-rate loop, the sender and the Zenoh link."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from types import TracebackType
+
+import zenoh
+
+from controller.law import LawParams
+from controller.law.presets import SIM_DEFAULT
+from controller.protocol.messages import Exercise
+from controller.runtime.core import ControlCore, RuntimeLimits
+from controller.runtime.link import RigLink, Sender, zenoh_config
+from controller.runtime.loop import FixedRateLoop
+from controller.runtime.rig import Rig, SimulatedRig
+from controller.sim import patients as pt
+from controller.sim.plant import PlantParams
+from controller.sim.scenarios import TRUE_ARM
+
+DEFAULT_EXERCISE = Exercise()
+
+
+def simulated_rig(
+    patient: str = "passive",
+    *,
+    seed: int = 0,
+    exercise: Exercise | None = None,
+    rate_hz: float = 1000.0,
+    plant: PlantParams | None = None,
+) -> SimulatedRig:
+    """A simulated rig with the named patient model (defaults of each model)."""
+    from controller.runtime.exercise import build_trajectory
+
+    model = pt.make_patient(patient)
+    return SimulatedRig(plant or PlantParams(arm=TRUE_ARM), model,
+                        build_trajectory(exercise or DEFAULT_EXERCISE), dt=1.0 / rate_hz,
+                        seed=seed)  # fmt: skip
+
+
+class RigNode:
+    """Runs one rig: ``with RigNode(...) as node: ...`` starts the loop and the link."""
+
+    def __init__(
+        self,
+        rig_id: str,
+        rig: Rig,
+        *,
+        params: LawParams | None = None,
+        exercise: Exercise | None = None,
+        limits: RuntimeLimits | None = None,
+        rate_hz: float = 1000.0,
+        mode: str = "peer",
+        listen: Sequence[str] = (),
+        connect: Sequence[str] = (),
+        journal_dir: Path | None = None,
+    ) -> None:
+        self.core = ControlCore(rig_id, rig, params or SIM_DEFAULT.replace(a_h=0.03),
+                                exercise or DEFAULT_EXERCISE, limits=limits, dt=1.0 / rate_hz,
+                                journal_dir=journal_dir)  # fmt: skip
+        self.rig = rig
+        self.loop = FixedRateLoop(self.core, rate_hz)
+        self._conf = zenoh_config(mode, listen, connect)
+        self.session: zenoh.Session | None = None
+        self.link: RigLink | None = None
+        self.sender: Sender | None = None
+
+    def start(self) -> RigNode:
+        self.session = zenoh.open(self._conf)
+        self.link = RigLink(self.session, self.core)
+        self.sender = Sender(self.core, self.link, self.loop)
+        self.core.warm_up()
+        self.rig.enable()
+        self.loop.start()
+        self.sender.start()
+        return self
+
+    def stop(self) -> None:
+        self.loop.stop()
+        if self.loop.is_alive():
+            self.loop.join(timeout=2.0)
+        self.rig.disable()
+        if self.sender is not None:
+            self.sender.stop()
+            self.sender.join(timeout=2.0)
+        if self.link is not None:
+            self.link.close()
+        if self.session is not None:
+            self.session.close()
+
+    def __enter__(self) -> RigNode:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
