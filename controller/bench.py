@@ -76,9 +76,15 @@ def bench_sim(duration: float = 60.0) -> dict[str, float]:
     }
 
 
-def run_all() -> dict[str, Any]:
-    """Every benchmark of the law and the simulator, as one JSON-ready dict."""
+def run_all(runtime_seconds: float = 60.0) -> dict[str, Any]:
+    """Every benchmark of the law, the simulator and the runtime, as one JSON-ready dict
+    (``runtime_seconds = 0`` skips the runtime)."""
     out: dict[str, Any] = {}
     out.update(bench_law())
     out.update(bench_sim())
+    if runtime_seconds > 0:
+        from controller.runtime.bench import bench_runtime, platform_jitter
+
+        out.update(platform_jitter())
+        out.update(bench_runtime(runtime_seconds))
     return out

@@ -114,7 +114,7 @@ def _print_summary(m: dict[str, Any]) -> None:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from controller.bench import run_all
 
-    figures = run_all()
+    figures = run_all(runtime_seconds=args.runtime_seconds)
     if args.json:
         print(json.dumps(figures))
     else:
@@ -215,8 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", type=str, default=None, help="write a PNG of the run here")
     p.set_defaults(func=_cmd_sim)
 
-    p = sub.add_parser("bench", help="measure the law and the simulator on this machine")
+    p = sub.add_parser("bench", help="measure the law, the simulator and the runtime")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--runtime-seconds", type=float, default=60.0,
+                   help="length of the streaming loop run (0 skips it)")  # fmt: skip
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("controller", help="run one rig's controller and stream it over Zenoh")

@@ -200,7 +200,7 @@ def test_sim_requires_scenario(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
-    data = run_json(capsys, "bench", "--json")
+    data = run_json(capsys, "bench", "--json", "--runtime-seconds", "3")
     for key in (
         "control_step_us_2dof",
         "control_step_us_general",

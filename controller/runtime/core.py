@@ -90,6 +90,18 @@ class RuntimeLimits:
     link_grace_s: float = 10.0
 
 
+class _Outbox(queue.SimpleQueue[Any]):
+    """Messages for the sender; putting one wakes it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.wake = threading.Event()
+
+    def put(self, item: Any, block: bool = True, timeout: float | None = None) -> None:
+        super().put(item, block, timeout)
+        self.wake.set()
+
+
 @dataclass
 class _Ramp:
     packed: Vec
@@ -159,7 +171,8 @@ class ControlCore:
         self.ring = FrameRing(ring_capacity)
         self.handoff: deque[tuple[Any, ...]] = deque()
         self.handoff_capacity = handoff_capacity
-        self.outbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.outbox: _Outbox = _Outbox()
+        self.wake = self.outbox.wake  # set when a frame or a message is ready to send
         self._inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._estop = threading.Event()
         self._lock = threading.Lock()
@@ -506,6 +519,7 @@ class ControlCore:
             dropped = self.handoff.popleft()
             self.counters.dropped_samples += len(dropped[0])
         self.handoff.append((frame, self.journal))
+        self.wake.set()
 
     def _event(self, kind: Any, detail: str, extra: dict[str, Any] | None = None) -> None:
         reading = self._last_reading

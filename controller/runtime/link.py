@@ -140,6 +140,7 @@ class Sender(threading.Thread):
 
     def stop(self) -> None:
         self._halt.set()
+        self.core.wake.set()
 
     def status(self) -> Status:
         core, stats = self.core, self.loop.stats
@@ -192,9 +193,11 @@ class Sender(threading.Thread):
 
     def run(self) -> None:
         next_status = time.monotonic()
+        wake = self.core.wake
         while not self._halt.is_set():
-            if not self._drain():
-                time.sleep(0.002)
+            wake.wait(max(0.0, next_status - time.monotonic()))
+            wake.clear()
+            self._drain()
             now = time.monotonic()
             if now >= next_status:
                 self.link.publish(self.status())
