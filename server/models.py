@@ -1,0 +1,22 @@
+"""Every table, imported in one place for Alembic and for tests."""
+
+from server.audit.models import AuditEntry
+from server.auth.models import ApiToken, User
+from server.db import Base
+from server.patients.models import Patient
+from server.rigs.models import Rig
+from server.sessions.models import SessionEvent, TelemetryChunk, TherapySession
+from server.stages.models import Stage
+
+__all__ = [
+    "ApiToken",
+    "AuditEntry",
+    "Base",
+    "Patient",
+    "Rig",
+    "SessionEvent",
+    "Stage",
+    "TelemetryChunk",
+    "TherapySession",
+    "User",
+]
