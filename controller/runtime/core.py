@@ -539,8 +539,9 @@ class ControlCore:
     # ------------------------------------------------------------------ replay
 
     def replay(self, first: int, last: int, session: str = "") -> list[tm.TelemetryFrame]:
-        """Frames still held for ``[first, last]``: the ring first, then the journals."""
-        frames = self.ring.collect(first, last)
+        """Frames still held for ``[first, last]`` (of ``session`` only, when given): the ring
+        first, then the journals."""
+        frames = [f for f in self.ring.collect(first, last) if not session or f.session == session]
         have = {int(s) for f in frames for s in f.samples["seq"]}
         if len(have) < last - first + 1:
             journals = (

@@ -8,11 +8,9 @@ hold the sender either (the ring and the journal keep what was not delivered).
 
 from __future__ import annotations
 
-import json
 import queue
 import threading
 import time
-from collections.abc import Sequence
 from typing import Any
 
 import zenoh
@@ -35,22 +33,11 @@ from controller.protocol.messages import (
     LoopStats,
     Status,
 )
+from controller.protocol.transport import zenoh_config
 from controller.runtime.core import ControlCore
 from controller.runtime.loop import FixedRateLoop
 
-
-def zenoh_config(
-    mode: str = "peer", listen: Sequence[str] = (), connect: Sequence[str] = ()
-) -> zenoh.Config:
-    """A Zenoh configuration with multicast scouting off and explicit endpoints."""
-    if mode not in ("peer", "client", "router"):
-        raise ValueError(f"zenoh mode {mode!r} must be peer, client or router")
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
+__all__ = ["RigLink", "Sender", "zenoh_config"]
 
 
 class RigLink:

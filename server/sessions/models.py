@@ -58,6 +58,7 @@ class TelemetryChunk(Base):
     t1: Mapped[float] = mapped_column()
     codec: Mapped[int] = mapped_column(default=1)
     data: Mapped[bytes] = mapped_column(LargeBinary)
+    summary: Mapped[bytes] = mapped_column(LargeBinary, default=b"")
 
 
 class SessionEvent(Base):

@@ -1,0 +1,156 @@
+"""The whole chain on loopback: a simulated rig's controller, the server's Zenoh bridge and
+its API — sessions recorded with zero missing samples, also across a server restart."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from pydantic import SecretStr
+
+from controller.law.presets import SIM_DEFAULT
+from controller.runtime.node import RigNode, simulated_rig
+from server.app import create_app
+from server.auth.service import create_user
+from server.settings import Settings
+from tests.runtime.conftest import free_port
+from tests.server.conftest import PASSWORD, SECRET, migrate
+
+pytestmark = pytest.mark.slow
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float = 20.0) -> Any:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError("condition not met in time")
+
+
+@pytest.fixture
+def rig_endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def rig(rig_endpoint: str, tmp_path: Path) -> Iterator[RigNode]:
+    with RigNode("rig-e2e", simulated_rig("tremor"), params=SIM_DEFAULT.replace(a_h=0.03),
+                 listen=[rig_endpoint], journal_dir=tmp_path / "journal") as node:  # fmt: skip
+        yield node
+
+
+def server_app(database_url: str, rig_endpoint: str) -> FastAPI:
+    settings = Settings(database_url=database_url, secret_key=SecretStr(SECRET),
+                        zenoh_connect=[rig_endpoint])  # fmt: skip
+    return create_app(settings, bridge=True)
+
+
+def login(client: TestClient) -> None:
+    r = client.post("/api/auth/login", json={"username": "tina", "password": PASSWORD})
+    assert r.status_code == 200, r.text
+    client.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+
+
+def prepare(database_url: str) -> None:
+    migrate(database_url)
+    app = create_app(Settings(database_url=database_url, secret_key=SecretStr(SECRET),
+                              zenoh_enabled=False), bridge=False)  # fmt: skip
+    with app.state.db.sessions() as db:
+        create_user(db, "tina", PASSWORD, "therapist")
+        db.commit()
+    app.state.db.engine.dispose()
+
+
+def new_patient(client: TestClient) -> int:
+    stages = client.get("/api/stages").json()
+    r = client.post("/api/patients", json={"code": "P-001", "name": "Ada Lovelace",
+                                           "stage_id": stages[3]["id"], "affected_side": "left"})  # fmt: skip
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def finished(client: TestClient, session_id: str) -> dict[str, Any] | None:
+    body = client.get(f"/api/sessions/{session_id}").json()
+    return body if body.get("metrics") is not None else None
+
+
+def test_a_session_is_recorded_with_no_missing_samples(
+    database_url: str, rig_endpoint: str, rig: RigNode
+) -> None:
+    prepare(database_url)
+    app = server_app(database_url, rig_endpoint)
+    with TestClient(app) as client:
+        login(client)
+        wait_for(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
+        patient = new_patient(client)
+        r = client.post("/api/sessions", json={"patient_id": patient, "rig_id": "rig-e2e",
+                                               "exercise": {"kind": "circle", "period": 6.0}})  # fmt: skip
+        assert r.status_code == 201, r.text
+        session = r.json()
+        assert session["state"] == "running" and session["first_seq"] is not None
+        assert rig.core.params.a_h == pytest.approx(0.035)  # the patient's stage preset
+        time.sleep(3.0)
+        stop = client.post(f"/api/sessions/{session['id']}/stop", json={"reason": "done"})
+        assert stop.status_code == 200 and stop.json()["accepted"], stop.text
+        body = wait_for(lambda: finished(client, session["id"]))
+        assert body["state"] == "stopped"
+        expected = body["last_seq"] - body["first_seq"] + 1
+        assert body["samples_stored"] == expected > 2500
+        assert body["metrics"]["missing_samples"] == 0
+        # Metrics from stored samples agree with the controller's own record of the session.
+        frames = rig.core.replay(body["first_seq"], body["last_seq"], session["id"])
+        own = np.concatenate([f.samples for f in frames])
+        assert own.size == expected
+        for code, name in enumerate(("H-DR", "R-DR", "TS-SR", "SS-SR")):
+            share = float(np.mean(own["region"] == code))
+            assert body["metrics"]["time_fraction"][name] == pytest.approx(share, abs=1e-9)
+        assert body["metrics"]["max_error_m"] == pytest.approx(
+            float(np.max(np.hypot(*(own["x"] - own["x_des"]).T))), rel=1e-5)  # fmt: skip
+        csv = client.get(f"/api/sessions/{session['id']}/export.csv")
+        assert csv.status_code == 200 and len(csv.text.splitlines()) == expected + 1
+        series = client.get(f"/api/sessions/{session['id']}/series?max_points=500").json()
+        assert 0 < len(series["t"]) <= 500
+        audit = client.get("/api/audit?entity=session").json()
+        assert {"session_created", "session_started", "session_stopped"} <= {a["action"] for a in audit}
+
+
+def test_a_server_restart_mid_session_loses_no_telemetry(
+    database_url: str, rig_endpoint: str, rig: RigNode
+) -> None:
+    prepare(database_url)
+    app = server_app(database_url, rig_endpoint)
+    with TestClient(app) as client:
+        login(client)
+        wait_for(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
+        patient = new_patient(client)
+        r = client.post("/api/sessions", json={"patient_id": patient, "rig_id": "rig-e2e"})
+        session_id = r.json()["id"]
+        time.sleep(1.5)
+    app.state.db.engine.dispose()
+    # The server is gone for two seconds while the rig keeps recording.
+    time.sleep(2.0)
+    assert rig.core.state.value == "running"
+    app2 = server_app(database_url, rig_endpoint)
+    with TestClient(app2) as client:
+        login(client)
+        time.sleep(1.5)
+        stop = client.post(f"/api/sessions/{session_id}/stop", json={})
+        assert stop.status_code == 200, stop.text
+        body = wait_for(lambda: finished(client, session_id), timeout=30.0)
+        expected = body["last_seq"] - body["first_seq"] + 1
+        assert body["samples_stored"] == expected > 4000
+        assert body["metrics"]["missing_samples"] == 0
+        assert body["gaps_filled"] > 1000  # the two seconds away came back by replay
+        # Once the server confirmed every sample, the rig dropped its journal of the session.
+        journal_dir = rig.core.journal_dir
+        assert journal_dir is not None
+        wait_for(lambda: not list(journal_dir.glob(f"*{session_id}*.rtj")))
+    app2.state.db.engine.dispose()
