@@ -24,8 +24,12 @@ def _law_arguments(parser: argparse.ArgumentParser, *, a_h_default: float | None
     )
     parser.add_argument("--h-t", type=float, default=None, help="TS-SR width h_t, m")
     parser.add_argument("--beta", type=float, default=None, help="RR half-angle β, degrees")
-    parser.add_argument("--a-r-reading", choices=("paper", "exact"), default=None,
-                        help="how a_r solves k_p/k1 = p (default paper)")  # fmt: skip
+    parser.add_argument(
+        "--a-r-reading",
+        choices=("paper", "exact"),
+        default=None,
+        help="how a_r solves k_p/k1 = p (default paper)",
+    )
 
 
 def _law_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -45,11 +49,22 @@ def _cmd_regions(args: argparse.Namespace) -> int:
     params = LawParams(**_law_overrides(args))
     r = radii(params)
     if args.json:
-        print(json.dumps({**r.as_dict(), "a": params.a, "p": params.p, "h_t": params.h_t,
-                          "a_r_reading": params.a_r_reading}))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    **r.as_dict(),
+                    "a": params.a,
+                    "p": params.p,
+                    "h_t": params.h_t,
+                    "a_r_reading": params.a_r_reading,
+                }
+            )
+        )
         return 0
-    print(f"a = {params.a:g} 1/m², p = {params.p:g}, h_t = {params.h_t:g} m, "
-          f"a_r reading: {params.a_r_reading}")  # fmt: skip
+    print(
+        f"a = {params.a:g} 1/m², p = {params.p:g}, h_t = {params.h_t:g} m, "
+        f"a_r reading: {params.a_r_reading}"
+    )
     print(f"  H-DR   free band        r ≤ a_h = {r.a_h:.4f} m")
     print(
         f"  R-DR   restoring band   r ≤ a_r = {r.a_r:.4f} m"
@@ -94,14 +109,20 @@ def _print_summary(m: dict[str, Any]) -> None:
         f"  radii: a_h {r['a_h']:.3f}  a_i {r['a_i']:.3f}  a_r {r['a_r']:.3f}  a_t {r['a_t']:.3f} m"
     )
     print("  time per region: " + "  ".join(f"{k} {v * 100:.1f}%" for k, v in tf.items()))
-    print(f"  error to the desired point: RMS {m['rms_error_m'] * 100:.2f} cm, "
-          f"max {m['max_error_m'] * 100:.2f} cm")  # fmt: skip
-    print(f"  human force max {m['max_human_force_N']:.1f} N; restoring force max "
-          f"{m['max_restoring_force_N']:.1f} N; "
-          f"torque max {m['max_torque_Nm']:.2f} N·m")  # fmt: skip
+    print(
+        f"  error to the desired point: RMS {m['rms_error_m'] * 100:.2f} cm, "
+        f"max {m['max_error_m'] * 100:.2f} cm"
+    )
+    print(
+        f"  human force max {m['max_human_force_N']:.1f} N; restoring force max "
+        f"{m['max_restoring_force_N']:.1f} N; "
+        f"torque max {m['max_torque_Nm']:.2f} N·m"
+    )
     print("  human force by sector: " + "  ".join(f"{k} {v * 100:.1f}%" for k, v in sf.items()))
-    print(f"  final region {m['final_region']}, final speed {m['final_speed_m_s']:.4f} m/s, "
-          f"stop: {m['stop_reason']}")  # fmt: skip
+    print(
+        f"  final region {m['final_region']}, final speed {m['final_speed_m_s']:.4f} m/s, "
+        f"stop: {m['stop_reason']}"
+    )
     vdot = m["max_vdot_free_W"]
     print(
         f"  guard fired {m['guard_count']}×; largest V̇ with f_h = 0: "
@@ -129,9 +150,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from controller.sim.scenarios import SCENARIOS, run_scenario
 
     out_dir = Path(args.out)
-    print("rehab demo: a simulated 2-link rig runs the paper's three tests "
-          f"on the clinical preset (a = {SIM_DEFAULT.a:g} 1/m², "
-          f"k1 = {SIM_DEFAULT.k1:g} N/m)\n")  # fmt: skip
+    print(
+        "rehab demo: a simulated 2-link rig runs the paper's three tests "
+        f"on the clinical preset (a = {SIM_DEFAULT.a:g} 1/m², "
+        f"k1 = {SIM_DEFAULT.k1:g} N/m)\n"
+    )
     for name in ("assistive", "perpendicular", "spike"):
         print(f"{name}: {SCENARIOS[name].description}")
         result = run_scenario(name)
@@ -150,9 +173,11 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     from controller.runtime.node import RigNode, simulated_rig
 
     if not args.sim:
-        print("rehab controller: only --sim is available here (no rig hardware); "
-              "controller.runtime.rig.HardwareRig takes a device driver",
-              file=sys.stderr)  # fmt: skip
+        print(
+            "rehab controller: only --sim is available here (no rig hardware); "
+            "controller.runtime.rig.HardwareRig takes a device driver",
+            file=sys.stderr,
+        )
         return 2
     params = SIM_DEFAULT.replace(**{"a_h": 0.03, **_law_overrides(args)})
     rig = simulated_rig(args.patient, seed=args.seed, rate_hz=args.rate)
@@ -161,21 +186,35 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     connect = [args.connect] if args.connect else []
     if not listen and not connect:
         listen = ["tcp/127.0.0.1:7447"]
-    node = RigNode(args.rig, rig, params=params, limits=limits, rate_hz=args.rate,
-                   mode=args.mode, listen=listen, connect=connect,
-                   journal_dir=Path(args.journal) / args.rig)  # fmt: skip
+    node = RigNode(
+        args.rig,
+        rig,
+        params=params,
+        limits=limits,
+        rate_hz=args.rate,
+        mode=args.mode,
+        listen=listen,
+        connect=connect,
+        journal_dir=Path(args.journal) / args.rig,
+    )
     done = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: done.set())
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     with node:
-        print(f"rig {args.rig}: simulated, patient {args.patient}, {args.rate:g} Hz, "
-              f"zenoh {args.mode} listen={listen} connect={connect}", flush=True)  # fmt: skip
+        print(
+            f"rig {args.rig}: simulated, patient {args.patient}, {args.rate:g} Hz, "
+            f"zenoh {args.mode} listen={listen} connect={connect}",
+            flush=True,
+        )
         while not done.wait(5.0):
             core = node.core
             summary = node.loop.stats.summary()
-            print(f"  {core.state.value:8s} seq {core.seq:9d}  session {core.session_id or '-':12s}"
-                  f" jitter p99 {summary['jitter_p99_us']:.0f} µs  overruns "
-                  f"{node.loop.stats.overruns}", flush=True)  # fmt: skip
+            print(
+                f"  {core.state.value:8s} seq {core.seq:9d}  session {core.session_id or '-':12s}"
+                f" jitter p99 {summary['jitter_p99_us']:.0f} µs  overruns "
+                f"{node.loop.stats.overruns}",
+                flush=True,
+            )
     return 0
 
 
@@ -206,8 +245,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_regions)
 
     p = sub.add_parser("sim", help="simulate a scenario on the 2-link rig")
-    p.add_argument("--scenario", required=True, help="assistive, parallel, perpendicular, spike, "
-                   "passive, intent, tremor, spasticity, fatigue, conflicting")  # fmt: skip
+    p.add_argument(
+        "--scenario",
+        required=True,
+        help="assistive, parallel, perpendicular, spike, "
+        "passive, intent, tremor, spasticity, fatigue, conflicting",
+    )
     _law_arguments(p, a_h_default=None)
     p.add_argument("--duration", type=float, default=None, help="seconds (default per scenario)")
     p.add_argument("--seed", type=int, default=0)
@@ -217,8 +260,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="measure the law, the simulator and the runtime")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--runtime-seconds", type=float, default=60.0,
-                   help="length of the streaming loop run (0 skips it)")  # fmt: skip
+    p.add_argument(
+        "--runtime-seconds",
+        type=float,
+        default=60.0,
+        help="length of the streaming loop run (0 skips it)",
+    )
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("controller", help="run one rig's controller and stream it over Zenoh")
@@ -232,15 +279,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", default=None, help="zenoh endpoint to listen on")
     p.add_argument("--connect", default=None, help="zenoh endpoint to connect to (a router)")
     p.add_argument("--journal", default="var/journal", help="folder for session journals")
-    p.add_argument("--link-policy", choices=("stop", "continue"), default="stop",
-                   help="what a running session does when the server disappears")  # fmt: skip
-    p.add_argument("--link-grace", type=float, default=10.0,
-                   help="seconds without the server before the link policy acts")  # fmt: skip
+    p.add_argument(
+        "--link-policy",
+        choices=("stop", "continue"),
+        default="stop",
+        help="what a running session does when the server disappears",
+    )
+    p.add_argument(
+        "--link-grace",
+        type=float,
+        default=10.0,
+        help="seconds without the server before the link policy acts",
+    )
     p.set_defaults(func=_cmd_controller)
 
     p = sub.add_parser("router", help="run a Zenoh router (stands in for zenohd)")
-    p.add_argument("--listen", action="append", default=None,
-                   help="endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")  # fmt: skip
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        help="endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
     p.set_defaults(func=_cmd_router)
 
     p = sub.add_parser("demo", help="run the product on this machine with a simulated rig")

@@ -26,10 +26,33 @@ from controller.law.params import LawParams
 
 # Packed parameter indices.
 (
-    P_AH, P_A, P_K1, P_ALPHA, P_KS1, P_KS2, P_L1, P_L2, P_L3, P_L4, P_L5, P_BETA, P_WS,
-    P_FLIM, P_TAU1, P_TAU2, P_EPS, P_AR, P_AT, P_AC, P_AG, P_CAPLO, P_CAPHI,
-    P_LINK1, P_LINK2, P_GRAV,
-) = range(26)  # fmt: skip
+    P_AH,
+    P_A,
+    P_K1,
+    P_ALPHA,
+    P_KS1,
+    P_KS2,
+    P_L1,
+    P_L2,
+    P_L3,
+    P_L4,
+    P_L5,
+    P_BETA,
+    P_WS,
+    P_FLIM,
+    P_TAU1,
+    P_TAU2,
+    P_EPS,
+    P_AR,
+    P_AT,
+    P_AC,
+    P_AG,
+    P_CAPLO,
+    P_CAPHI,
+    P_LINK1,
+    P_LINK2,
+    P_GRAV,
+) = range(26)
 N_PARAMS_PACKED = 26
 
 # Input layout.
@@ -42,10 +65,26 @@ N_STATE = 5
 
 # Output layout.
 (
-    OUT_TAU, OUT_REGION, OUT_SECTOR, OUT_KAPPA, OUT_W, OUT_S, OUT_SX, OUT_DX, OUT_DELTA,
-    OUT_FALLOWED, OUT_GUARD, OUT_TSAT, OUT_FSAT, OUT_QDR, OUT_QDDR, OUT_X, OUT_XD, OUT_DET,
+    OUT_TAU,
+    OUT_REGION,
+    OUT_SECTOR,
+    OUT_KAPPA,
+    OUT_W,
+    OUT_S,
+    OUT_SX,
+    OUT_DX,
+    OUT_DELTA,
+    OUT_FALLOWED,
+    OUT_GUARD,
+    OUT_TSAT,
+    OUT_FSAT,
+    OUT_QDR,
+    OUT_QDDR,
+    OUT_X,
+    OUT_XD,
+    OUT_DET,
     OUT_R,
-) = (0, 2, 3, 4, 5, 6, 8, 10, 12, 14, 16, 17, 18, 19, 21, 23, 25, 27, 28)  # fmt: skip
+) = (0, 2, 3, 4, 5, 6, 8, 10, 12, 14, 16, 17, 18, 19, 21, 23, 25, 27, 28)
 N_OUT = 29
 
 
@@ -58,10 +97,29 @@ def pack(params: LawParams, arm: TwoLinkParams) -> NDArray[np.float64]:
     gains = params.adaptation_for(5)
     cap = c.cap if c.cap is not None else (-1.0, -1.0)
     values = [
-        params.a_h, params.a, params.k1, params.alpha, k_s[0], k_s[1], *gains, params.beta,
-        params.w_s, params.force_limit, tau[0], tau[1], params.guard_margin, c.a_r, c.a_t,
-        c.a_c, c.a_g, cap[0], cap[1], arm.l1, arm.l2, arm.gravity,
-    ]  # fmt: skip
+        params.a_h,
+        params.a,
+        params.k1,
+        params.alpha,
+        k_s[0],
+        k_s[1],
+        *gains,
+        params.beta,
+        params.w_s,
+        params.force_limit,
+        tau[0],
+        tau[1],
+        params.guard_margin,
+        c.a_r,
+        c.a_t,
+        c.a_c,
+        c.a_g,
+        cap[0],
+        cap[1],
+        arm.l1,
+        arm.l2,
+        arm.gravity,
+    ]
     out = np.array(values, dtype=np.float64)
     assert out.shape == (N_PARAMS_PACKED,)
     return out

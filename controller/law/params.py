@@ -19,12 +19,21 @@ Target = Literal["clock", "paper"]
 class ParameterError(ValueError):
     """A law parameter is out of range: carries ``name``, ``value`` and the allowed range."""
 
-    def __init__(self, name: str, value: object, low: float, high: float, unit: str) -> None:
+    def __init__(
+        self, name: str, value: object, low: float, high: float, unit: str, message: str = ""
+    ) -> None:
         self.name, self.value, self.low, self.high, self.unit = name, value, low, high, unit
         unit_text = f" {unit}" if unit else ""
         super().__init__(
-            f"{name} = {value!r} is outside the allowed range [{low:g}, {high:g}]{unit_text}"
+            message
+            or f"{name} = {value!r} is outside the allowed range [{low:g}, {high:g}]{unit_text}"
         )
+
+    @classmethod
+    def choice(cls, name: str, value: object, options: tuple[str, ...]) -> ParameterError:
+        """A value that must be one of ``options``."""
+        allowed = " or ".join(repr(o) for o in options)
+        return cls(name, value, math.nan, math.nan, "", f"{name} = {value!r} must be {allowed}")
 
 
 @dataclass(frozen=True)
@@ -152,9 +161,9 @@ class LawParams:
                 checked = _check(f.name, value)
             object.__setattr__(self, f.name, checked)
         if self.a_r_reading not in ("paper", "exact"):
-            raise ValueError(f"a_r_reading = {self.a_r_reading!r} must be 'paper' or 'exact'")
+            raise ParameterError.choice("a_r_reading", self.a_r_reading, ("paper", "exact"))
         if self.target not in ("clock", "paper"):
-            raise ValueError(f"target = {self.target!r} must be 'clock' or 'paper'")
+            raise ParameterError.choice("target", self.target, ("clock", "paper"))
         from controller.law.constants import derive
 
         object.__setattr__(self, "_derived", derive(self))

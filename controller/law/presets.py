@@ -27,14 +27,34 @@ class StagePreset:
 
 
 STAGE_PRESETS: tuple[StagePreset, ...] = (
-    StagePreset("S1", "Robot-dominant", "No free band: the robot guides every movement.",
-                LawParams(a_h=0.0, a=1000.0, k1=6000.0)),
-    StagePreset("S2", "Assisted", "A 1 cm free band; firm guidance just outside it.",
-                LawParams(a_h=0.01, a=1000.0, k1=5000.0)),
-    StagePreset("S3", "Guided", "2 cm of free motion around the path.",
-                LawParams(a_h=0.02, a=1000.0, k1=4000.0)),
-    StagePreset("S4", "Supervised", "3.5 cm of free motion; gentler restoring band.",
-                LawParams(a_h=0.035, a=1000.0, k1=3000.0)),
-    StagePreset("S5", "Nearly free", "5 cm of free motion; the robot steps in only when needed.",
-                LawParams(a_h=0.05, a=1000.0, k1=2500.0)),
-)  # fmt: skip
+    StagePreset(
+        "S1",
+        "Robot-dominant",
+        "No free band: the robot guides every movement.",
+        LawParams(a_h=0.0, a=1000.0, k1=6000.0),
+    ),
+    StagePreset(
+        "S2",
+        "Assisted",
+        "A 1 cm free band; firm guidance just outside it.",
+        LawParams(a_h=0.01, a=1000.0, k1=5000.0),
+    ),
+    StagePreset(
+        "S3",
+        "Guided",
+        "2 cm of free motion around the path.",
+        LawParams(a_h=0.02, a=1000.0, k1=4000.0),
+    ),
+    StagePreset(
+        "S4",
+        "Supervised",
+        "3.5 cm of free motion; gentler restoring band.",
+        LawParams(a_h=0.035, a=1000.0, k1=3000.0),
+    ),
+    StagePreset(
+        "S5",
+        "Nearly free",
+        "5 cm of free motion; the robot steps in only when needed.",
+        LawParams(a_h=0.05, a=1000.0, k1=2500.0),
+    ),
+)

@@ -152,8 +152,9 @@ class ControlCore:
         self.params = params
         self.packed = pack(params, rig.arm)
         self.exercise = exercise
-        self.trajectory = check_exercise(exercise, l1=rig.arm.l1, l2=rig.arm.l2,
-                                         a_t=radii(params).a_t)  # fmt: skip
+        self.trajectory = check_exercise(
+            exercise, l1=rig.arm.l1, l2=rig.arm.l2, a_t=radii(params).a_t
+        )
         self.theta = self.arm.theta()
         self.state = State.IDLE
         self.stop_reason = ""
@@ -225,11 +226,13 @@ class ControlCore:
             if request.exercise is not None:
                 if self.state is State.RUNNING:
                     raise ValueError("the exercise cannot change during a session; stop it first")
-                trajectory = check_exercise(request.exercise, l1=self.rig.arm.l1,
-                                            l2=self.rig.arm.l2, a_t=radii(params).a_t)  # fmt: skip
+                trajectory = check_exercise(
+                    request.exercise, l1=self.rig.arm.l1, l2=self.rig.arm.l2, a_t=radii(params).a_t
+                )
             elif params != self.params:
-                check_exercise(self.exercise, l1=self.rig.arm.l1, l2=self.rig.arm.l2,
-                               a_t=radii(params).a_t)  # fmt: skip
+                check_exercise(
+                    self.exercise, l1=self.rig.arm.l1, l2=self.rig.arm.l2, a_t=radii(params).a_t
+                )
             if self.state is State.RUNNING and self._last_r > radii(params).a_r:
                 raise ValueError(
                     f"the hand is {self._last_r * 100:.1f} cm from the desired point, beyond the "
@@ -238,9 +241,15 @@ class ControlCore:
             packed = pack(params, self.rig.arm)
         except (ParameterError, TrajectoryError, ValueError) as exc:
             self.counters.config_rejected += 1
-            self.outbox.put(ConfigAck(request_id=request.request_id, accepted=False,
-                                      reason=str(exc), params=self.params.to_dict(),
-                                      exercise=self.exercise))  # fmt: skip
+            self.outbox.put(
+                ConfigAck(
+                    request_id=request.request_id,
+                    accepted=False,
+                    reason=str(exc),
+                    params=self.params.to_dict(),
+                    exercise=self.exercise,
+                )
+            )
             return
         self._inbox.put((request, params, packed, trajectory))
 
@@ -299,16 +308,26 @@ class ControlCore:
         self, request: ConfigRequest, params: LawParams, packed: Vec, trajectory: Trajectory | None
     ) -> None:
         if self.state is State.RUNNING and params != self.params and request.ramp_s > 0.0:
-            self._ramp = _Ramp(self.packed, self.theta.copy(), self.ticks,
-                               max(1, round(request.ramp_s / self.dt)))  # fmt: skip
+            self._ramp = _Ramp(
+                self.packed, self.theta.copy(), self.ticks, max(1, round(request.ramp_s / self.dt))
+            )
         self.params, self.packed = params, packed
         if trajectory is not None and request.exercise is not None:
             self.exercise, self.trajectory = request.exercise, trajectory
         self.counters.config_applied += 1
-        self.outbox.put(ConfigAck(request_id=request.request_id, accepted=True,
-                                  params=params.to_dict(), exercise=self.exercise))  # fmt: skip
-        self._event("config_applied", f"request {request.request_id}: {request.reason}".strip(),
-                    {"params": params.to_dict(), "user": request.user})  # fmt: skip
+        self.outbox.put(
+            ConfigAck(
+                request_id=request.request_id,
+                accepted=True,
+                params=params.to_dict(),
+                exercise=self.exercise,
+            )
+        )
+        self._event(
+            "config_applied",
+            f"request {request.request_id}: {request.reason}".strip(),
+            {"params": params.to_dict(), "user": request.user},
+        )
 
     def _apply_command(self, cmd: Command) -> None:
         accepted, reason = True, ""
@@ -342,10 +361,18 @@ class ControlCore:
             elif self.state is State.RUNNING:
                 accepted, reason = False, "a running session must be stopped, not reset"
         first, last = self.session_first_seq, self.seq - 1
-        self.outbox.put(CommandAck(command_id=cmd.command_id, kind=cmd.kind, accepted=accepted,
-                                   reason=reason, state=self.state.value,
-                                   session_id=cmd.session_id or self.session_id,
-                                   first_seq=first, last_seq=last))  # fmt: skip
+        self.outbox.put(
+            CommandAck(
+                command_id=cmd.command_id,
+                kind=cmd.kind,
+                accepted=accepted,
+                reason=reason,
+                state=self.state.value,
+                session_id=cmd.session_id or self.session_id,
+                first_seq=first,
+                last_seq=last,
+            )
+        )
 
     def _start_session(self, session_id: str) -> None:
         self._flush()
@@ -358,13 +385,17 @@ class ControlCore:
         if self.journal_dir is not None:
             self.journal = SessionJournal(self.journal_dir, self.rig_id, session_id)
             self.journals[session_id] = self.journal
-        self._event("session_started", f"exercise {self.exercise.kind}",
-                    {"first_seq": self.seq, "exercise": self.exercise.model_dump()})  # fmt: skip
+        self._event(
+            "session_started",
+            f"exercise {self.exercise.kind}",
+            {"first_seq": self.seq, "exercise": self.exercise.model_dump()},
+        )
 
     def _end_session(self, reason: str) -> None:
         self._flush()
-        self._event("session_ended", reason,
-                    {"first_seq": self.session_first_seq, "last_seq": self.seq - 1})  # fmt: skip
+        self._event(
+            "session_ended", reason, {"first_seq": self.session_first_seq, "last_seq": self.seq - 1}
+        )
         self.session_id = ""
         self.session_first_seq = None
         self.journal = None
@@ -526,15 +557,27 @@ class ControlCore:
         snapshot: dict[str, Any] = {"state": self.state.value}
         if reading is not None:
             snapshot.update(
-                q=reading.q.tolist(), qd=reading.qd.tolist(), f_h=reading.f_h.tolist(),
-                x=self._out[OUT_X : OUT_X + 2].tolist(), x_des=self._inp[6:8].tolist(),
-                region=int(self._out[OUT_REGION]), t=reading.stamp,
-            )  # fmt: skip
+                q=reading.q.tolist(),
+                qd=reading.qd.tolist(),
+                f_h=reading.f_h.tolist(),
+                x=self._out[OUT_X : OUT_X + 2].tolist(),
+                x_des=self._inp[6:8].tolist(),
+                region=int(self._out[OUT_REGION]),
+                t=reading.stamp,
+            )
         if extra:
             snapshot.update(extra)
         t = reading.stamp if reading is not None else 0.0
-        self.outbox.put(Event(kind=kind, t=t, seq=self.seq, session_id=self.session_id,
-                              detail=detail, snapshot=snapshot))  # fmt: skip
+        self.outbox.put(
+            Event(
+                kind=kind,
+                t=t,
+                seq=self.seq,
+                session_id=self.session_id,
+                detail=detail,
+                snapshot=snapshot,
+            )
+        )
 
     # ------------------------------------------------------------------ replay
 

@@ -101,8 +101,12 @@ class RigLink:
 
     def publish(self, message: Any) -> None:
         k = self.keys
-        keys: dict[type, str] = {ConfigAck: k.config_ack, CommandAck: k.command_ack,
-                                 Event: k.event, Status: k.status}  # fmt: skip
+        keys: dict[type, str] = {
+            ConfigAck: k.config_ack,
+            CommandAck: k.command_ack,
+            Event: k.event,
+            Status: k.status,
+        }
         key = keys[type(message)]
         self.session.put(key, encode(message))
 
@@ -118,8 +122,9 @@ class RigLink:
 class Sender(threading.Thread):
     """Publishes frames, journals session frames, sends acks and events, and the status."""
 
-    def __init__(self, core: ControlCore, link: RigLink, loop: FixedRateLoop,
-                 status_period: float = 0.2) -> None:  # fmt: skip
+    def __init__(
+        self, core: ControlCore, link: RigLink, loop: FixedRateLoop, status_period: float = 0.2
+    ) -> None:
         super().__init__(name=f"sender-{core.rig_id}", daemon=True)
         self.core, self.link, self.loop = core, link, loop
         self.status_period = status_period

@@ -46,8 +46,13 @@ class LoopStats:
         """Mean period and jitter percentiles (|period − nominal|), µs."""
         n = min(self._n, self._periods.size)
         if n < 2:
-            return {"period_mean_us": 0.0, "jitter_p50_us": 0.0, "jitter_p99_us": 0.0,
-                    "jitter_max_us": 0.0, "work_p99_us": 0.0}  # fmt: skip
+            return {
+                "period_mean_us": 0.0,
+                "jitter_p50_us": 0.0,
+                "jitter_p99_us": 0.0,
+                "jitter_max_us": 0.0,
+                "work_p99_us": 0.0,
+            }
         periods = self._periods[:n] if self._n <= self._periods.size else self._periods
         jitter = np.abs(periods[1:] - self.period_ns) / 1000.0
         return {

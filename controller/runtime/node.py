@@ -34,9 +34,13 @@ def simulated_rig(
     from controller.runtime.exercise import build_trajectory
 
     model = pt.make_patient(patient)
-    return SimulatedRig(plant or PlantParams(arm=TRUE_ARM), model,
-                        build_trajectory(exercise or DEFAULT_EXERCISE), dt=1.0 / rate_hz,
-                        seed=seed)  # fmt: skip
+    return SimulatedRig(
+        plant or PlantParams(arm=TRUE_ARM),
+        model,
+        build_trajectory(exercise or DEFAULT_EXERCISE),
+        dt=1.0 / rate_hz,
+        seed=seed,
+    )
 
 
 class RigNode:
@@ -56,9 +60,15 @@ class RigNode:
         connect: Sequence[str] = (),
         journal_dir: Path | None = None,
     ) -> None:
-        self.core = ControlCore(rig_id, rig, params or SIM_DEFAULT.replace(a_h=0.03),
-                                exercise or DEFAULT_EXERCISE, limits=limits, dt=1.0 / rate_hz,
-                                journal_dir=journal_dir)  # fmt: skip
+        self.core = ControlCore(
+            rig_id,
+            rig,
+            params or SIM_DEFAULT.replace(a_h=0.03),
+            exercise or DEFAULT_EXERCISE,
+            limits=limits,
+            dt=1.0 / rate_hz,
+            journal_dir=journal_dir,
+        )
         self.rig = rig
         self.loop = FixedRateLoop(self.core, rate_hz)
         self._conf = zenoh_config(mode, listen, connect)

@@ -149,8 +149,20 @@ class SimulatedRig:
         q0, q1, w0, w1 = self._y
         x0, x1 = hand(self._packed, q0, q1)
         v0, v1 = hand_velocity(self._packed, q0, q1, w0, w1)
-        return human_force(i, x0, x1, v0, v1, d.x_int, d.xd_int, d.k_int, d.d_int, d.f_ext,
-                           d.spastic_gain, d.spastic_threshold)  # fmt: skip
+        return human_force(
+            i,
+            x0,
+            x1,
+            v0,
+            v1,
+            d.x_int,
+            d.xd_int,
+            d.k_int,
+            d.d_int,
+            d.f_ext,
+            d.spastic_gain,
+            d.spastic_threshold,
+        )
 
     def read(self) -> RigReading:
         i = self._window_index()
@@ -174,9 +186,25 @@ class SimulatedRig:
         if not (math.isfinite(a0) and math.isfinite(a1)):
             a0 = a1 = 0.0
         q0, q1, w0, w1 = self._y
-        self._y[:] = step_period(self._packed, q0, q1, w0, w1, a0, a1, self.dt,
-                                 self.plant.substeps, i, d.x_int, d.xd_int, d.k_int, d.d_int,
-                                 d.f_ext, d.spastic_gain, d.spastic_threshold)  # fmt: skip
+        self._y[:] = step_period(
+            self._packed,
+            q0,
+            q1,
+            w0,
+            w1,
+            a0,
+            a1,
+            self.dt,
+            self.plant.substeps,
+            i,
+            d.x_int,
+            d.xd_int,
+            d.k_int,
+            d.d_int,
+            d.f_ext,
+            d.spastic_gain,
+            d.spastic_threshold,
+        )
         self._k += 1
 
     def hand(self) -> Vec:

@@ -60,9 +60,13 @@ def plot_run(result: SimResult, path: str | Path) -> Path:
     region = log[:, L.C_REGION]
     colours = np.array(["#2e7d32", "#ef6c00", "#c62828", "#6a1b9a"])
     step = max(1, log.shape[0] // 4000)
-    ax.scatter(log[::step, L.C_X], log[::step, L.C_X + 1], s=2,
-               c=colours[region[::step].astype(int)],
-               label="hand (coloured by region)")  # fmt: skip
+    ax.scatter(
+        log[::step, L.C_X],
+        log[::step, L.C_X + 1],
+        s=2,
+        c=colours[region[::step].astype(int)],
+        label="hand (coloured by region)",
+    )
     ax.plot(log[-1, L.C_X], log[-1, L.C_X + 1], "ko", ms=5, label="final position")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")

@@ -46,26 +46,61 @@ class Scenario:
 def _scenarios() -> dict[str, Scenario]:
     band = 0.03
     items = [
-        Scenario("assistive", "paper test (i): robot-dominant tracking of a passive arm, a_h = 0",
-                 pt.Passive, 0.0),
-        Scenario("parallel", "paper test (ii): the patient pushes 5 N along the path in H-DR",
-                 lambda: pt.Push(direction="parallel", magnitude=5.0, start=1.0), band),
-        Scenario("perpendicular", "paper test (ii): the patient pushes 5 N across the path",
-                 lambda: pt.Push(direction="perpendicular", magnitude=5.0, start=1.0), band),
-        Scenario("spike", "paper test (iii): a 150 N force spike drives the hand into S-SR",
-                 lambda: pt.Spike(time=4.0, duration=0.2, magnitude=150.0), band, 10.0),
+        Scenario(
+            "assistive",
+            "paper test (i): robot-dominant tracking of a passive arm, a_h = 0",
+            pt.Passive,
+            0.0,
+        ),
+        Scenario(
+            "parallel",
+            "paper test (ii): the patient pushes 5 N along the path in H-DR",
+            lambda: pt.Push(direction="parallel", magnitude=5.0, start=1.0),
+            band,
+        ),
+        Scenario(
+            "perpendicular",
+            "paper test (ii): the patient pushes 5 N across the path",
+            lambda: pt.Push(direction="perpendicular", magnitude=5.0, start=1.0),
+            band,
+        ),
+        Scenario(
+            "spike",
+            "paper test (iii): a 150 N force spike drives the hand into S-SR",
+            lambda: pt.Spike(time=4.0, duration=0.2, magnitude=150.0),
+            band,
+            10.0,
+        ),
         Scenario("passive", "a passive arm in the free band", pt.Passive, band),
-        Scenario("intent", "the patient pulls toward their own, lagging idea of the path",
-                 lambda: pt.IntentFollowing(lag=0.4), band),
-        Scenario("tremor", "5 Hz, 3 N tremor on a passive arm",
-                 lambda: pt.Tremor(amplitude=3.0), band),
-        Scenario("spasticity", "velocity-dependent resistance above 0.05 m/s",
-                 lambda: pt.Spasticity(gain=40.0), band),
-        Scenario("fatigue", "intent-following whose strength decays with a 10 s time constant",
-                 lambda: pt.Fatigue(tau=10.0), band, 30.0),
-        Scenario("conflicting", "the patient pushes 8 N against the direction of motion",
-                 lambda: pt.Conflicting(mode="against"), band),
-    ]  # fmt: skip
+        Scenario(
+            "intent",
+            "the patient pulls toward their own, lagging idea of the path",
+            lambda: pt.IntentFollowing(lag=0.4),
+            band,
+        ),
+        Scenario(
+            "tremor", "5 Hz, 3 N tremor on a passive arm", lambda: pt.Tremor(amplitude=3.0), band
+        ),
+        Scenario(
+            "spasticity",
+            "velocity-dependent resistance above 0.05 m/s",
+            lambda: pt.Spasticity(gain=40.0),
+            band,
+        ),
+        Scenario(
+            "fatigue",
+            "intent-following whose strength decays with a 10 s time constant",
+            lambda: pt.Fatigue(tau=10.0),
+            band,
+            30.0,
+        ),
+        Scenario(
+            "conflicting",
+            "the patient pushes 8 N against the direction of motion",
+            lambda: pt.Conflicting(mode="against"),
+            band,
+        ),
+    ]
     return {s.name: s for s in items}
 
 

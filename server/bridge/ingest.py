@@ -4,6 +4,7 @@ missing. Pure logic (no I/O): :mod:`server.bridge.service` feeds frames in and w
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -50,7 +51,7 @@ def runs(seq: NDArray[np.uint64]) -> list[tuple[int, int]]:
         return []
     breaks = np.flatnonzero(np.diff(seq.astype(np.int64)) != 1) + 1
     edges = [0, *breaks.tolist(), int(seq.size)]
-    return list(zip(edges[:-1], edges[1:], strict=True))
+    return list(itertools.pairwise(edges))
 
 
 @dataclass

@@ -158,8 +158,9 @@ class Bridge:
                 )
             )
             for row in rows:
-                track = SessionTrack(row.id, row.rig_id, first_seq=row.first_seq,
-                                     last_seq=row.last_seq)  # fmt: skip
+                track = SessionTrack(
+                    row.id, row.rig_id, first_seq=row.first_seq, last_seq=row.last_seq
+                )
                 chunks = db.execute(
                     select(TelemetryChunk.first_seq, TelemetryChunk.last_seq).where(
                         TelemetryChunk.session_id == row.id
@@ -199,8 +200,7 @@ class Bridge:
 
     # ------------------------------------------------------------------ requests
 
-    def _request(self, key: str, message: Command | ConfigRequest, rid: str,
-                 timeout: float) -> Any:  # fmt: skip
+    def _request(self, key: str, message: Command | ConfigRequest, rid: str, timeout: float) -> Any:
         assert self.session is not None
         waiter = Waiter()
         with self._lock:
@@ -214,8 +214,9 @@ class Bridge:
             with self._lock:
                 self._waiters.pop(rid, None)
 
-    def command(self, rig_id: str, kind: str, session_id: str = "",
-                timeout: float = 3.0) -> CommandAck:  # fmt: skip
+    def command(
+        self, rig_id: str, kind: str, session_id: str = "", timeout: float = 3.0
+    ) -> CommandAck:
         """Send a command and wait for its acknowledgement (``TimeoutError`` if none)."""
         cid = uuid.uuid4().hex[:16]
         command = Command(command_id=cid, kind=kind, session_id=session_id)  # type: ignore[arg-type]
@@ -235,16 +236,25 @@ class Bridge:
     ) -> ConfigAck:
         """Send a configuration request and wait for the rig's acknowledgement."""
         rid = uuid.uuid4().hex[:16]
-        request = ConfigRequest(request_id=rid, params=params, exercise=exercise, ramp_s=ramp_s,
-                                reason=reason[:500], user=user[:100])  # fmt: skip
+        request = ConfigRequest(
+            request_id=rid,
+            params=params,
+            exercise=exercise,
+            ramp_s=ramp_s,
+            reason=reason[:500],
+            user=user[:100],
+        )
         ack: ConfigAck = self._request(RigKeys(rig_id).config_request, request, rid, timeout)
         return ack
 
-    def send_config(self, session: TherapySession, params: Any, reason: str, user: str) -> ConfigAck:
+    def send_config(
+        self, session: TherapySession, params: Any, reason: str, user: str
+    ) -> ConfigAck:
         """Ask the rig of a running session to take new region parameters (``LawParams``)."""
         values = {k: v for k, v in params.to_dict().items() if k in RegionParams.model_fields}
-        return self.configure(session.rig_id, params=RegionParams(**values), reason=reason,
-                              user=user)  # fmt: skip
+        return self.configure(
+            session.rig_id, params=RegionParams(**values), reason=reason, user=user
+        )
 
     def track_session(self, session_id: str, rig_id: str, first_seq: int | None) -> None:
         """Start recording a session whose start the rig has acknowledged."""
@@ -292,14 +302,14 @@ class Bridge:
             self._on_command_ack(rig, message)
         elif kind == "track":
             session_id, first_seq = message
-            track = self.tracks.setdefault(session_id, SessionTrack(session_id, rig))
+            new = self.tracks.setdefault(session_id, SessionTrack(session_id, rig))
             if first_seq is not None:
-                track.first_seq = first_seq
+                new.first_seq = first_seq
         elif kind == "tail":
-            track = self.tracks.get(message)
-            if track is not None and track.last_seq == -1:
-                track.last_seq = track.max_seen
-                self._close_away(track)
+            away = self.tracks.get(message)
+            if away is not None and away.last_seq == -1:
+                away.last_seq = away.max_seen
+                self._close_away(away)
         elif kind == "replayed":
             session_id, frames = message
             track = self.tracks.get(session_id)
@@ -331,7 +341,7 @@ class Bridge:
         self.counters.frames += 1
         self.counters.samples += len(frame)
         live = self._live(rig)
-        live.samples.append(frame.samples[:: LIVE_STRIDE].copy())
+        live.samples.append(frame.samples[::LIVE_STRIDE].copy())
         live.session_id = frame.session
         if not frame.session:
             return
@@ -368,8 +378,10 @@ class Bridge:
             with self.db.sessions() as db:
                 row = db.get(Rig, rig) or Rig(id=rig)
                 row.last_seen, row.online, row.state = utcnow(), True, status.state
-                row.health = status.loop.model_dump() | {"seq": status.seq,
-                                                          "stop_reason": status.stop_reason}  # fmt: skip
+                row.health = status.loop.model_dump() | {
+                    "seq": status.seq,
+                    "stop_reason": status.stop_reason,
+                }
                 db.add(row)
                 db.commit()
 
@@ -391,9 +403,17 @@ class Bridge:
     def _on_event(self, rig: str, event: Event) -> None:
         with self.db.sessions() as db:
             session = db.get(TherapySession, event.session_id) if event.session_id else None
-            db.add(SessionEvent(session_id=session.id if session else None, rig_id=rig,
-                                kind=event.kind, seq=event.seq, t=event.t,
-                                detail=event.detail[:500], snapshot=event.snapshot))  # fmt: skip
+            db.add(
+                SessionEvent(
+                    session_id=session.id if session else None,
+                    rig_id=rig,
+                    kind=event.kind,
+                    seq=event.seq,
+                    t=event.t,
+                    detail=event.detail[:500],
+                    snapshot=event.snapshot,
+                )
+            )
             if session is not None:
                 track = self.tracks.get(session.id)
                 if event.kind == "session_started" and track is not None:
@@ -424,23 +444,33 @@ class Bridge:
                 self._fill_gaps(track, now)
             db.commit()
         for track in list(self.tracks.values()):
-            if track.ended and track.last_seq is not None and track.last_seq >= 0:
-                if track.complete() or track.replay_attempts > 5:
-                    self._finalise(track)
+            resolved = track.ended and track.last_seq is not None and track.last_seq >= 0
+            if resolved and (track.complete() or track.replay_attempts > 5):
+                self._finalise(track)
 
     def _flush_track(self, db: Any, track: SessionTrack, *, force: bool) -> None:
         size = self.settings.ingest_chunk_samples
         age = time.monotonic() - track.pending_since if track.pending_since else 0.0
-        if not track.pending or not (force or track.pending_count() >= size or age >= 1.0):
+        if not track.pending or not (force or track.pending_count() >= size or age >= 0.5):
             return
         start = time.perf_counter()
         written = 0
         for chunk in track.take_chunks(size):
             data, t0, t1 = encode_chunk(chunk)
             first, last = int(chunk["seq"][0]), int(chunk["seq"][-1])
-            db.add(TelemetryChunk(session_id=track.session_id, first_seq=first, last_seq=last,
-                                  n=int(chunk.size), t0=t0, t1=t1, codec=CODEC, data=data,
-                                  summary=summarise(chunk)))  # fmt: skip
+            db.add(
+                TelemetryChunk(
+                    session_id=track.session_id,
+                    first_seq=first,
+                    last_seq=last,
+                    n=int(chunk.size),
+                    t0=t0,
+                    t1=t1,
+                    codec=CODEC,
+                    data=data,
+                    summary=summarise(chunk),
+                )
+            )
             track.mark_stored(first, last)
             written += int(chunk.size)
             self.counters.chunks += 1
@@ -482,16 +512,19 @@ class Bridge:
             try:
                 replies = session.get(
                     RigKeys(track.rig_id).replay,
-                    payload=encode(ReplayRequest(from_seq=gap[0], to_seq=gap[1],
-                                                 session_id=track.session_id)),  # fmt: skip
+                    payload=encode(
+                        ReplayRequest(from_seq=gap[0], to_seq=gap[1], session_id=track.session_id)
+                    ),
                     consolidation=zenoh.ConsolidationMode.NONE,
                     timeout=5.0,
                 )
                 for reply in replies:
                     if reply.ok is None:
                         continue
-                    frame = decode(str(reply.ok.key_expr).replace("/replay", "/telemetry"),
-                                   reply.ok.payload.to_bytes())  # fmt: skip
+                    frame = decode(
+                        str(reply.ok.key_expr).replace("/replay", "/telemetry"),
+                        reply.ok.payload.to_bytes(),
+                    )
                     if isinstance(frame, TelemetryFrame) and frame.session == track.session_id:
                         frames.append(frame)
             except Exception:
@@ -534,18 +567,30 @@ class Bridge:
             ("rehab_ingest_lag_seconds", "gauge", "Oldest unstored sample.", self.ingest_lag()),
             ("rehab_ingest_chunks_total", "counter", "Chunks written.", c.chunks),
             ("rehab_ingest_gaps_total", "counter", "Gaps detected.", c.gaps_detected),
-            ("rehab_ingest_gap_samples_filled_total", "counter", "Samples from replays.",
-             c.gap_samples_filled),
+            (
+                "rehab_ingest_gap_samples_filled_total",
+                "counter",
+                "Samples from replays.",
+                c.gap_samples_filled,
+            ),
             ("rehab_replay_requests_total", "counter", "Replay queries sent.", c.replay_requests),
             ("rehab_messages_malformed_total", "counter", "Dropped messages.", c.malformed),
-            ("rehab_db_write_seconds_total", "counter", "Time spent writing chunks.",
-             c.db_write_seconds),
+            (
+                "rehab_db_write_seconds_total",
+                "counter",
+                "Time spent writing chunks.",
+                c.db_write_seconds,
+            ),
             ("rehab_rigs_online", "gauge", "Rigs with a liveliness token.", online),
             ("rehab_sessions_recording", "gauge", "Sessions being ingested.", len(self.tracks)),
-        ]  # fmt: skip
+        ]
         lines = []
         for name, kind, text, value in rows:
-            lines += [f"# HELP {name} {text}", f"# TYPE {name} {kind}", f"{name} {float(value):.6g}"]
+            lines += [
+                f"# HELP {name} {text}",
+                f"# TYPE {name} {kind}",
+                f"{name} {float(value):.6g}",
+            ]
         return lines
 
 

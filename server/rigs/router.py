@@ -37,8 +37,10 @@ def _with_live(request: Request, row: Rig) -> RigOut:
         out.session_id = live.session_id
         if live.status is not None:
             out.state = live.status.state
-            out.health = live.status.loop.model_dump() | {"seq": live.status.seq,
-                                                           "stop_reason": live.status.stop_reason}  # fmt: skip
+            out.health = live.status.loop.model_dump() | {
+                "seq": live.status.seq,
+                "stop_reason": live.status.stop_reason,
+            }
     return out
 
 

@@ -30,7 +30,9 @@ router = APIRouter(prefix="/api", tags=["sessions"])
 def _bridge(request: Request) -> Any:
     bridge = request.app.state.bridge
     if bridge is None or not bridge.running:
-        raise DomainError(409, "the Zenoh bridge is not running: sessions need a rig on the network")
+        raise DomainError(
+            409, "the Zenoh bridge is not running: sessions need a rig on the network"
+        )
     return bridge
 
 
@@ -73,11 +75,22 @@ def create_session(body: SessionCreate, request: Request, user: Therapist, db: D
     if patient is None or patient.archived:
         raise DomainError(422, f"patient {body.patient_id} does not exist or is archived")
     params = effective_params(patient)
-    row = service.create_session(db, patient, body.rig_id, body.exercise, params.to_dict(),
-                                 user.username)  # fmt: skip
-    record(db, user, "session_created", entity="session", entity_id=row.id,
-           new={"patient_id": patient.id, "rig_id": body.rig_id,
-                "exercise": body.exercise.model_dump(), "a_h": params.a_h})  # fmt: skip
+    row = service.create_session(
+        db, patient, body.rig_id, body.exercise, params.to_dict(), user.username
+    )
+    record(
+        db,
+        user,
+        "session_created",
+        entity="session",
+        entity_id=row.id,
+        new={
+            "patient_id": patient.id,
+            "rig_id": body.rig_id,
+            "exercise": body.exercise.model_dump(),
+            "a_h": params.a_h,
+        },
+    )
     if body.start:
         _start(request, db, row, user)
     return _out(row, user)
@@ -90,8 +103,13 @@ def _start(request: Request, db: DB, row: TherapySession, user: User) -> None:
     from controller.protocol import Exercise
 
     try:
-        ack = bridge.configure(row.rig_id, params=region, exercise=Exercise(**row.exercise),
-                               reason=f"session {row.id}", user=user.username)  # fmt: skip
+        ack = bridge.configure(
+            row.rig_id,
+            params=region,
+            exercise=Exercise(**row.exercise),
+            reason=f"session {row.id}",
+            user=user.username,
+        )
         if not ack.accepted:
             row.state, row.reason = SessionState.ABORTED.value, f"rig refused: {ack.reason}"
             raise DomainError(409, f"rig {row.rig_id} refused the configuration: {ack.reason}")
@@ -104,10 +122,20 @@ def _start(request: Request, db: DB, row: TherapySession, user: User) -> None:
         raise DomainError(409, f"rig {row.rig_id} refused to start: {started.reason}")
     from server.db import utcnow
 
-    row.state, row.started_at, row.first_seq = SessionState.RUNNING.value, utcnow(), started.first_seq
+    row.state, row.started_at, row.first_seq = (
+        SessionState.RUNNING.value,
+        utcnow(),
+        started.first_seq,
+    )
     bridge.track_session(row.id, row.rig_id, started.first_seq)
-    record(db, user, "session_started", entity="session", entity_id=row.id,
-           new={"rig_id": row.rig_id, "first_seq": started.first_seq})  # fmt: skip
+    record(
+        db,
+        user,
+        "session_started",
+        entity="session",
+        entity_id=row.id,
+        new={"rig_id": row.rig_id, "first_seq": started.first_seq},
+    )
 
 
 @router.post("/sessions/{session_id}/start", response_model=SessionOut)
@@ -119,28 +147,47 @@ def start_session(session_id: str, request: Request, user: Therapist, db: DB) ->
     return _out(row, user)
 
 
-def _command(request: Request, db: DB, user: User, rig_id: str, kind: str, session: TherapySession | None,
-             reason: str) -> CommandResult:  # fmt: skip
+def _command(
+    request: Request,
+    db: DB,
+    user: User,
+    rig_id: str,
+    kind: str,
+    session: TherapySession | None,
+    reason: str,
+) -> CommandResult:
     bridge = _bridge(request)
     try:
         ack = bridge.command(rig_id, kind, session.id if session else "")
     except TimeoutError as exc:
         raise DomainError(409, f"rig {rig_id} did not answer ({exc}); is it online?") from exc
     action = {"stop": "session_stopped", "estop": "emergency_stop", "reset": "rig_reset"}[kind]
-    record(db, user, action, entity="session" if session else "rig",
-           entity_id=session.id if session else rig_id,
-           new={"accepted": ack.accepted, "state": ack.state, "rig_id": rig_id}, reason=reason)  # fmt: skip
+    record(
+        db,
+        user,
+        action,
+        entity="session" if session else "rig",
+        entity_id=session.id if session else rig_id,
+        new={"accepted": ack.accepted, "state": ack.state, "rig_id": rig_id},
+        reason=reason,
+    )
     if session is not None and ack.accepted and kind in ("stop", "estop"):
         if kind == "estop":
             session.reason = "emergency stop from the dashboard"
         if ack.last_seq is not None and kind == "stop":
             session.last_seq = ack.last_seq
-    return CommandResult(accepted=ack.accepted, reason=ack.reason, state=ack.state,
-                         session=_out(session, user) if session else None)  # fmt: skip
+    return CommandResult(
+        accepted=ack.accepted,
+        reason=ack.reason,
+        state=ack.state,
+        session=_out(session, user) if session else None,
+    )
 
 
 @router.post("/sessions/{session_id}/stop", response_model=CommandResult)
-def stop_session(session_id: str, body: Reason, request: Request, user: Therapist, db: DB) -> CommandResult:
+def stop_session(
+    session_id: str, body: Reason, request: Request, user: Therapist, db: DB
+) -> CommandResult:
     row = _session(db, session_id)
     if row.state != SessionState.RUNNING.value:
         raise DomainError(409, f"session is {row.state}, not running")
@@ -148,7 +195,9 @@ def stop_session(session_id: str, body: Reason, request: Request, user: Therapis
 
 
 @router.post("/sessions/{session_id}/estop", response_model=CommandResult)
-def estop_session(session_id: str, body: Reason, request: Request, user: Therapist, db: DB) -> CommandResult:
+def estop_session(
+    session_id: str, body: Reason, request: Request, user: Therapist, db: DB
+) -> CommandResult:
     row = _session(db, session_id)
     return _command(request, db, user, row.rig_id, "estop", row, body.reason)
 
@@ -192,16 +241,17 @@ def session_series(
 ) -> dict[str, Any]:
     """Decimated series for plots (from the 50 Hz chunk summaries)."""
     row = _session(db, session_id)
-    data = service.series(db, row.id, max_points)
-    r = radii(_law(row.params))
-    data["radii"] = r.as_dict()
+    data: dict[str, Any] = dict(service.series(db, row.id, max_points))
+    data["radii"] = radii(_law(row.params)).as_dict()
     return data
 
 
 def _law(params: dict[str, Any]) -> Any:
     from controller.law import LawParams
 
-    known = {k: v for k, v in params.items() if k in LawParams.__dataclass_fields__ and k != "_derived"}
+    known = {
+        k: v for k, v in params.items() if k in LawParams.__dataclass_fields__ and k != "_derived"
+    }
     for key in ("K_s", "L", "torque_limit"):
         if key in known and isinstance(known[key], list):
             known[key] = tuple(known[key])
@@ -230,12 +280,14 @@ async def live(session_id: str, request: Request, user: Staff, db: DB) -> Stream
     row = _session(db, session_id)
     rig_id = row.rig_id
     bridge = request.app.state.bridge
-    return StreamingResponse(_live_events(request, bridge, rig_id, session_id),
-                             media_type="text/event-stream")  # fmt: skip
+    return StreamingResponse(
+        _live_events(request, bridge, rig_id, session_id), media_type="text/event-stream"
+    )
 
 
-async def _live_events(request: Request, bridge: Any, rig_id: str,
-                       session_id: str) -> AsyncIterator[str]:  # fmt: skip
+async def _live_events(
+    request: Request, bridge: Any, rig_id: str, session_id: str
+) -> AsyncIterator[str]:
     last = -1
     idle = 0
     while not await request.is_disconnected():
@@ -279,18 +331,31 @@ def progress(patient_id: int, user: Therapist, db: DB) -> dict[str, Any]:
     patient = db.get(Patient, patient_id)
     if patient is None:
         raise not_found("patient")
-    rows = list(db.scalars(select(TherapySession).where(TherapySession.patient_id == patient_id)
-                           .order_by(TherapySession.created_at)))  # fmt: skip
+    rows = list(
+        db.scalars(
+            select(TherapySession)
+            .where(TherapySession.patient_id == patient_id)
+            .order_by(TherapySession.created_at)
+        )
+    )
     history = [
-        {**(r.metrics or {}), "state": r.state, "id": r.id, "a_h": r.params.get("a_h"),
-         "started_at": r.started_at.isoformat() if r.started_at else None}
-        for r in rows if r.metrics is not None
-    ]  # fmt: skip
+        {
+            **(r.metrics or {}),
+            "state": r.state,
+            "id": r.id,
+            "a_h": r.params.get("a_h"),
+            "started_at": r.started_at.isoformat() if r.started_at else None,
+        }
+        for r in rows
+        if r.metrics is not None
+    ]
     current = effective_params(patient).a_h
     return {
         "patient_id": patient_id,
-        "sessions": [{"id": h["id"], "started_at": h["started_at"], "state": h["state"],
-                      "a_h": h["a_h"]} for h in history],  # fmt: skip
+        "sessions": [
+            {"id": h["id"], "started_at": h["started_at"], "state": h["state"], "a_h": h["a_h"]}
+            for h in history
+        ],
         "series": progress_series(history),
         "recommendation": recommend_a_h(history, current),
         "current_a_h": current,

@@ -21,12 +21,31 @@ from server.sessions.models import SessionEvent, SessionState, TelemetryChunk, T
 from server.sessions.store import SUMMARY_DTYPE, decode_chunk, read_summary
 
 #: The telemetry columns a CSV export carries, in order (vectors as _0/_1).
-CSV_FIELDS = ("seq", "t", "q", "qd", "x", "x_des", "f_h", "f_allowed", "tau", "region", "sector",
-              "k_p", "w", "flags")  # fmt: skip
+CSV_FIELDS = (
+    "seq",
+    "t",
+    "q",
+    "qd",
+    "x",
+    "x_des",
+    "f_h",
+    "f_allowed",
+    "tau",
+    "region",
+    "sector",
+    "k_p",
+    "w",
+    "flags",
+)
 
 
 def create_session(
-    db: Session, patient: Patient, rig_id: str, exercise: Exercise, params: dict[str, Any], user: str
+    db: Session,
+    patient: Patient,
+    rig_id: str,
+    exercise: Exercise,
+    params: dict[str, Any],
+    user: str,
 ) -> TherapySession:
     if db.get(Rig, rig_id) is None:
         db.add(Rig(id=rig_id))
@@ -53,8 +72,10 @@ def load_samples(
         query = query.where(TelemetryChunk.last_seq >= first)
     if last is not None:
         query = query.where(TelemetryChunk.first_seq <= last)
-    parts = [decode_chunk(c.data, c.first_seq, c.n, c.t0)
-             for c in db.scalars(query.order_by(TelemetryChunk.first_seq))]  # fmt: skip
+    parts = [
+        decode_chunk(c.data, c.first_seq, c.n, c.t0)
+        for c in db.scalars(query.order_by(TelemetryChunk.first_seq))
+    ]
     if not parts:
         return np.zeros(0, dtype=SAMPLE_DTYPE)
     samples = np.concatenate(parts)
@@ -134,8 +155,13 @@ def _fmt(value: Any) -> str:
 
 
 def events_of(db: Session, session_id: str) -> list[SessionEvent]:
-    return list(db.scalars(select(SessionEvent).where(SessionEvent.session_id == session_id)
-                           .order_by(SessionEvent.seq)))  # fmt: skip
+    return list(
+        db.scalars(
+            select(SessionEvent)
+            .where(SessionEvent.session_id == session_id)
+            .order_by(SessionEvent.seq)
+        )
+    )
 
 
 def finalise_session(db: Session, session_id: str, missing: Sequence[Interval] = ()) -> None:
@@ -146,8 +172,10 @@ def finalise_session(db: Session, session_id: str, missing: Sequence[Interval] =
     if row is None:
         return
     samples = load_samples(db, session_id)
-    events = [{"kind": e.kind, "detail": e.detail, "seq": e.seq, "t": e.t}
-              for e in events_of(db, session_id)]  # fmt: skip
+    events = [
+        {"kind": e.kind, "detail": e.detail, "seq": e.seq, "t": e.t}
+        for e in events_of(db, session_id)
+    ]
     exercise = Exercise.model_validate(row.exercise) if row.exercise else None
     metrics = session_metrics(samples, exercise=exercise, events=events)
     metrics["missing_samples"] = int(sum(b - a + 1 for a, b in missing))

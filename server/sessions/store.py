@@ -20,10 +20,19 @@ from controller.protocol.telemetry import COLUMNS, SAMPLE_DTYPE
 CODEC = 1
 SUMMARY_STRIDE = 20  # one summary sample per 20 ms at 1 kHz
 SUMMARY_DTYPE = np.dtype(
-    [("seq", "<u8"), ("t", "<f8"), ("x", "<f4", (2,)), ("x_des", "<f4", (2,)),
-     ("f_h", "<f4", (2,)), ("f_allowed", "<f4", (2,)), ("region", "u1"), ("sector", "u1"),
-     ("k_p", "<f4"), ("flags", "<u2")]
-)  # fmt: skip
+    [
+        ("seq", "<u8"),
+        ("t", "<f8"),
+        ("x", "<f4", (2,)),
+        ("x_des", "<f4", (2,)),
+        ("f_h", "<f4", (2,)),
+        ("f_allowed", "<f4", (2,)),
+        ("region", "u1"),
+        ("sector", "u1"),
+        ("k_p", "<f4"),
+        ("flags", "<u2"),
+    ]
+)
 
 
 def _shuffle(raw: bytes, itemsize: int) -> bytes:
@@ -69,8 +78,10 @@ def decode_chunk(data: bytes, first_seq: int, n: int, t0: float) -> NDArray[np.v
         base = np.dtype("<f4") if name == "t" else field.base
         width = int(np.prod(field.shape)) if field.shape else 1
         size = base.itemsize * width * n
-        delta = np.frombuffer(_unshuffle(raw[offset : offset + size], base.itemsize),
-                              dtype=f"<u{base.itemsize}" if base.itemsize > 1 else "u1")  # fmt: skip
+        delta = np.frombuffer(
+            _unshuffle(raw[offset : offset + size], base.itemsize),
+            dtype=f"<u{base.itemsize}" if base.itemsize > 1 else "u1",
+        )
         values = np.cumsum(delta.reshape(n, width), axis=0, dtype=delta.dtype).view(base)
         column = values.reshape((n, *field.shape)) if field.shape else values.reshape(n)
         out[name] = column.astype("<f8") + t0 if name == "t" else column
@@ -92,6 +103,8 @@ def summarise(samples: NDArray[np.void]) -> bytes:
 
 
 def read_summary(data: bytes) -> NDArray[np.void]:
-    return np.frombuffer(zlib.decompress(data), dtype=SUMMARY_DTYPE) if data else np.zeros(
-        0, dtype=SUMMARY_DTYPE
+    return (
+        np.frombuffer(zlib.decompress(data), dtype=SUMMARY_DTYPE)
+        if data
+        else np.zeros(0, dtype=SUMMARY_DTYPE)
     )

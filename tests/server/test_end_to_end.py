@@ -42,14 +42,20 @@ def rig_endpoint() -> str:
 
 @pytest.fixture
 def rig(rig_endpoint: str, tmp_path: Path) -> Iterator[RigNode]:
-    with RigNode("rig-e2e", simulated_rig("tremor"), params=SIM_DEFAULT.replace(a_h=0.03),
-                 listen=[rig_endpoint], journal_dir=tmp_path / "journal") as node:  # fmt: skip
+    with RigNode(
+        "rig-e2e",
+        simulated_rig("tremor"),
+        params=SIM_DEFAULT.replace(a_h=0.03),
+        listen=[rig_endpoint],
+        journal_dir=tmp_path / "journal",
+    ) as node:
         yield node
 
 
 def server_app(database_url: str, rig_endpoint: str) -> FastAPI:
-    settings = Settings(database_url=database_url, secret_key=SecretStr(SECRET),
-                        zenoh_connect=[rig_endpoint])  # fmt: skip
+    settings = Settings(
+        database_url=database_url, secret_key=SecretStr(SECRET), zenoh_connect=[rig_endpoint]
+    )
     return create_app(settings, bridge=True)
 
 
@@ -61,8 +67,10 @@ def login(client: TestClient) -> None:
 
 def prepare(database_url: str) -> None:
     migrate(database_url)
-    app = create_app(Settings(database_url=database_url, secret_key=SecretStr(SECRET),
-                              zenoh_enabled=False), bridge=False)  # fmt: skip
+    app = create_app(
+        Settings(database_url=database_url, secret_key=SecretStr(SECRET), zenoh_enabled=False),
+        bridge=False,
+    )
     with app.state.db.sessions() as db:
         create_user(db, "tina", PASSWORD, "therapist")
         db.commit()
@@ -71,8 +79,15 @@ def prepare(database_url: str) -> None:
 
 def new_patient(client: TestClient) -> int:
     stages = client.get("/api/stages").json()
-    r = client.post("/api/patients", json={"code": "P-001", "name": "Ada Lovelace",
-                                           "stage_id": stages[3]["id"], "affected_side": "left"})  # fmt: skip
+    r = client.post(
+        "/api/patients",
+        json={
+            "code": "P-001",
+            "name": "Ada Lovelace",
+            "stage_id": stages[3]["id"],
+            "affected_side": "left",
+        },
+    )
     assert r.status_code == 201, r.text
     return int(r.json()["id"])
 
@@ -91,8 +106,14 @@ def test_a_session_is_recorded_with_no_missing_samples(
         login(client)
         wait_for(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
         patient = new_patient(client)
-        r = client.post("/api/sessions", json={"patient_id": patient, "rig_id": "rig-e2e",
-                                               "exercise": {"kind": "circle", "period": 6.0}})  # fmt: skip
+        r = client.post(
+            "/api/sessions",
+            json={
+                "patient_id": patient,
+                "rig_id": "rig-e2e",
+                "exercise": {"kind": "circle", "period": 6.0},
+            },
+        )
         assert r.status_code == 201, r.text
         session = r.json()
         assert session["state"] == "running" and session["first_seq"] is not None
@@ -113,13 +134,16 @@ def test_a_session_is_recorded_with_no_missing_samples(
             share = float(np.mean(own["region"] == code))
             assert body["metrics"]["time_fraction"][name] == pytest.approx(share, abs=1e-9)
         assert body["metrics"]["max_error_m"] == pytest.approx(
-            float(np.max(np.hypot(*(own["x"] - own["x_des"]).T))), rel=1e-5)  # fmt: skip
+            float(np.max(np.hypot(*(own["x"] - own["x_des"]).T))), rel=1e-5
+        )
         csv = client.get(f"/api/sessions/{session['id']}/export.csv")
         assert csv.status_code == 200 and len(csv.text.splitlines()) == expected + 1
         series = client.get(f"/api/sessions/{session['id']}/series?max_points=500").json()
         assert 0 < len(series["t"]) <= 500
         audit = client.get("/api/audit?entity=session").json()
-        assert {"session_created", "session_started", "session_stopped"} <= {a["action"] for a in audit}
+        assert {"session_created", "session_started", "session_stopped"} <= {
+            a["action"] for a in audit
+        }
 
 
 def test_a_server_restart_mid_session_loses_no_telemetry(

@@ -8,8 +8,14 @@ from hypothesis import strategies as st
 
 from controller.protocol.telemetry import COLUMNS, SAMPLE_DTYPE
 from server.bridge.ingest import SessionTrack, merge, subtract
-from server.sessions.store import SUMMARY_STRIDE, decode_chunk, encode_chunk, read_summary, summarise
 from server.sessions.service import csv_header, csv_rows
+from server.sessions.store import (
+    SUMMARY_STRIDE,
+    decode_chunk,
+    encode_chunk,
+    read_summary,
+    summarise,
+)
 
 
 def recorded(n: int, seed: int = 0) -> np.ndarray:
@@ -21,7 +27,9 @@ def recorded(n: int, seed: int = 0) -> np.ndarray:
     s["t"] = t
     phase = 0.8 * t
     s["q"] = np.column_stack([0.5 + 0.2 * np.sin(phase), 1.9 + 0.1 * np.cos(phase)])
-    s["qd"] = np.column_stack([0.16 * np.cos(phase), -0.08 * np.sin(phase)]) + rng.normal(0, 2e-3, (n, 2))
+    s["qd"] = np.column_stack([0.16 * np.cos(phase), -0.08 * np.sin(phase)]) + rng.normal(
+        0, 2e-3, (n, 2)
+    )
     s["x"] = np.column_stack([0.1 * np.cos(phase), 0.45 + 0.1 * np.sin(phase)])
     s["x_des"] = s["x"] + 0.01
     s["f_h"] = rng.normal(0, 0.3, (n, 2))

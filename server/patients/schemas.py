@@ -1,0 +1,132 @@
+"""Request and response bodies of the patient endpoints."""
+
+from __future__ import annotations
+
+from datetime import date, datetime
+from typing import Any, Literal, Self
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from controller.law import BOUNDS
+from server.stages.schemas import RadiiOut
+
+Side = Literal["left", "right", "both"]
+Source = Literal["stage", "patient"]
+
+CODE_PATTERN = r"^[A-Za-z0-9_-]+$"
+EARLIEST_BIRTH = date(1900, 1, 1)
+
+_A_H = BOUNDS["a_h"]
+_A_H_RANGE: dict[str, Any] = {"minimum": _A_H.low, "maximum": _A_H.high}
+_A_H_DESCRIPTION = (
+    f"the patient's own H-DR radius, m, in [{_A_H.low:g}, {_A_H.high:g}]; null keeps the stage's"
+)
+_OVERRIDES_DESCRIPTION = (
+    "other region parameters that replace the stage's: a, k1, p, h_t, beta, w_s, a_r_reading"
+)
+
+
+def _check_birth(value: date | None) -> date | None:
+    if value is None:
+        return None
+    if value > date.today():
+        raise ValueError(f"date_of_birth {value.isoformat()} is in the future")
+    if value < EARLIEST_BIRTH:
+        raise ValueError(
+            f"date_of_birth {value.isoformat()} is before {EARLIEST_BIRTH.isoformat()}"
+        )
+    return value
+
+
+class PatientCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    code: str = Field(min_length=1, max_length=32, pattern=CODE_PATTERN)
+    name: str = Field(min_length=1, max_length=200)
+    date_of_birth: date | None = None
+    affected_side: Side = "left"
+    diagnosis: str = Field(default="", max_length=500)
+    notes: str = Field(default="", max_length=20000)
+    stage_id: int
+    a_h: float | None = Field(
+        default=None, description=_A_H_DESCRIPTION, json_schema_extra=_A_H_RANGE
+    )
+    overrides: dict[str, Any] = Field(default_factory=dict, description=_OVERRIDES_DESCRIPTION)
+
+    _birth = field_validator("date_of_birth")(_check_birth)
+
+
+#: Fields a PATCH may set to null (the others must carry a value when present).
+NULLABLE = frozenset({"date_of_birth", "a_h"})
+
+
+class PatientUpdate(BaseModel):
+    """A partial update: only the fields present change. ``overrides`` replaces the whole
+    dict; ``a_h: null`` drops the patient's own H-DR radius."""
+
+    model_config = ConfigDict(extra="forbid")
+    code: str | None = Field(default=None, min_length=1, max_length=32, pattern=CODE_PATTERN)
+    name: str | None = Field(default=None, min_length=1, max_length=200)
+    date_of_birth: date | None = None
+    affected_side: Side | None = None
+    diagnosis: str | None = Field(default=None, max_length=500)
+    notes: str | None = Field(default=None, max_length=20000)
+    stage_id: int | None = None
+    a_h: float | None = Field(
+        default=None, description=_A_H_DESCRIPTION, json_schema_extra=_A_H_RANGE
+    )
+    overrides: dict[str, Any] | None = Field(default=None, description=_OVERRIDES_DESCRIPTION)
+    reason: str = Field(default="", max_length=500, description="why; saved in the audit trail")
+
+    _birth = field_validator("date_of_birth")(_check_birth)
+
+    @model_validator(mode="after")
+    def _no_null_for_required(self) -> Self:
+        for name in self.model_fields_set - NULLABLE - {"reason"}:
+            if getattr(self, name) is None:
+                raise ValueError(f"{name} cannot be null")
+        return self
+
+    def changes(self) -> dict[str, Any]:
+        """The fields the request sets, without ``reason``."""
+        return {name: getattr(self, name) for name in self.model_fields_set - {"reason"}}
+
+
+class EffectiveOut(BaseModel):
+    """The region parameters a session of this patient runs with, and their radii."""
+
+    params: dict[str, Any]
+    radii: RadiiOut
+    source: dict[str, Source] = Field(
+        description="per parameter: from the stage preset or the patient's own value"
+    )
+
+
+class PatientOut(BaseModel):
+    id: int
+    code: str
+    name: str
+    date_of_birth: date | None
+    affected_side: str
+    diagnosis: str
+    notes: str
+    stage_id: int
+    stage_code: str
+    stage_name: str
+    a_h: float | None
+    overrides: dict[str, Any]
+    archived: bool
+    created_at: datetime
+    updated_at: datetime
+    effective: EffectiveOut
+
+
+class LiveConfig(BaseModel):
+    """What happened to a running session of the patient after a parameter change."""
+
+    sent: bool = Field(description="a configuration request went to the rig")
+    accepted: bool | None = Field(description="the rig's answer; null when not sent or no answer")
+    reason: str
+
+
+class PatientUpdated(PatientOut):
+    live_config: LiveConfig
