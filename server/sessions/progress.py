@@ -1,0 +1,271 @@
+"""Assist-as-needed progression of the free band ``a_h`` from past sessions' metrics.
+
+Pure functions over the dicts :func:`server.sessions.metrics.session_metrics` returns,
+one per session, oldest first. An entry may be the metrics themselves with extra keys, or
+a session record with the metrics under ``"metrics"``; extra keys read here are ``state``
+(the session's :class:`~server.sessions.models.SessionState` value), ``id`` and ``a_h``
+(m, the free-band radius the session ran with; also read from ``params["a_h"]``).
+
+The rule (:func:`recommend_a_h`)
+--------------------------------
+*Finished* sessions are those whose ``state`` is ``"completed"`` or ``"stopped"`` (a
+session a safety stop ended is ``stopped``, and it must weigh on the decision), or that
+carry no ``state`` at all, and that have a ``time_fraction``; any other entry (created,
+running, aborted) is skipped. With ``H`` the fraction of time in H-DR
+(``time_fraction["H-DR"]``), ``S`` the number of safety stops (``safety_stops``) and ``E``
+the RMS error ``rms_error_m`` (m):
+
+1. fewer than 3 finished sessions → **keep** ("not enough sessions");
+2. **narrow** by ``step`` when either of the last 2 finished sessions had ``S ≥ 1`` or
+   ``H < 0.5`` (checked first: safety before progress);
+3. **widen** by ``step`` when each of the last 3 finished sessions had ``H ≥ 0.8``,
+   ``S = 0`` and ``E ≤ 0.8 · a_h``, with ``a_h`` the session's own value when it is
+   recorded and ``current_a_h`` otherwise (the typical error stays well inside the free
+   band); a missing value never counts as met;
+4. otherwise **keep**.
+
+The recommendation is clipped to ``[lo, hi]``; ``change`` compares the clipped value with
+``current_a_h`` (so a widening that the upper limit cancels reads ``"keep"``, and the reason
+says so). With ``a_h = 0`` the free band is empty, ``H`` is 0 and the rule never widens:
+leaving the robot-dominant stage is the therapist's decision.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal
+
+__all__ = [
+    "FINISHED_STATES",
+    "HDR_NARROW_BELOW",
+    "HDR_WIDEN_AT",
+    "RMS_WIDEN_FACTOR",
+    "progress_series",
+    "recommend_a_h",
+]
+
+#: Session states whose metrics count.
+FINISHED_STATES = frozenset({"completed", "stopped"})
+#: Widen needs at least this fraction of time in H-DR in each of the last 3 sessions.
+HDR_WIDEN_AT = 0.8
+#: Narrow when either of the last 2 sessions spent less than this fraction in H-DR.
+HDR_NARROW_BELOW = 0.5
+#: Widen needs ``rms_error_m ≤ RMS_WIDEN_FACTOR · a_h``.
+RMS_WIDEN_FACTOR = 0.8
+_WIDEN_WINDOW = 3
+_NARROW_WINDOW = 2
+_EPS = 1e-12
+
+Change = Literal["widen", "narrow", "keep"]
+
+
+def _flat(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """The metrics of an entry with its own keys on top (``metrics`` may be nested)."""
+    nested = entry.get("metrics")
+    out: dict[str, Any] = dict(nested) if isinstance(nested, Mapping) else {}
+    out.update({k: v for k, v in entry.items() if k != "metrics"})
+    if out.get("a_h") is None:
+        params = entry.get("params")
+        if isinstance(params, Mapping) and params.get("a_h") is not None:
+            out["a_h"] = params["a_h"]
+    return out
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    out = float(value)
+    return out if math.isfinite(out) else None
+
+
+def _hdr(entry: Mapping[str, Any]) -> float | None:
+    fractions = entry.get("time_fraction")
+    return _number(fractions.get("H-DR")) if isinstance(fractions, Mapping) else None
+
+
+def _label(entry: Mapping[str, Any], index: int) -> Any:
+    """The session's ``id`` when it has one, else its index in ``history``."""
+    ident = entry.get("id")
+    return ident if ident is not None else index
+
+
+def _finished(entry: Mapping[str, Any]) -> bool:
+    state = entry.get("state")
+    return (state is None or str(state) in FINISHED_STATES) and isinstance(
+        entry.get("time_fraction"), Mapping
+    )
+
+
+def _pct(value: float | None) -> str:
+    return "n/a" if value is None else f"{100.0 * value:.0f}%"
+
+
+def _mm(value: float | None) -> str:
+    return "n/a" if value is None else f"{1000.0 * value:.1f} mm"
+
+
+def _count(value: Any) -> int | None:
+    """A count (int) from an int or an integral float; ``None`` otherwise."""
+    number = _number(value)
+    return int(number) if number is not None and number.is_integer() else None
+
+
+def recommend_a_h(
+    history: Sequence[Mapping[str, Any]],
+    current_a_h: float,
+    *,
+    step: float = 0.005,
+    lo: float = 0.0,
+    hi: float = 0.3,
+) -> dict[str, Any]:
+    """Recommend the next free-band radius ``a_h`` (m) by the rule of the module docstring.
+
+    Parameters
+    ----------
+    history
+        Session metrics (see the module docstring), oldest first.
+    current_a_h
+        The free-band radius in use (m).
+    step
+        Change per recommendation (m), ≥ 0.
+    lo, hi
+        Limits of the recommendation (m), ``lo ≤ hi``.
+
+    Returns
+    -------
+    dict
+        ``recommended_a_h`` (m, within ``[lo, hi]``), ``change`` (``"widen"``,
+        ``"narrow"`` or ``"keep"``: the clipped value against ``current_a_h``), ``reason``
+        (a sentence with the numbers the decision rests on) and ``based_on`` (the ``id``,
+        or the index in ``history``, of each session the decision looked at, oldest
+        first).
+    """
+    for name, value in (("current_a_h", current_a_h), ("step", step), ("lo", lo), ("hi", hi)):
+        if not math.isfinite(value):
+            raise ValueError(f"{name} = {value!r} must be finite")
+    if step < 0.0:
+        raise ValueError(f"step = {step!r} must be ≥ 0")
+    if lo > hi:
+        raise ValueError(f"lo = {lo!r} must not exceed hi = {hi!r}")
+
+    flat = [(_label(e, i), _flat(e)) for i, e in enumerate(history)]
+    finished = [(label, e) for label, e in flat if _finished(e)]
+
+    def result(rule: Change, why: str, based_on: list[Any]) -> dict[str, Any]:
+        delta = {"widen": step, "narrow": -step, "keep": 0.0}[rule]
+        target = current_a_h + delta
+        clipped = min(hi, max(lo, target))
+        change: Change = "keep"
+        if clipped > current_a_h + _EPS:
+            change = "widen"
+        elif clipped < current_a_h - _EPS:
+            change = "narrow"
+        limit = "upper" if clipped < target else "lower"
+        if change == rule == "keep":
+            reason = f"Keep a_h at {current_a_h:.3f} m: {why}."
+        elif change == rule:
+            reason = f"{rule.capitalize()} a_h from {current_a_h:.3f} m to {clipped:.3f} m"
+            if abs(clipped - target) > _EPS:
+                reason += f" (the {limit} limit; {target:.3f} m was due)"
+            reason += f": {why}."
+        elif change == "keep":
+            reason = (
+                f"Keep a_h at {current_a_h:.3f} m, the {limit} limit, although the rule says "
+                f"{rule}: {why}."
+            )
+        else:
+            reason = (
+                f"Set a_h from {current_a_h:.3f} m to the {limit} limit {clipped:.3f} m, "
+                f"outside which it was; the rule says {rule}: {why}."
+            )
+        return {
+            "recommended_a_h": float(clipped),
+            "change": change,
+            "reason": reason,
+            "based_on": based_on,
+        }
+
+    if len(finished) < _WIDEN_WINDOW:
+        return result(
+            "keep",
+            f"not enough sessions ({len(finished)} finished, {_WIDEN_WINDOW} needed)",
+            [label for label, _ in finished],
+        )
+
+    last3 = finished[-_WIDEN_WINDOW:]
+    last2 = finished[-_NARROW_WINDOW:]
+
+    # narrowing: either of the last 2 had a safety stop or little time in the free band
+    causes: list[str] = []
+    for label, e in last2:
+        stops, hdr = _count(e.get("safety_stops")), _hdr(e)
+        if stops is not None and stops >= 1:
+            causes.append(f"session {label} had {stops} safety stop(s)")
+        if hdr is not None and hdr < HDR_NARROW_BELOW:
+            causes.append(
+                f"session {label} spent {_pct(hdr)} of the time in H-DR "
+                f"(below {_pct(HDR_NARROW_BELOW)})"
+            )
+    if causes:
+        return result("narrow", "; ".join(causes), [label for label, _ in last2])
+
+    # widening: all of the last 3 in the free band, without stops, with a small error
+    hdrs = [_hdr(e) for _, e in last3]
+    stops_list = [_count(e.get("safety_stops")) for _, e in last3]
+    errors = [_number(e.get("rms_error_m")) for _, e in last3]
+    bands = [_number(e.get("a_h")) for _, e in last3]
+    limits = [RMS_WIDEN_FACTOR * (b if b is not None else current_a_h) for b in bands]
+    labels = [label for label, _ in last3]
+    widen = all(
+        h is not None and h >= HDR_WIDEN_AT and s == 0 and r is not None and r <= lim + _EPS
+        for h, s, r, lim in zip(hdrs, stops_list, errors, limits, strict=True)
+    )
+    errors_text = ", ".join(
+        f"{_mm(r)} (limit {_mm(lim)})" for r, lim in zip(errors, limits, strict=True)
+    )
+    numbers = (
+        f"sessions {', '.join(str(x) for x in labels)}: H-DR time "
+        f"{', '.join(_pct(h) for h in hdrs)}; safety stops "
+        f"{', '.join('n/a' if c is None else str(c) for c in stops_list)}; RMS error {errors_text}"
+    )
+    if widen:
+        return result(
+            "widen",
+            f"in each of the last {_WIDEN_WINDOW} sessions the hand spent at least "
+            f"{_pct(HDR_WIDEN_AT)} of the time in H-DR, with no safety stop and an RMS error "
+            f"within {RMS_WIDEN_FACTOR:g}·a_h ({numbers})",
+            labels,
+        )
+    return result(
+        "keep",
+        f"widening needs at least {_pct(HDR_WIDEN_AT)} of the time in H-DR, no safety stop "
+        f"and an RMS error within {RMS_WIDEN_FACTOR:g}·a_h in each of the last "
+        f"{_WIDEN_WINDOW} sessions, narrowing a safety stop or less than "
+        f"{_pct(HDR_NARROW_BELOW)} of the time in H-DR in one of the last {_NARROW_WINDOW}; "
+        f"neither holds ({numbers})",
+        labels,
+    )
+
+
+def progress_series(history: Sequence[Mapping[str, Any]]) -> dict[str, list[Any]]:
+    """Per-metric series of ``history`` (oldest first), one value per entry, for plotting.
+
+    Keys: ``session`` (``id`` or index), ``time_fraction_hdr`` (fraction of time in H-DR),
+    ``rms_error_m`` (m), ``safety_stops`` (count), ``smoothness_sparc`` (dimensionless),
+    ``work_patient_J`` (J), and ``a_h`` (m) when any entry records it. Every entry is
+    included, whatever its state; a value an entry lacks is ``None``.
+    """
+    flat = [(_label(e, i), _flat(e)) for i, e in enumerate(history)]
+    series: dict[str, list[Any]] = {
+        "session": [label for label, _ in flat],
+        "time_fraction_hdr": [_hdr(e) for _, e in flat],
+        "rms_error_m": [_number(e.get("rms_error_m")) for _, e in flat],
+        "safety_stops": [_count(e.get("safety_stops")) for _, e in flat],
+        "smoothness_sparc": [_number(e.get("smoothness_sparc")) for _, e in flat],
+        "work_patient_J": [_number(e.get("work_patient_J")) for _, e in flat],
+    }
+    a_h = [_number(e.get("a_h")) for _, e in flat]
+    if any(value is not None for value in a_h):
+        series["a_h"] = a_h
+    return series

@@ -1,0 +1,245 @@
+"""Tests of server.sessions.progress: the assist-as-needed rule for a_h and the series."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from server.sessions.progress import progress_series, recommend_a_h
+
+
+def session(
+    hdr: float = 0.9,
+    stops: int = 0,
+    rms: float | None = 0.010,
+    *,
+    state: str = "completed",
+    ident: str | None = None,
+    a_h: float | None = None,
+    sparc: float | None = -1.6,
+    work: float = 12.0,
+) -> dict[str, Any]:
+    """A history entry shaped like session_metrics output plus state, id and a_h."""
+    entry: dict[str, Any] = {
+        "time_fraction": {"H-DR": hdr, "R-DR": 1.0 - hdr, "TS-SR": 0.0, "SS-SR": 0.0},
+        "rms_error_m": rms,
+        "safety_stops": stops,
+        "smoothness_sparc": sparc,
+        "work_patient_J": work,
+        "state": state,
+    }
+    if ident is not None:
+        entry["id"] = ident
+    if a_h is not None:
+        entry["a_h"] = a_h
+    return entry
+
+
+# --------------------------------------------------------------------------- widen
+
+
+def test_widen_after_three_good_sessions() -> None:
+    history = [
+        session(0.2, 3, ident="s0"),  # long ago, outside the window
+        session(0.82, rms=0.014, ident="s1"),
+        session(0.85, rms=0.015, ident="s2"),
+        session(0.91, rms=0.016, ident="s3"),  # 0.016 = 0.8 · 0.020, exactly on the limit
+    ]
+    rec = recommend_a_h(history, 0.020)
+    assert rec["change"] == "widen"
+    assert rec["recommended_a_h"] == pytest.approx(0.025)
+    assert rec["based_on"] == ["s1", "s2", "s3"]
+    for text in ("0.020 m", "0.025 m", "82%", "85%", "91%", "16.0 mm"):
+        assert text in rec["reason"]
+
+
+def test_widen_uses_each_sessions_own_a_h_for_the_error_limit() -> None:
+    # errors of 11 mm pass 0.8 · 15 mm = 12 mm, not 0.8 · 10 mm = 8 mm
+    history = [session(0.9, rms=0.011, a_h=0.015) for _ in range(3)]
+    assert recommend_a_h(history, 0.010)["change"] == "widen"
+    history = [session(0.9, rms=0.011) for _ in range(3)]
+    assert recommend_a_h(history, 0.010)["change"] == "keep"
+
+
+@pytest.mark.parametrize(
+    "spoiler",
+    [
+        session(0.79),  # just short of 80 % in H-DR
+        session(0.9, rms=0.0161),  # error above 0.8 · a_h
+        session(0.9, rms=None),  # no error known
+        session(0.6),  # neither widen nor narrow
+    ],
+)
+def test_keep_when_one_of_the_last_three_falls_short(spoiler: dict[str, Any]) -> None:
+    history = [spoiler, session(0.9), session(0.95)]
+    rec = recommend_a_h(history, 0.020)
+    assert rec["change"] == "keep"
+    assert rec["recommended_a_h"] == 0.020
+    assert rec["based_on"] == [0, 1, 2]
+    assert "Keep a_h at 0.020 m" in rec["reason"]
+
+
+def test_a_stop_three_sessions_ago_blocks_widening_but_does_not_narrow() -> None:
+    history = [session(0.9, stops=1), session(0.9), session(0.9)]
+    rec = recommend_a_h(history, 0.020)
+    assert rec["change"] == "keep"
+    assert "safety stops 1, 0, 0" in rec["reason"]
+
+
+# --------------------------------------------------------------------------- narrow
+
+
+def test_narrow_after_a_safety_stop_in_the_last_two() -> None:
+    history = [session(0.9), session(0.9), session(0.9, stops=2, ident="x"), session(0.9)]
+    rec = recommend_a_h(history, 0.020)
+    assert rec["change"] == "narrow"
+    assert rec["recommended_a_h"] == pytest.approx(0.015)
+    assert rec["based_on"] == ["x", 3]
+    assert "session x had 2 safety stop(s)" in rec["reason"]
+
+
+def test_narrow_when_little_time_in_the_free_band() -> None:
+    history = [session(0.9), session(0.9), session(0.9), session(0.49)]
+    rec = recommend_a_h(history, 0.020, step=0.002)
+    assert rec["change"] == "narrow"
+    assert rec["recommended_a_h"] == pytest.approx(0.018)
+    assert "49%" in rec["reason"] and "below 50%" in rec["reason"]
+    # exactly 50 % is not below
+    history[-1] = session(0.5)
+    assert recommend_a_h(history, 0.020)["change"] == "keep"
+
+
+def test_stopped_sessions_count_and_unfinished_ones_do_not() -> None:
+    good = [session(0.9), session(0.9), session(0.9)]
+    stopped = session(0.9, stops=1, state="stopped")
+    assert recommend_a_h([*good, stopped], 0.02)["change"] == "narrow"
+    for state in ("aborted", "running", "created"):
+        assert recommend_a_h([*good, session(0.1, 5, state=state)], 0.02)["change"] == "widen"
+
+
+# --------------------------------------------------------------------------- limits
+
+
+def test_clipped_at_the_upper_limit() -> None:
+    history = [session(0.95) for _ in range(3)]
+    rec = recommend_a_h(history, 0.298, hi=0.3)
+    assert rec["change"] == "widen"
+    assert rec["recommended_a_h"] == pytest.approx(0.3)
+    assert "upper limit" in rec["reason"]
+    at_limit = recommend_a_h(history, 0.3, hi=0.3)
+    assert at_limit["change"] == "keep"
+    assert at_limit["recommended_a_h"] == 0.3
+    assert "rule says widen" in at_limit["reason"]
+
+
+def test_clipped_at_the_lower_limit() -> None:
+    history = [session(0.9), session(0.9), session(0.3)]
+    rec = recommend_a_h(history, 0.003)
+    assert rec["change"] == "narrow"
+    assert rec["recommended_a_h"] == 0.0
+    at_limit = recommend_a_h(history, 0.0)
+    assert at_limit["change"] == "keep"
+    assert at_limit["recommended_a_h"] == 0.0
+    assert "lower limit" in at_limit["reason"]
+
+
+def test_a_current_value_outside_the_limits_is_brought_inside() -> None:
+    history = [session(0.7) for _ in range(3)]  # keep
+    rec = recommend_a_h(history, 0.35, lo=0.0, hi=0.3)
+    assert rec["change"] == "narrow"
+    assert rec["recommended_a_h"] == 0.3
+
+
+def test_invalid_arguments() -> None:
+    with pytest.raises(ValueError, match="lo"):
+        recommend_a_h([], 0.01, lo=0.2, hi=0.1)
+    with pytest.raises(ValueError, match="step"):
+        recommend_a_h([], 0.01, step=-0.001)
+    with pytest.raises(ValueError, match="current_a_h"):
+        recommend_a_h([], float("nan"))
+
+
+# --------------------------------------------------------------------------- too few
+
+
+@pytest.mark.parametrize("count", [0, 1, 2])
+def test_not_enough_sessions(count: int) -> None:
+    history = [session(0.1, stops=4) for _ in range(count)]  # would narrow with a third
+    history.append(session(0.1, 4, state="aborted"))  # does not count
+    rec = recommend_a_h(history, 0.02)
+    assert rec["change"] == "keep"
+    assert rec["recommended_a_h"] == 0.02
+    assert "not enough sessions" in rec["reason"]
+    assert rec["based_on"] == list(range(count))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.builds(
+            session,
+            st.floats(0.0, 1.0),
+            st.integers(0, 3),
+            st.one_of(st.none(), st.floats(0.0, 0.05)),
+            state=st.sampled_from(["completed", "stopped", "aborted"]),
+        ),
+        max_size=8,
+    ),
+    st.floats(0.0, 0.3),
+    st.floats(0.0, 0.05),
+)
+def test_property_result_within_limits_and_one_step(
+    history: list[dict[str, Any]], current: float, step: float
+) -> None:
+    rec = recommend_a_h(history, current, step=step, lo=0.0, hi=0.3)
+    assert 0.0 <= rec["recommended_a_h"] <= 0.3
+    assert abs(rec["recommended_a_h"] - current) <= step + 1e-12
+    delta = rec["recommended_a_h"] - current
+    if abs(delta) > 1e-9:
+        assert rec["change"] == ("widen" if delta > 0 else "narrow")
+    elif abs(delta) < 1e-13:
+        assert rec["change"] == "keep"
+    assert isinstance(rec["reason"], str) and rec["reason"]
+
+
+# --------------------------------------------------------------------------- series
+
+
+def test_progress_series() -> None:
+    history = [
+        session(0.5, 1, 0.02, ident="a", a_h=0.01, sparc=-2.0, work=10.0),
+        {"time_fraction": {"H-DR": 0.75}, "state": "stopped"},  # a sparse entry
+        session(0.9, 0, 0.01, ident="c", sparc=None, work=14.5),
+    ]
+    series = progress_series(history)
+    assert series == {
+        "session": ["a", 1, "c"],
+        "time_fraction_hdr": [0.5, 0.75, 0.9],
+        "rms_error_m": [0.02, None, 0.01],
+        "safety_stops": [1, None, 0],
+        "smoothness_sparc": [-2.0, None, None],
+        "work_patient_J": [10.0, None, 14.5],
+        "a_h": [0.01, None, None],
+    }
+    assert "a_h" not in progress_series([session()])
+    assert progress_series([]) == {
+        "session": [],
+        "time_fraction_hdr": [],
+        "rms_error_m": [],
+        "safety_stops": [],
+        "smoothness_sparc": [],
+        "work_patient_J": [],
+    }
+
+
+def test_nested_session_records() -> None:
+    """A session record with the metrics under "metrics" and a_h under "params"."""
+    metrics = session(0.9)
+    del metrics["state"]
+    record = {"id": "r", "state": "completed", "params": {"a_h": 0.04}, "metrics": metrics}
+    series = progress_series([record])
+    assert series["a_h"] == [0.04] and series["time_fraction_hdr"] == [0.9]
+    assert recommend_a_h([record] * 3, 0.04)["change"] == "widen"
