@@ -20,6 +20,13 @@ def ensure_reference_data(db: Database) -> None:
             if preset.code in have:
                 continue
             params = {k: v for k, v in preset.params.to_dict().items() if k in STAGE_FIELDS}
-            session.add(Stage(code=preset.code, name=preset.name, description=preset.description,
-                              position=position, params=params))  # fmt: skip
+            session.add(
+                Stage(
+                    code=preset.code,
+                    name=preset.name,
+                    description=preset.description,
+                    position=position,
+                    params=params,
+                )
+            )
         session.commit()

@@ -11,13 +11,18 @@ import hmac
 from collections.abc import Callable, Iterator
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
 from sqlalchemy.orm import Session
 
 from server.auth.models import Role, User
 from server.auth.service import read_session, require_role, user_for_api_token
 from server.errors import DomainError
 from server.settings import Settings
+
+#: Largest id a database integer column holds on every backend (PostgreSQL INTEGER).
+MAX_ID = 2**31 - 1
+#: A database id in a path: positive and within the column's range, else a 422.
+PathId = Annotated[int, Path(ge=1, le=MAX_ID)]
 
 SESSION_COOKIE = "rehab_session"
 CSRF_COOKIE = "rehab_csrf"

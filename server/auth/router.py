@@ -5,6 +5,7 @@ from __future__ import annotations
 import secrets
 
 from fastapi import APIRouter, Response
+from fastapi.responses import JSONResponse
 from sqlalchemy import select
 
 from server.audit.service import record
@@ -20,27 +21,45 @@ from server.auth.schemas import (
     UserOut,
     UserUpdate,
 )
-from server.deps import CSRF_COOKIE, DB, SESSION_COOKIE, Admin, AppSettings, CurrentUser
-from server.errors import DomainError, not_found
+from server.deps import CSRF_COOKIE, DB, SESSION_COOKIE, Admin, AppSettings, CurrentUser, PathId
+from server.errors import not_found
 
 router = APIRouter(prefix="/api", tags=["auth"])
 
 
 @router.post("/auth/login", response_model=LoginOut)
-def login(body: Login, response: Response, db: DB, settings: AppSettings) -> LoginOut:
+def login(
+    body: Login, response: Response, db: DB, settings: AppSettings
+) -> LoginOut | JSONResponse:
     """Check the password; set the http-only session cookie and the CSRF cookie."""
     user = service.authenticate(db, body.username, body.password)
     if user is None:
+        # Returned, not raised: the unit of work commits, so the failed attempt is audited.
         record(db, None, "login_failed", entity="user", entity_id=body.username)
-        raise DomainError(401, "wrong username or password")
-    token = service.issue_session(settings.secret_key.get_secret_value(), user.id,
-                                  settings.session_hours)  # fmt: skip
+        return JSONResponse(status_code=401, content={"detail": "wrong username or password"})
+    token = service.issue_session(
+        settings.secret_key.get_secret_value(), user.id, settings.session_hours
+    )
     csrf = secrets.token_urlsafe(24)
     max_age = int(settings.session_hours * 3600)
-    response.set_cookie(SESSION_COOKIE, token, max_age=max_age, httponly=True,
-                        secure=settings.cookie_secure, samesite="strict", path="/")  # fmt: skip
-    response.set_cookie(CSRF_COOKIE, csrf, max_age=max_age, httponly=False,
-                        secure=settings.cookie_secure, samesite="strict", path="/")  # fmt: skip
+    response.set_cookie(
+        SESSION_COOKIE,
+        token,
+        max_age=max_age,
+        httponly=True,
+        secure=settings.cookie_secure,
+        samesite="strict",
+        path="/",
+    )
+    response.set_cookie(
+        CSRF_COOKIE,
+        csrf,
+        max_age=max_age,
+        httponly=False,
+        secure=settings.cookie_secure,
+        samesite="strict",
+        path="/",
+    )
     record(db, user, "login", entity="user", entity_id=user.id)
     return LoginOut(user=UserOut.model_validate(user), csrf_token=csrf)
 
@@ -75,7 +94,7 @@ def create_token(body: TokenCreate, user: CurrentUser, db: DB) -> TokenCreated:
 
 
 @router.delete("/auth/tokens/{token_id}", status_code=204)
-def revoke_token(token_id: int, user: CurrentUser, db: DB) -> Response:
+def revoke_token(token_id: PathId, user: CurrentUser, db: DB) -> Response:
     token = db.get(ApiToken, token_id)
     if token is None or token.user_id != user.id:
         raise not_found("token")
@@ -92,19 +111,32 @@ def list_users(_: Admin, db: DB) -> list[User]:
 @router.post("/users", response_model=UserOut, status_code=201)
 def create_user(body: UserCreate, admin: Admin, db: DB) -> User:
     user = service.create_user(db, body.username, body.password, body.role.value, body.full_name)
-    record(db, admin, "user_created", entity="user", entity_id=user.id,
-           new={"username": user.username, "role": user.role})  # fmt: skip
+    record(
+        db,
+        admin,
+        "user_created",
+        entity="user",
+        entity_id=user.id,
+        new={"username": user.username, "role": user.role},
+    )
     return user
 
 
 @router.patch("/users/{user_id}", response_model=UserOut)
-def update_user(user_id: int, body: UserUpdate, admin: Admin, db: DB) -> User:
+def update_user(user_id: PathId, body: UserUpdate, admin: Admin, db: DB) -> User:
     user = db.get(User, user_id)
     if user is None:
         raise not_found("user")
     old = {"role": user.role, "active": user.active, "full_name": user.full_name}
     for key, value in body.model_dump(exclude_none=True).items():
         setattr(user, key, value.value if hasattr(value, "value") else value)
-    record(db, admin, "user_updated", entity="user", entity_id=user.id, old=old,
-           new={"role": user.role, "active": user.active, "full_name": user.full_name})  # fmt: skip
+    record(
+        db,
+        admin,
+        "user_updated",
+        entity="user",
+        entity_id=user.id,
+        old=old,
+        new={"role": user.role, "active": user.active, "full_name": user.full_name},
+    )
     return user

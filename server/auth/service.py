@@ -39,8 +39,9 @@ def create_user(db: Session, username: str, password: str, role: str, full_name:
         raise invalid(f"the password must have at least {MIN_PASSWORD} characters")
     if db.scalar(select(User).where(User.username == username)) is not None:
         raise conflict(f"user {username!r} already exists")
-    user = User(username=username, password_hash=hash_password(password), role=role,
-                full_name=full_name)  # fmt: skip
+    user = User(
+        username=username, password_hash=hash_password(password), role=role, full_name=full_name
+    )
     db.add(user)
     db.flush()
     return user

@@ -6,7 +6,7 @@ import logging
 
 from fastapi import APIRouter, Query, Request
 
-from server.deps import DB, Therapist
+from server.deps import DB, PathId, Therapist
 from server.patients import service
 from server.patients.models import Patient
 from server.patients.schemas import (
@@ -66,13 +66,13 @@ def create_patient(body: PatientCreate, user: Therapist, db: DB) -> PatientOut:
 
 
 @router.get("/{patient_id}", response_model=PatientOut)
-def get_patient(patient_id: int, _: Therapist, db: DB) -> PatientOut:
+def get_patient(patient_id: PathId, _: Therapist, db: DB) -> PatientOut:
     return _out(service.get_patient(db, patient_id))
 
 
 @router.patch("/{patient_id}", response_model=PatientUpdated)
 def update_patient(
-    patient_id: int, body: PatientUpdate, request: Request, user: Therapist, db: DB
+    patient_id: PathId, body: PatientUpdate, request: Request, user: Therapist, db: DB
 ) -> PatientUpdated:
     """Change some fields. A change of ``a_h``, ``stage_id`` or ``overrides`` is audited as
     ``parameter_changed`` and, when the patient has a running session, sent to its rig as a
@@ -115,13 +115,13 @@ def _send_live_config(
 
 
 @router.post("/{patient_id}/archive", response_model=PatientOut)
-def archive_patient(patient_id: int, user: Therapist, db: DB) -> PatientOut:
+def archive_patient(patient_id: PathId, user: Therapist, db: DB) -> PatientOut:
     """Archive instead of deleting: the patient leaves the default list, the history stays."""
     patient = service.get_patient(db, patient_id)
     return _out(service.set_archived(db, user, patient, True))
 
 
 @router.post("/{patient_id}/unarchive", response_model=PatientOut)
-def unarchive_patient(patient_id: int, user: Therapist, db: DB) -> PatientOut:
+def unarchive_patient(patient_id: PathId, user: Therapist, db: DB) -> PatientOut:
     patient = service.get_patient(db, patient_id)
     return _out(service.set_archived(db, user, patient, False))

@@ -8,6 +8,7 @@ from typing import Any, Literal, Self
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from controller.law import BOUNDS
+from server.deps import MAX_ID
 from server.stages.schemas import RadiiOut
 
 Side = Literal["left", "right", "both"]
@@ -46,7 +47,7 @@ class PatientCreate(BaseModel):
     affected_side: Side = "left"
     diagnosis: str = Field(default="", max_length=500)
     notes: str = Field(default="", max_length=20000)
-    stage_id: int
+    stage_id: int = Field(ge=1, le=MAX_ID)
     a_h: float | None = Field(
         default=None, description=_A_H_DESCRIPTION, json_schema_extra=_A_H_RANGE
     )
@@ -70,7 +71,7 @@ class PatientUpdate(BaseModel):
     affected_side: Side | None = None
     diagnosis: str | None = Field(default=None, max_length=500)
     notes: str | None = Field(default=None, max_length=20000)
-    stage_id: int | None = None
+    stage_id: int | None = Field(default=None, ge=1, le=MAX_ID)
     a_h: float | None = Field(
         default=None, description=_A_H_DESCRIPTION, json_schema_extra=_A_H_RANGE
     )

@@ -17,7 +17,7 @@ from controller.law import radii
 from controller.protocol import RegionParams
 from server.audit.service import record
 from server.auth.models import Role, User
-from server.deps import DB, Staff, Therapist
+from server.deps import DB, MAX_ID, PathId, Staff, Therapist
 from server.errors import DomainError, not_found
 from server.patients.models import Patient
 from server.sessions import service
@@ -218,7 +218,7 @@ def reset_rig(rig_id: str, body: Reason, request: Request, user: Staff, db: DB) 
 def list_sessions(
     user: Staff,
     db: DB,
-    patient_id: int | None = Query(default=None),
+    patient_id: int | None = Query(default=None, ge=1, le=MAX_ID),
     state: SessionState | None = Query(default=None),
     limit: int = Query(default=100, ge=1, le=1000),
 ) -> list[SessionOut]:
@@ -322,7 +322,7 @@ async def _live_events(
 
 
 @router.get("/patients/{patient_id}/progress")
-def progress(patient_id: int, user: Therapist, db: DB) -> dict[str, Any]:
+def progress(patient_id: PathId, user: Therapist, db: DB) -> dict[str, Any]:
     """Metrics across a patient's sessions and the recommended next ``a_h`` (to be approved
     by the therapist, who applies it by updating the patient)."""
     from server.patients.service import effective_params

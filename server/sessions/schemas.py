@@ -12,7 +12,7 @@ from controller.protocol import Exercise
 
 class SessionCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    patient_id: int
+    patient_id: int = Field(ge=1, le=2**31 - 1)
     rig_id: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
     exercise: Exercise = Field(default_factory=Exercise)
     start: bool = True

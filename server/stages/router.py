@@ -7,7 +7,7 @@ from typing import Any, Literal
 from fastapi import APIRouter, Query
 
 from controller.law import BOUNDS, LawParams
-from server.deps import DB, CurrentUser
+from server.deps import DB, CurrentUser, PathId
 from server.stages import service
 from server.stages.models import Stage
 from server.stages.schemas import RadiiOut, RegionsOut, StageOut
@@ -50,7 +50,7 @@ def list_stages(_: CurrentUser, db: DB) -> list[StageOut]:
 
 
 @router.get("/stages/{stage_id}", response_model=StageOut)
-def get_stage(stage_id: int, _: CurrentUser, db: DB) -> StageOut:
+def get_stage(stage_id: PathId, _: CurrentUser, db: DB) -> StageOut:
     return _stage_out(service.get_stage(db, stage_id))
 
 

@@ -43,10 +43,17 @@ def test_bad_value_names_parameter_value_and_range(field: str, value: object) ->
     "kwargs",
     [
         {"a_h": 0.0, "a": 10.0, "k1": 100.0, "p": 1e-4, "h_t": 0.005, "beta": 0.0, "w_s": 0.002},
-        {"a_h": 0.3, "a": 200.0, "k1": 3000.0, "p": 1e-2, "h_t": 0.05, "beta": math.radians(80),
-         "w_s": 0.05},
+        {
+            "a_h": 0.3,
+            "a": 200.0,
+            "k1": 3000.0,
+            "p": 1e-2,
+            "h_t": 0.05,
+            "beta": math.radians(80),
+            "w_s": 0.05,
+        },
     ],
-)  # fmt: skip
+)
 def test_documented_ranges_are_accepted(kwargs: dict[str, Any]) -> None:
     params = LawParams(**kwargs)
     for key, value in kwargs.items():

@@ -33,21 +33,42 @@ from controller.protocol import (
 )
 
 KEYS = RigKeys("rig-1")
-STATS = LoopStats(rate_hz=1000, ticks=5, period_mean_us=1000, jitter_p50_us=1, jitter_p99_us=5,
-                  jitter_max_us=9, overruns=0, queue_depth=0, dropped_samples=0, frames_sent=1,
-                  frames_held=1, malformed_messages=0)  # fmt: skip
+STATS = LoopStats(
+    rate_hz=1000,
+    ticks=5,
+    period_mean_us=1000,
+    jitter_p50_us=1,
+    jitter_p99_us=5,
+    jitter_max_us=9,
+    overruns=0,
+    queue_depth=0,
+    dropped_samples=0,
+    frames_sent=1,
+    frames_held=1,
+    malformed_messages=0,
+)
 MESSAGES: list[tuple[str, BaseModel]] = [
-    (KEYS.config_request, ConfigRequest(request_id="r1", params=RegionParams(a_h=0.05, k1=3000.0),
-                                        exercise=Exercise(kind="line", size=(0.1, 0.1)))),
+    (
+        KEYS.config_request,
+        ConfigRequest(
+            request_id="r1",
+            params=RegionParams(a_h=0.05, k1=3000.0),
+            exercise=Exercise(kind="line", size=(0.1, 0.1)),
+        ),
+    ),
     (KEYS.config_ack, ConfigAck(request_id="r1", accepted=False, reason="a_h too big")),
     (KEYS.command, Command(command_id="c1", kind="start", session_id="s-1")),
     (KEYS.command_ack, CommandAck(command_id="c1", kind="start", accepted=True, first_seq=3)),
-    (KEYS.event, Event(kind="safety_stop", t=1.5, seq=99, detail="entered SS-SR",
-                       snapshot={"q": [0.1, 0.2]})),
+    (
+        KEYS.event,
+        Event(
+            kind="safety_stop", t=1.5, seq=99, detail="entered SS-SR", snapshot={"q": [0.1, 0.2]}
+        ),
+    ),
     (KEYS.status, Status(rig="rig-1", state="idle", seq=10, t=0.01, loop=STATS)),
     (KEYS.replay, ReplayRequest(from_seq=5, to_seq=50, session_id="s-1")),
     (KEYS.stored, StoredAck(session_id="s-1", up_to_seq=50)),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize(("key", "message"), MESSAGES, ids=[type(m).__name__ for _, m in MESSAGES])

@@ -183,9 +183,17 @@ def test_lost_link_is_ignored_with_the_continue_policy() -> None:
 def test_invalid_configuration_is_rejected_with_its_reason_and_changes_nothing() -> None:
     core, _ = make_core()
     before = core.params
-    core.submit_config(ConfigRequest.model_construct(
-        request_id="bad", params=RegionParams.model_construct(a_h=0.9), exercise=None,
-        ramp_s=1.0, reason="", user="", v=1))  # fmt: skip
+    core.submit_config(
+        ConfigRequest.model_construct(
+            request_id="bad",
+            params=RegionParams.model_construct(a_h=0.9),
+            exercise=None,
+            ramp_s=1.0,
+            reason="",
+            user="",
+            v=1,
+        )
+    )
     core.submit_config(ConfigRequest(request_id="far", exercise=Exercise(center=(0.0, 0.75))))
     core.tick()
     acks = [m for m in outbox(core) if isinstance(m, ConfigAck)]
@@ -253,8 +261,9 @@ def test_replay_serves_the_ring_and_the_journal(tmp_path: object) -> None:
     from pathlib import Path
 
     rig = simulated_rig("passive")
-    core = ControlCore("rig-j", rig, PARAMS, Exercise(), journal_dir=Path(str(tmp_path)),
-                       ring_capacity=10)  # fmt: skip
+    core = ControlCore(
+        "rig-j", rig, PARAMS, Exercise(), journal_dir=Path(str(tmp_path)), ring_capacity=10
+    )
     core.warm_up()
     rig.enable()
     start(core)

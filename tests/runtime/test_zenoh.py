@@ -140,8 +140,10 @@ def test_session_configuration_and_acknowledgements(listener: Listener) -> None:
     assert good.accepted and good.params["a_h"] == 0.04
     time.sleep(0.3)
     assert not [a for a in listener.of(ConfigAck) if a.request_id == "bad"]  # malformed: dropped
-    listener.put(KEYS.config_request, encode(ConfigRequest(request_id="far",
-                 params=RegionParams(a=5000.0, a_h=0.0, k1=20000.0))))  # fmt: skip
+    listener.put(
+        KEYS.config_request,
+        encode(ConfigRequest(request_id="far", params=RegionParams(a=5000.0, a_h=0.0, k1=20000.0))),
+    )
     ack_far = listener.wait_for(
         lambda: [a for a in listener.of(ConfigAck) if a.request_id == "far"]
     )[0]
@@ -160,8 +162,11 @@ def test_emergency_stop_over_zenoh(listener: Listener) -> None:
     ack = command(listener, "estop")
     assert ack.state == "estop"
     listener.wait_for(lambda: [e for e in listener.of(Event) if e.kind == "emergency_stop"])
-    listener.wait_for(lambda: [f for f in listener.of(TelemetryFrame)
-                               if np.any(f.samples["flags"] & tm.FLAG_ESTOP)])  # fmt: skip
+    listener.wait_for(
+        lambda: [
+            f for f in listener.of(TelemetryFrame) if np.any(f.samples["flags"] & tm.FLAG_ESTOP)
+        ]
+    )
     assert not command(listener, "start", "sess-f").accepted
     assert command(listener, "reset").state == "idle"
 
@@ -183,8 +188,9 @@ def test_malformed_messages_are_counted_and_dropped(node: RigNode, listener: Lis
     assert node.core.counters.malformed == len(bad) + 1
     assert node.core.state.value == "idle" and node.loop.error is None
     assert node.loop.stats.ticks > ticks_before + 200
-    status = listener.wait_for(lambda: [s for s in listener.of(Status)
-                                        if s.loop.malformed_messages == len(bad) + 1])  # fmt: skip
+    status = listener.wait_for(
+        lambda: [s for s in listener.of(Status) if s.loop.malformed_messages == len(bad) + 1]
+    )
     assert status
 
 

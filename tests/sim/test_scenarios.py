@@ -46,8 +46,11 @@ def test_spike_ends_at_rest_in_the_safety_stop_with_nothing_pulling() -> None:
 
 def test_spike_reaches_the_safety_stop_only_through_actuator_limits() -> None:
     """Errata §6: in an ideal plant the interaction controller cancels the spike."""
-    ideal = metrics(run_scenario("spike", force_limit=300.0, torque_limit=(500.0,),
-                                 plant=PlantParams.ideal(TRUE_ARM)))  # fmt: skip
+    ideal = metrics(
+        run_scenario(
+            "spike", force_limit=300.0, torque_limit=(500.0,), plant=PlantParams.ideal(TRUE_ARM)
+        )
+    )
     real = metrics(run_scenario("spike", force_limit=300.0, torque_limit=(500.0,)))
     assert ideal["time_fraction"]["SS-SR"] == 0.0
     assert real["final_region"] == Region.SSSR.value
@@ -90,9 +93,16 @@ def test_lyapunov_function_never_grows_without_human_force(case: str) -> None:
         offset = (rad.a_r + 0.4 * params.h_t, 0.0)
     elif offset == "tssr-y":
         offset = (0.0, rad.a_r + 0.2 * params.h_t)
-    result = simulate(params, Circle(ramp=1.0), pt.Passive(), duration=3.0, dt=1e-4,
-                      plant=PlantParams.ideal(TRUE_ARM, substeps=1), start_offset=offset,
-                      start_velocity=velocity)  # fmt: skip
+    result = simulate(
+        params,
+        Circle(ramp=1.0),
+        pt.Passive(),
+        duration=3.0,
+        dt=1e-4,
+        plant=PlantParams.ideal(TRUE_ARM, substeps=1),
+        start_offset=offset,
+        start_velocity=velocity,
+    )
     v = lyapunov_series(result)
     vdot = np.diff(v) / result.dt
     assert np.max(vdot) <= 1e-6

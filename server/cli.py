@@ -1,0 +1,343 @@
+"""The ``rehab`` command with the session server's subcommands.
+
+It is ``controller.cli``'s parser (regions, sim, bench, controller, router, demo: unchanged,
+run by ``controller.cli.main``) plus:
+
+``rehab server [--host H] [--port P]``
+    run the API with uvicorn; settings from ``REHAB_*`` environment variables. Refuses to start
+    (exit 2) without a real ``REHAB_SECRET_KEY`` unless ``REHAB_DEMO=1``, and on a database that
+    is not at the newest migration (in demo mode it is upgraded instead).
+``rehab db upgrade [REV] | downgrade [REV] | current``
+    Alembic migrations of ``REHAB_DATABASE_URL`` (or ``--url``). ``downgrade`` goes one step
+    back by default; ``downgrade base`` empties the database.
+``rehab user create --username U --role admin|therapist|engineer [--full-name N]
+[--password-stdin]``
+    a new user; the password comes from stdin with ``--password-stdin``, otherwise from two
+    prompts.
+
+Server modules are imported only by these subcommands, so the controller's commands start as
+fast as before.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from controller.cli import build_parser as controller_parser
+from controller.cli import main as controller_main
+
+SERVER_COMMANDS = ("server", "db", "user", "demo")
+ROLES = ("admin", "therapist", "engineer")
+
+
+class CommandError(Exception):
+    """A refusal to report as ``rehab <command>: <message>`` with exit status 2."""
+
+
+def _subcommands(
+    parser: argparse.ArgumentParser,
+) -> argparse._SubParsersAction[argparse.ArgumentParser]:
+    """The subcommand action of ``controller.cli.build_parser()``, to add ours to."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action
+    raise RuntimeError("controller.cli.build_parser() has no subcommands")
+
+
+def _database_url(args: argparse.Namespace) -> str:
+    if getattr(args, "url", None):
+        return str(args.url)
+    from server.settings import Settings
+
+    return Settings().database_url
+
+
+def _require_head(url: str, *, upgrade: bool = False) -> None:
+    """Refuse a database that is not at the newest migration (or upgrade it)."""
+    from server import migrate
+
+    at, head = migrate.current(url), migrate.head()
+    if at == head:
+        return
+    if upgrade:
+        migrate.upgrade(url)
+        print(f"demo database upgraded to revision {head}", flush=True)
+        return
+    state = "has no schema" if at is None else f"is at revision {at}"
+    raise CommandError(f"the database {state}, this version needs {head}: run `rehab db upgrade`")
+
+
+# --- rehab server -------------------------------------------------------------------------
+
+
+def _cmd_server(args: argparse.Namespace) -> int:
+    from server.settings import Settings
+
+    overrides: dict[str, Any] = {}
+    if args.host is not None:
+        overrides["host"] = args.host
+    if args.port is not None:
+        overrides["port"] = args.port
+    settings = Settings(**overrides).checked()
+    _require_head(settings.database_url, upgrade=settings.demo)
+
+    import uvicorn
+
+    from server.app import create_app
+
+    app = create_app(settings)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
+    return 0
+
+
+# --- rehab db -----------------------------------------------------------------------------
+
+
+def _log_migrations() -> None:
+    """Show Alembic's "Running upgrade a -> b" lines on stderr."""
+    import logging
+
+    class Steps(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            if record.getMessage().startswith("Running "):
+                print(record.getMessage(), file=sys.stderr)  # the current stderr
+
+    logger = logging.getLogger("alembic.runtime.migration")
+    logger.setLevel(logging.INFO)
+    if not any(type(h).__name__ == "Steps" for h in logger.handlers):
+        logger.addHandler(Steps())
+
+
+def _cmd_db_upgrade(args: argparse.Namespace) -> int:
+    from server import migrate
+
+    url = _database_url(args)
+    _log_migrations()
+    migrate.upgrade(url, args.revision)
+    print(f"database at revision {migrate.current(url) or 'base (empty)'}")
+    return 0
+
+
+def _cmd_db_downgrade(args: argparse.Namespace) -> int:
+    from server import migrate
+
+    url = _database_url(args)
+    _log_migrations()
+    migrate.downgrade(url, args.revision)
+    print(f"database at revision {migrate.current(url) or 'base (empty)'}")
+    return 0
+
+
+def _cmd_db_current(args: argparse.Namespace) -> int:
+    from server import migrate
+
+    at, head = migrate.current(_database_url(args)), migrate.head()
+    if at is None:
+        print(f"none (empty database; the newest revision is {head})")
+    elif at == head:
+        print(f"{at} (head)")
+    else:
+        print(f"{at} (the newest revision is {head}: run `rehab db upgrade`)")
+    return 0
+
+
+# --- rehab user ---------------------------------------------------------------------------
+
+
+def _read_password(from_stdin: bool) -> str:
+    if from_stdin:
+        password = sys.stdin.readline().removesuffix("\n").removesuffix("\r")
+        if not password:
+            raise CommandError("no password on stdin")
+        return password
+    import getpass
+
+    password = getpass.getpass("password: ")
+    if getpass.getpass("repeat it: ") != password:
+        raise CommandError("the passwords differ")
+    return password
+
+
+def _cmd_user_create(args: argparse.Namespace) -> int:
+    from server.audit.service import record
+    from server.auth.schemas import UserCreate
+    from server.auth.service import create_user
+    from server.db import Database
+
+    url = _database_url(args)
+    _require_head(url)
+    password = _read_password(args.password_stdin)
+    # The API's own rules for usernames, passwords and names.
+    body = UserCreate(
+        username=args.username, password=password, role=args.role, full_name=args.full_name
+    )
+    database = Database(url)
+    try:
+        with database.sessions() as db:
+            user = create_user(db, body.username, body.password, body.role.value, body.full_name)
+            record(
+                db,
+                None,
+                "user_created",
+                entity="user",
+                entity_id=user.id,
+                new={"username": user.username, "role": user.role},
+                reason="rehab user create (command line)",
+            )
+            db.commit()
+            print(f"created user {user.username!r} ({user.role}, id {user.id})")
+    finally:
+        database.engine.dispose()
+    return 0
+
+
+# --- the parser ---------------------------------------------------------------------------
+
+
+def _add_url(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--url",
+        default=None,
+        help="database URL (default: REHAB_DATABASE_URL or sqlite:///./var/rehab.db)",
+    )
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from server.demo import run
+
+    if args.scenarios:
+        controller_main(["demo", "--out", args.out])
+    return run(port=args.port, rig_port=args.rig_port, duration=args.duration, var=Path("var"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """``controller.cli.build_parser()`` plus ``server``, ``db`` and ``user``."""
+    parser = controller_parser()
+    parser.description = (
+        "One entry point for the law, the simulator, the benchmarks, the rig runtime and the "
+        "session server."
+    )
+    sub = _subcommands(parser)
+
+    demo = sub.choices["demo"]
+    demo.description = (
+        "The product on one machine: a simulated rig's controller (Zenoh on loopback), the "
+        "session server on SQLite under var/, demo users and patients."
+    )
+    demo.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="run one session through the API for this many seconds, then exit",
+    )
+    demo.add_argument("--port", type=int, default=8000, help="server port (default 8000)")
+    demo.add_argument("--rig-port", type=int, default=7447, help="the rig's Zenoh port")
+    demo.add_argument(
+        "--scenarios",
+        action="store_true",
+        help="first simulate the paper's three tests and plot them",
+    )
+    demo.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser(
+        "server",
+        help="run the session server (API and dashboard)",
+        description="Settings come from REHAB_* environment variables; "
+        "REHAB_SECRET_KEY must be a random secret of at least 32 characters "
+        "unless REHAB_DEMO=1.",
+    )
+    p.add_argument("--host", default=None, help="address to bind (default REHAB_HOST, 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="port (default REHAB_PORT, 8000)")
+    p.set_defaults(func=_cmd_server)
+
+    db = sub.add_parser("db", help="database migrations (Alembic)")
+    db_sub = db.add_subparsers(dest="db_command", required=True)
+    p = db_sub.add_parser("upgrade", help="migrate to a revision (default: the newest)")
+    p.add_argument("revision", nargs="?", default="head")
+    _add_url(p)
+    p.set_defaults(func=_cmd_db_upgrade)
+    p = db_sub.add_parser("downgrade", help="migrate back (default: one step; 'base' empties)")
+    p.add_argument("revision", nargs="?", default="-1")
+    _add_url(p)
+    p.set_defaults(func=_cmd_db_downgrade)
+    p = db_sub.add_parser("current", help="the database's revision")
+    _add_url(p)
+    p.set_defaults(func=_cmd_db_current)
+
+    user = sub.add_parser("user", help="user accounts")
+    user_sub = user.add_subparsers(dest="user_command", required=True)
+    p = user_sub.add_parser("create", help="create a user")
+    p.add_argument("--username", required=True)
+    p.add_argument("--role", required=True, choices=ROLES)
+    p.add_argument("--full-name", default="")
+    p.add_argument(
+        "--password-stdin",
+        action="store_true",
+        help="read the password from the first line of stdin instead of prompting",
+    )
+    _add_url(p)
+    p.set_defaults(func=_cmd_user_create)
+    return parser
+
+
+def _refusals() -> tuple[type[BaseException], ...]:
+    """The errors a server subcommand reports in one line (exit 2) instead of a traceback."""
+    from alembic.util import CommandError as AlembicCommandError
+    from pydantic import ValidationError
+    from sqlalchemy.exc import ArgumentError, OperationalError
+
+    from server.errors import DomainError
+    from server.migrate import MigrationError
+    from server.settings import SettingsError
+
+    return (
+        CommandError,
+        SettingsError,
+        MigrationError,
+        DomainError,
+        ValidationError,
+        AlembicCommandError,
+        ArgumentError,
+        OperationalError,
+    )
+
+
+def _message(exc: BaseException) -> str:
+    """One line for ``exc``; validation errors name each field but never echo its input."""
+    from pydantic import ValidationError
+
+    if isinstance(exc, ValidationError):
+        return "; ".join(
+            f"{'.'.join(str(part) for part in error['loc']) or 'value'}: {error['msg']}"
+            for error in exc.errors(include_input=False)
+        )
+    message = getattr(exc, "message", None)
+    if isinstance(message, str) and message:
+        return message
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command not in SERVER_COMMANDS:
+        return controller_main(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except _refusals() as exc:
+        print(f"rehab {args.command}: {_message(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,504 @@
+"""Authentication and authorisation: cookies and CSRF, API tokens, argon2 passwords, inactive
+users, user administration, the read-only audit trail, the secret-key guard, and the
+``rehab user create`` / ``rehab server`` commands."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from http.cookies import SimpleCookie
+from typing import Any
+
+import pytest
+from argon2 import PasswordHasher
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from pydantic import SecretStr
+from sqlalchemy import select, text
+
+from server.app import create_app
+from server.audit.models import AuditEntry
+from server.auth.models import ApiToken, User
+from server.cli import main as rehab
+from server.db import Database
+from server.deps import CSRF_COOKIE, SESSION_COOKIE
+from server.models import Base
+from server.settings import DEMO_SECRET, Settings, SettingsError
+from tests.server.conftest import PASSWORD, PRODUCTION_HASHER, SECRET, signed_in
+
+
+def _login(client: TestClient, username: str, password: str = PASSWORD) -> Any:
+    return client.post("/api/auth/login", json={"username": username, "password": password})
+
+
+def _set_cookies(response: Any) -> dict[str, Any]:
+    """The cookies a response sets, parsed with their attributes."""
+    cookies: dict[str, Any] = {}
+    for header in response.headers.get_list("set-cookie"):
+        jar: SimpleCookie = SimpleCookie()
+        jar.load(header)
+        for name, morsel in jar.items():
+            cookies[name] = morsel
+    return cookies
+
+
+def _audit(app: FastAPI, action: str) -> list[AuditEntry]:
+    with app.state.db.sessions() as db:
+        return list(db.scalars(select(AuditEntry).where(AuditEntry.action == action)))
+
+
+def _user(app: FastAPI, username: str) -> User:
+    database: Database = app.state.db
+    with database.sessions() as db:
+        user = db.scalar(select(User).where(User.username == username))
+        assert user is not None
+        return user
+
+
+def _bearer(app: FastAPI, raw: str) -> TestClient:
+    client = TestClient(app)
+    client.headers["Authorization"] = f"Bearer {raw}"
+    return client
+
+
+def _new_token(client: TestClient, name: str = "script") -> dict[str, Any]:
+    response = client.post("/api/auth/tokens", json={"name": name})
+    assert response.status_code == 201, response.text
+    created: dict[str, Any] = response.json()
+    return created
+
+
+# --- sign-in, cookies, CSRF -----------------------------------------------------------------
+
+
+def test_login_sets_an_http_only_strict_session_cookie_and_a_csrf_cookie(
+    app: FastAPI, anonymous: TestClient
+) -> None:
+    response = _login(anonymous, "tina")
+    assert response.status_code == 200, response.text
+    body = response.json()
+    assert body["user"]["username"] == "tina" and body["user"]["role"] == "therapist"
+    cookies = _set_cookies(response)
+    session, csrf = cookies[SESSION_COOKIE], cookies[CSRF_COOKIE]
+    assert session["httponly"] is True
+    assert session["samesite"].lower() == "strict"
+    assert session["path"] == "/"
+    assert int(session["max-age"]) > 0
+    assert csrf["samesite"].lower() == "strict"
+    assert not csrf["httponly"], "the dashboard's script must read the CSRF cookie"
+    assert csrf.value == body["csrf_token"] and len(csrf.value) >= 24
+    assert PASSWORD not in session.value
+    assert anonymous.get("/api/auth/me").json()["username"] == "tina"
+    assert [e.username for e in _audit(app, "login")] == ["tina"]
+
+
+def test_secure_cookies_when_configured(app: FastAPI, settings: Settings) -> None:
+    secure = create_app(settings.model_copy(update={"cookie_secure": True}), bridge=False)
+    try:
+        response = _login(TestClient(secure), "tina")
+        cookies = _set_cookies(response)
+        assert cookies[SESSION_COOKIE]["secure"] and cookies[CSRF_COOKIE]["secure"]
+    finally:
+        secure.state.db.engine.dispose()
+
+
+@pytest.mark.parametrize("username", ["tina", "nobody"])
+def test_a_wrong_password_is_401(app: FastAPI, username: str) -> None:
+    client = TestClient(app)
+    response = _login(client, username, "not the password at all")
+    assert response.status_code == 401
+    assert response.json()["detail"] == "wrong username or password"
+    assert SESSION_COOKIE not in _set_cookies(response)
+    assert client.get("/api/auth/me").status_code == 401
+
+
+@pytest.mark.parametrize("username", ["tina", "nobody"])
+def test_a_failed_login_is_audited(app: FastAPI, username: str) -> None:
+    """A failed sign-in leaves an audit entry: the 401 is returned, not raised, so the
+    request's unit of work commits the ``login_failed`` entry instead of rolling it back."""
+    assert _login(TestClient(app), username, "not the password at all").status_code == 401
+    failed = _audit(app, "login_failed")
+    assert [(e.entity, e.entity_id, e.user_id) for e in failed] == [("user", username, None)], (
+        "the login_failed audit entry was rolled back with the 401"
+    )
+
+
+def test_a_tampered_session_cookie_is_401(app: FastAPI) -> None:
+    client = signed_in(app, "tina")
+    token = client.cookies[SESSION_COOKIE]
+    user_id, rest = token.split(".", 1)
+    admin_id = _user(app, "admin").id
+    client.cookies.set(SESSION_COOKIE, f"{admin_id}.{rest}")
+    assert user_id != str(admin_id)
+    assert client.get("/api/auth/me").status_code == 401
+    client.cookies.set(SESSION_COOKIE, "garbage")
+    assert client.get("/api/auth/me").status_code == 401
+
+
+def test_a_session_from_another_secret_is_401(app: FastAPI, settings: Settings) -> None:
+    client = signed_in(app, "tina")
+    other = create_app(
+        settings.model_copy(update={"secret_key": SecretStr("y" * 48)}), bridge=False
+    )
+    try:
+        foreign = TestClient(other, cookies={SESSION_COOKIE: client.cookies[SESSION_COOKIE]})
+        assert foreign.get("/api/auth/me").status_code == 401
+    finally:
+        other.state.db.engine.dispose()
+
+
+@pytest.mark.parametrize("csrf", [None, "", "wrong-token"])
+def test_a_change_with_the_cookie_but_without_the_csrf_token_is_403(
+    app: FastAPI, csrf: str | None
+) -> None:
+    client = signed_in(app, "admin")
+    good = client.headers.pop("X-CSRF-Token")
+    if csrf is not None:
+        client.headers["X-CSRF-Token"] = csrf
+    for method, path, body in (
+        ("POST", "/api/auth/tokens", {"name": "x"}),
+        ("POST", "/api/users", {"username": "new", "password": PASSWORD, "role": "engineer"}),
+        ("PATCH", f"/api/users/{_user(app, 'tina').id}", {"active": False}),
+        ("POST", "/api/auth/logout", None),
+    ):
+        response = client.request(method, path, json=body)
+        assert response.status_code == 403, (method, path, response.text)
+        assert "CSRF" in response.json()["detail"]
+    assert client.get("/api/auth/me").status_code == 200, "reads need no CSRF token"
+    assert _user(app, "tina").active, "the refused change must not have happened"
+    client.headers["X-CSRF-Token"] = good
+    assert client.post("/api/auth/tokens", json={"name": "x"}).status_code == 201
+
+
+def test_the_csrf_token_of_another_session_is_refused(app: FastAPI) -> None:
+    tina, admin = signed_in(app, "tina"), signed_in(app, "admin")
+    tina.headers["X-CSRF-Token"] = admin.headers["X-CSRF-Token"]
+    assert tina.post("/api/auth/tokens", json={"name": "x"}).status_code == 403
+
+
+def test_logout_ends_the_session(app: FastAPI) -> None:
+    client = signed_in(app, "tina")
+    response = client.post("/api/auth/logout")
+    assert response.status_code == 204
+    assert client.get("/api/auth/me").status_code == 401
+
+
+# --- API tokens -----------------------------------------------------------------------------
+
+
+def test_a_bearer_token_works_without_csrf(app: FastAPI) -> None:
+    created = _new_token(signed_in(app, "admin"))
+    raw = created["token"]
+    assert raw.startswith("rhb_") and created["prefix"] == raw[:12]
+    script = _bearer(app, raw)
+    assert script.get("/api/auth/me").json()["username"] == "admin"
+    response = script.post(
+        "/api/users", json={"username": "scripted", "password": PASSWORD, "role": "engineer"}
+    )
+    assert response.status_code == 201, response.text
+    listed = script.get("/api/auth/tokens").json()
+    assert [t["name"] for t in listed] == ["script"]
+    assert "token" not in listed[0] and listed[0]["last_used_at"] is not None
+
+
+def test_a_token_is_stored_hashed_never_in_plain_text(app: FastAPI) -> None:
+    raw = _new_token(signed_in(app, "tina"))["token"]
+    with app.state.db.sessions() as db:
+        token = db.scalars(select(ApiToken)).one()
+        assert token.token_hash == hashlib.sha256(raw.encode()).hexdigest()
+        for table in Base.metadata.sorted_tables:
+            for row in db.execute(select(table)):
+                assert raw not in repr(tuple(row)), f"the raw token is stored in {table.name}"
+                assert raw[4:] not in repr(tuple(row)), f"the raw token is stored in {table.name}"
+
+
+def test_revoked_and_unknown_tokens_are_401(app: FastAPI) -> None:
+    tina = signed_in(app, "tina")
+    created = _new_token(tina)
+    script = _bearer(app, created["token"])
+    assert script.get("/api/auth/me").status_code == 200
+    assert tina.delete(f"/api/auth/tokens/{created['id']}").status_code == 204
+    assert script.get("/api/auth/me").status_code == 401
+    assert script.post("/api/auth/tokens", json={"name": "again"}).status_code == 401
+    assert _bearer(app, "rhb_" + "x" * 43).get("/api/auth/me").status_code == 401
+    assert _bearer(app, "").get("/api/auth/me").status_code == 401
+    assert [e.entity_id for e in _audit(app, "token_revoked")] == [str(created["id"])]
+
+
+def test_nobody_revokes_another_users_token(app: FastAPI) -> None:
+    created = _new_token(signed_in(app, "tina"))
+    assert signed_in(app, "admin").delete(f"/api/auth/tokens/{created['id']}").status_code == 404
+    assert _bearer(app, created["token"]).get("/api/auth/me").status_code == 200
+
+
+# --- passwords and users --------------------------------------------------------------------
+
+
+def test_passwords_are_stored_as_argon2id_hashes(app: FastAPI) -> None:
+    with app.state.db.sessions() as db:
+        hashes = list(db.scalars(select(User.password_hash)))
+    assert len(hashes) == 3
+    for stored in hashes:
+        assert stored.startswith("$argon2id$"), stored
+        assert PASSWORD not in stored
+        assert PasswordHasher().verify(stored, PASSWORD)
+    assert len(set(hashes)) == 3, "each hash has its own salt"
+
+
+def test_the_production_hasher_is_argon2id_with_owasp_minimums() -> None:
+    """OWASP: argon2id with at least 19 MiB and 2 passes (the suite itself uses a cheaper one)."""
+    assert PRODUCTION_HASHER.type.name == "ID"
+    assert PRODUCTION_HASHER.memory_cost >= 19 * 1024
+    assert PRODUCTION_HASHER.time_cost >= 2
+    assert PRODUCTION_HASHER.hash("x").startswith("$argon2id$")
+
+
+def test_inactive_users_cannot_sign_in(app: FastAPI) -> None:
+    admin, eddie = signed_in(app, "admin"), signed_in(app, "eddie")
+    token = _new_token(eddie)["token"]
+    eddie_id = _user(app, "eddie").id
+    response = admin.patch(f"/api/users/{eddie_id}", json={"active": False})
+    assert response.status_code == 200 and response.json()["active"] is False
+    assert _login(TestClient(app), "eddie").status_code == 401
+    assert eddie.get("/api/auth/me").status_code == 401, "an open session ends too"
+    assert _bearer(app, token).get("/api/auth/me").status_code == 401, "and its tokens"
+    assert admin.patch(f"/api/users/{eddie_id}", json={"active": True}).status_code == 200
+    assert _login(TestClient(app), "eddie").status_code == 200
+
+
+def test_admins_create_users_and_set_roles(admin: TestClient, app: FastAPI) -> None:
+    response = admin.post(
+        "/api/users",
+        json={"username": "nora", "password": PASSWORD, "role": "therapist", "full_name": "Nora N"},
+    )
+    assert response.status_code == 201, response.text
+    nora = response.json()
+    assert nora["role"] == "therapist" and nora["active"] is True and "password" not in str(nora)
+    assert signed_in(app, "nora").get("/api/auth/me").json()["role"] == "therapist"
+
+    response = admin.patch(f"/api/users/{nora['id']}", json={"role": "engineer"})
+    assert response.status_code == 200 and response.json()["role"] == "engineer"
+    assert signed_in(app, "nora").get("/api/auth/me").json()["role"] == "engineer"
+    assert {u["username"] for u in admin.get("/api/users").json()} == {
+        "admin",
+        "eddie",
+        "nora",
+        "tina",
+    }
+
+    created = _audit(app, "user_created")
+    assert [(e.username, (e.new or {}).get("username")) for e in created] == [("admin", "nora")]
+    updated = _audit(app, "user_updated")
+    assert [((e.old or {})["role"], (e.new or {})["role"]) for e in updated] == [
+        ("therapist", "engineer")
+    ]
+
+
+def test_user_creation_is_validated(admin: TestClient) -> None:
+    taken = admin.post(
+        "/api/users", json={"username": "tina", "password": PASSWORD, "role": "therapist"}
+    )
+    assert taken.status_code == 409
+    short = admin.post("/api/users", json={"username": "x", "password": "short", "role": "admin"})
+    assert short.status_code == 422
+    role = admin.post("/api/users", json={"username": "x", "password": PASSWORD, "role": "root"})
+    assert role.status_code == 422
+    assert admin.patch("/api/users/999999", json={"role": "admin"}).status_code == 404
+
+
+@pytest.mark.parametrize("who", ["therapist", "engineer"])
+def test_only_admins_manage_users(request: pytest.FixtureRequest, app: FastAPI, who: str) -> None:
+    client: TestClient = request.getfixturevalue(who)
+    tina_id = _user(app, "tina").id
+    assert client.get("/api/users").status_code == 403
+    new = {"username": "sneaky", "password": PASSWORD, "role": "admin"}
+    assert client.post("/api/users", json=new).status_code == 403
+    assert client.patch(f"/api/users/{tina_id}", json={"role": "admin"}).status_code == 403
+    assert client.patch(f"/api/users/{tina_id}", json={"active": False}).status_code == 403
+    assert _user(app, "tina").role == "therapist" and _user(app, "tina").active
+
+
+# --- the audit trail ------------------------------------------------------------------------
+
+
+def test_the_audit_trail_cannot_be_edited(app: FastAPI, admin: TestClient) -> None:
+    entries = admin.get("/api/audit").json()
+    assert entries, "signing in is audited"
+    entry_id = entries[0]["id"]
+    for path in ("/api/audit", f"/api/audit/{entry_id}"):
+        for method in ("PUT", "PATCH", "DELETE", "POST"):
+            response = admin.request(method, path, json={"action": "nothing happened"})
+            assert response.status_code in (404, 405), (method, path, response.status_code)
+    operations = app.openapi()["paths"]
+    audit_paths = {p: set(ops) for p, ops in operations.items() if p.startswith("/api/audit")}
+    assert audit_paths == {"/api/audit": {"get"}}
+    assert admin.get("/api/audit").json()[0]["id"] >= entry_id
+
+
+def test_engineers_cannot_read_the_audit_trail(engineer: TestClient) -> None:
+    assert engineer.get("/api/audit").status_code == 403
+
+
+# --- the secret-key guard ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "secret", ["", "changeme", "secret", "short-but-random-Zq81", DEMO_SECRET, "x" * 31]
+)
+def test_the_server_refuses_to_start_without_a_real_secret(secret: str) -> None:
+    settings = Settings(secret_key=SecretStr(secret), demo=False, zenoh_enabled=False)
+    with pytest.raises(SettingsError, match="REHAB_SECRET_KEY"):
+        settings.checked()
+    with pytest.raises(SettingsError):
+        create_app(settings, bridge=False)
+
+
+def test_a_real_secret_or_demo_mode_starts() -> None:
+    assert Settings(secret_key=SecretStr(SECRET)).checked().secret_key.get_secret_value() == SECRET
+    demo = Settings(secret_key=SecretStr(""), demo=True).checked()
+    assert demo.secret_key.get_secret_value() == DEMO_SECRET
+
+
+def test_rehab_server_without_a_secret_exits_2_without_a_traceback(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], database_url: str
+) -> None:
+    monkeypatch.setenv("REHAB_DATABASE_URL", database_url)
+    monkeypatch.delenv("REHAB_SECRET_KEY", raising=False)
+    monkeypatch.delenv("REHAB_DEMO", raising=False)
+    assert rehab(["server", "--port", "8799"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rehab server: REHAB_SECRET_KEY must be a random secret")
+    assert "Traceback" not in err
+    monkeypatch.setenv("REHAB_SECRET_KEY", "short")
+    assert rehab(["server"]) == 2
+
+
+def test_rehab_server_refuses_an_unmigrated_database(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], database_url: str
+) -> None:
+    monkeypatch.setenv("REHAB_DATABASE_URL", database_url)
+    monkeypatch.setenv("REHAB_SECRET_KEY", SECRET)
+    monkeypatch.delenv("REHAB_DEMO", raising=False)
+    assert rehab(["server"]) == 2
+    assert "run `rehab db upgrade`" in capsys.readouterr().err
+
+
+# --- rehab user create ------------------------------------------------------------------------
+
+
+def test_rehab_user_create_from_stdin(
+    app: FastAPI,
+    database_url: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setattr("sys.stdin", io.StringIO("a long enough password\n"))
+    code = rehab(
+        [
+            "user",
+            "create",
+            "--username",
+            "olga",
+            "--role",
+            "engineer",
+            "--full-name",
+            "Olga O",
+            "--password-stdin",
+            "--url",
+            database_url,
+        ]
+    )
+    assert code == 0, capsys.readouterr().err
+    assert "created user 'olga'" in capsys.readouterr().out
+    olga = _user(app, "olga")
+    assert (olga.role, olga.full_name, olga.active) == ("engineer", "Olga O", True)
+    assert olga.password_hash.startswith("$argon2id$")
+    client = TestClient(app)
+    assert _login(client, "olga", "a long enough password").status_code == 200
+    [entry] = _audit(app, "user_created")
+    assert entry.new == {"username": "olga", "role": "engineer"} and "command line" in entry.reason
+
+
+def test_rehab_user_create_prompts_twice(
+    app: FastAPI,
+    database_url: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    answers = iter(["another good password", "another good password"])
+    monkeypatch.setattr("getpass.getpass", lambda prompt="": next(answers))
+    argv = ["user", "create", "--username", "pia", "--role", "therapist", "--url", database_url]
+    assert rehab(argv) == 0
+    assert _login(TestClient(app), "pia", "another good password").status_code == 200
+
+    answers = iter(["one good password!", "a different password"])
+    assert rehab([*argv[:3], "pia2", *argv[4:]]) == 2
+    assert "the passwords differ" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("username", "password", "message"),
+    [
+        ("tina", "a long enough password", "user 'tina' already exists"),
+        ("newbie", "short", "password: String should have at least 10 characters"),
+        ("bad name", "a long enough password", "username: String should match pattern"),
+        ("newbie", "", "no password on stdin"),
+    ],
+)
+def test_rehab_user_create_refusals_exit_2(
+    app: FastAPI,
+    database_url: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    username: str,
+    password: str,
+    message: str,
+) -> None:
+    monkeypatch.setattr("sys.stdin", io.StringIO(password + "\n"))
+    code = rehab(
+        [
+            "user",
+            "create",
+            "--username",
+            username,
+            "--role",
+            "therapist",
+            "--password-stdin",
+            "--url",
+            database_url,
+        ]
+    )
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("rehab user: ") and message in err, err
+    assert "Traceback" not in err and (not password or password not in err)
+    with app.state.db.sessions() as db:
+        assert db.execute(text("SELECT count(*) FROM users")).scalar_one() == 3
+
+
+def test_rehab_user_create_needs_a_migrated_database(
+    database_url: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr("sys.stdin", io.StringIO("a long enough password\n"))
+    code = rehab(
+        [
+            "user",
+            "create",
+            "--username",
+            "x",
+            "--role",
+            "admin",
+            "--password-stdin",
+            "--url",
+            database_url,
+        ]
+    )
+    assert code == 2
+    assert "run `rehab db upgrade`" in capsys.readouterr().err
+
+
+def test_the_cli_offers_exactly_the_roles() -> None:
+    from server.auth.models import Role
+    from server.cli import ROLES
+
+    assert set(ROLES) == {role.value for role in Role}
