@@ -26,7 +26,7 @@ _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(16)
 def stiffness(r: ArrayLike, params: LawParams) -> float | NDArray[np.float64]:
     """The paper's ``k_p`` in N/m at ``r = ‖δx‖`` (m); a float for a scalar ``r``."""
     rr = np.asarray(r, dtype=float)
-    v = np.exp(-params.a * (rr * rr - params.a_h**2))
+    v = np.exp(np.minimum(0.0, -params.a * (rr * rr - params.a_h**2)))  # 1 inside H-DR
     k = np.where(rr > params.a_h, params.k1 * (1.0 - v) ** 2 * v, 0.0)
     return float(k) if k.ndim == 0 else k
 
@@ -45,7 +45,7 @@ def stiffness_z(z: float, params: LawParams) -> tuple[float, float]:
 def paper_potential(r: ArrayLike, params: LawParams) -> float | NDArray[np.float64]:
     """``P_t = k1/(6a) · max(0, f_p)³`` in J at ``r = ‖δx‖`` (m)."""
     rr = np.asarray(r, dtype=float)
-    fp = np.maximum(0.0, 1.0 - np.exp(-params.a * (rr * rr - params.a_h**2)))
+    fp = 1.0 - np.exp(np.minimum(0.0, -params.a * (rr * rr - params.a_h**2)))
     out = params.k1 / (6.0 * params.a) * fp**3
     return float(out) if out.ndim == 0 else out
 

@@ -3,6 +3,7 @@ its API — sessions recorded with zero missing samples, also across a server re
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -178,3 +179,53 @@ def test_a_server_restart_mid_session_loses_no_telemetry(
         assert journal_dir is not None
         wait_for(lambda: not list(journal_dir.glob(f"*{session_id}*.rtj")))
     app2.state.db.engine.dispose()
+
+
+def test_a_live_a_h_change_reaches_the_rig_and_the_live_stream_flows(
+    database_url: str, rig_endpoint: str, rig: RigNode
+) -> None:
+    prepare(database_url)
+    app = server_app(database_url, rig_endpoint)
+    with TestClient(app) as client:
+        login(client)
+        wait_for(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
+        patient = new_patient(client)
+        session = client.post(
+            "/api/sessions", json={"patient_id": patient, "rig_id": "rig-e2e"}
+        ).json()
+        time.sleep(0.5)
+        r = client.patch(f"/api/patients/{patient}", json={"a_h": 0.045, "reason": "doing well"})
+        assert r.status_code == 200, r.text
+        live = r.json()["live_config"]
+        assert live["sent"] and live["accepted"], live
+        assert rig.core.params.a_h == pytest.approx(0.045)
+        audit = client.get(f"/api/audit?entity=patient&entity_id={patient}").json()
+        change = next(a for a in audit if a["action"] == "parameter_changed")
+        assert change["new"]["a_h"] == 0.045 and change["reason"] == "doing well"
+        # An invalid change is refused by the API before it reaches the rig.
+        bad = client.patch(f"/api/patients/{patient}", json={"a_h": 0.5})
+        assert bad.status_code == 422 and "a_h" in bad.text
+        assert rig.core.params.a_h == pytest.approx(0.045)
+        # The live stream: server-sent events with the rig's decimated state.
+        with client.stream("GET", f"/api/sessions/{session['id']}/live") as stream:
+            for line in stream.iter_lines():
+                if line.startswith("data: "):
+                    payload = json.loads(line[6:])
+                    break
+        assert payload["rig"] == "rig-e2e" and payload["state"] == "running"
+        assert len(payload["seq"]) == len(payload["x"]) > 0
+        metrics = client.get("/metrics").text
+        stored = [ln for ln in metrics.splitlines() if ln.startswith("rehab_ingest_samples_total")]
+        assert stored and float(stored[0].split()[1]) > 0
+        assert "rehab_rigs_online 1" in metrics
+        estop = client.post(f"/api/sessions/{session['id']}/estop", json={"reason": "test"})
+        assert estop.status_code == 200 and estop.json()["state"] == "estop"
+        assert wait_for(lambda: rig.core.state.value == "estop")
+        events = wait_for(
+            lambda: [
+                e
+                for e in client.get(f"/api/sessions/{session['id']}").json()["events"]
+                if e["kind"] == "emergency_stop"
+            ]
+        )
+        assert events
