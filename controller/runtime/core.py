@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.arm.planar2 import TwoLinkArm
-from controller.law import LawParams, ParameterError, radii
+from controller.law import LawParams, ParameterError, radii, region_of
 from controller.law.fast2dof import (
     N_IN,
     N_OUT,
@@ -496,7 +496,7 @@ class ControlCore:
         out[OUT_X : OUT_X + 2] = x
         out[OUT_R] = float(np.hypot(*(x - target)))
         out[OUT_REGION] = (
-            0.0 if self._hold_x is None else float(_region_code(out[OUT_R], self.params))
+            0.0 if self._hold_x is None else float(region_of(out[OUT_R], self.params).code)
         )
         out[OUT_SECTOR] = 2.0 if cancel else 0.0
         out[OUT_KAPPA] = 0.0
@@ -612,12 +612,3 @@ class ControlCore:
         if last is None or up_to_seq >= last:
             journal.delete()
             self.journals.pop(session, None)
-
-
-def _region_code(r: float, params: LawParams) -> int:
-    c = params._derived
-    if r <= c.a_h:
-        return 0
-    if r <= c.a_r:
-        return 1
-    return 2 if r < c.a_t else 3
