@@ -1,0 +1,13 @@
+# The one image of the product: the server and the controllers run from it.
+FROM python:3.11-slim
+ENV PYTHONUNBUFFERED=1 UV_COMPILE_BYTECODE=1 UV_LINK_MODE=copy
+RUN pip install --no-cache-dir uv
+WORKDIR /app
+COPY pyproject.toml uv.lock README.md alembic.ini ./
+COPY controller ./controller
+COPY server ./server
+COPY migrations ./migrations
+RUN uv sync --frozen --no-dev
+ENV PATH="/app/.venv/bin:${PATH}"
+EXPOSE 8000
+CMD ["rehab", "--help"]
