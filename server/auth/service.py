@@ -106,4 +106,5 @@ def require_role(user: User, *roles: Role) -> None:
     """Admins may do everything; everyone else needs one of ``roles``."""
     if user.role == Role.ADMIN.value or user.role in {r.value for r in roles}:
         return
-    raise DomainError(403, f"this needs the role {' or '.join(r.value for r in roles)}")
+    needed = " or ".join(r.value for r in roles) if roles else "admin"
+    raise DomainError(403, f"this needs the role {needed}")

@@ -75,10 +75,13 @@ class Counters:
 class LiveRig:
     """What a live view needs of one rig."""
 
-    samples: deque[NDArray[np.void]] = field(default_factory=lambda: deque(maxlen=LIVE_SAMPLES))
+    samples: deque[tuple[str, NDArray[np.void]]] = field(
+        default_factory=lambda: deque(maxlen=LIVE_SAMPLES // 50)
+    )
     status: Status | None = None
     session_id: str = ""
     last_status_write: float = 0.0
+    last_status: float = 0.0
     online: bool = False
 
 
@@ -114,6 +117,10 @@ class Bridge:
         s = self.settings
         self.session = zenoh.open(zenoh_config(s.zenoh_mode, s.zenoh_listen, s.zenoh_connect))
         self._load_open_sessions()
+        with self.db.sessions() as db:  # online again only when their liveliness says so
+            for row in db.scalars(select(Rig).where(Rig.online.is_(True))):
+                row.online = False
+            db.commit()
         z = self.session
         self._declared = [
             z.declare_subscriber("rehab/rig/*/telemetry", self._on_sample),
@@ -260,11 +267,19 @@ class Bridge:
         """Start recording a session whose start the rig has acknowledged."""
         self._queue.put(("track", rig_id, (session_id, first_seq)))
 
-    def live_samples(self, rig_id: str, after_seq: int = -1) -> NDArray[np.void]:
+    def live_samples(
+        self, rig_id: str, after_seq: int = -1, session_id: str | None = None
+    ) -> NDArray[np.void]:
+        """Recent decimated samples of a rig (of one session only, when given)."""
         live = self.live.get(rig_id)
-        if live is None or not live.samples:
+        parts = (
+            [s for sid, s in list(live.samples) if session_id is None or sid == session_id]
+            if live is not None
+            else []
+        )
+        if not parts:
             return np.zeros(0, dtype=SAMPLE_DTYPE)
-        samples = np.concatenate(list(live.samples))
+        samples = np.concatenate(parts)
         return samples[samples["seq"] > after_seq] if after_seq >= 0 else samples
 
     # ------------------------------------------------------------------ worker
@@ -341,7 +356,7 @@ class Bridge:
         self.counters.frames += 1
         self.counters.samples += len(frame)
         live = self._live(rig)
-        live.samples.append(frame.samples[::LIVE_STRIDE].copy())
+        live.samples.append((frame.session, frame.samples[::LIVE_STRIDE].copy()))
         live.session_id = frame.session
         if not frame.session:
             return
@@ -360,6 +375,7 @@ class Bridge:
         live.status = status
         live.online = True
         now = time.monotonic()
+        live.last_status = now
         for track in self.tracks.values():
             closed = (
                 track.rig_id == rig
@@ -438,6 +454,7 @@ class Bridge:
 
     def _housekeeping(self) -> None:
         now = time.monotonic()
+        self._mark_silent_rigs(now)
         with self.db.sessions() as db:
             for track in list(self.tracks.values()):
                 self._flush_track(db, track, force=track.ended)
@@ -447,6 +464,25 @@ class Bridge:
             resolved = track.ended and track.last_seq is not None and track.last_seq >= 0
             if resolved and (track.complete() or track.replay_attempts > 5):
                 self._finalise(track)
+
+    def _mark_silent_rigs(self, now: float) -> None:
+        """A rig whose status has not arrived for ``rig_offline_s`` is offline."""
+        silent = [
+            rig
+            for rig, live in self.live.items()
+            if live.online
+            and live.last_status
+            and now - live.last_status > self.settings.rig_offline_s
+        ]
+        if not silent:
+            return
+        with self.db.sessions() as db:
+            for rig in silent:
+                self.live[rig].online = False
+                row = db.get(Rig, rig)
+                if row is not None:
+                    row.online = False
+            db.commit()
 
     def _flush_track(self, db: Any, track: SessionTrack, *, force: bool) -> None:
         size = self.settings.ingest_chunk_samples

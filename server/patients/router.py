@@ -7,6 +7,7 @@ import logging
 from fastapi import APIRouter, Query, Request
 
 from server.deps import DB, PathId, Therapist
+from server.errors import DomainError
 from server.patients import service
 from server.patients.models import Patient
 from server.patients.schemas import (
@@ -17,6 +18,7 @@ from server.patients.schemas import (
     PatientUpdate,
     PatientUpdated,
 )
+from server.sessions.models import TherapySession
 from server.stages.schemas import RadiiOut
 from server.stages.service import region_params, region_radii
 
@@ -76,42 +78,54 @@ def update_patient(
 ) -> PatientUpdated:
     """Change some fields. A change of ``a_h``, ``stage_id`` or ``overrides`` is audited as
     ``parameter_changed`` and, when the patient has a running session, sent to its rig as a
-    configuration request; ``live_config`` tells what the rig answered."""
+    configuration request first: if the rig refuses it or does not answer, the request is a
+    409 with the rig's reason and nothing is changed, so the record never disagrees with
+    the rig. ``live_config`` tells what the rig answered."""
     patient = service.get_patient(db, patient_id)
+    session = service.running_session(db, patient.id)
     update = service.update_patient(db, user, patient, body.changes(), body.reason)
     live = LiveConfig(sent=False, accepted=None, reason="parameters unchanged")
     if update.parameters_changed:
-        live = _send_live_config(request, db, patient, body.reason, user.username)
+        live = _send_live_config(request, session, patient, body.reason, user.username)
     return PatientUpdated(**_out(patient).model_dump(), live_config=live)
 
 
 def _send_live_config(
-    request: Request, db: DB, patient: Patient, reason: str, username: str
+    request: Request,
+    session: TherapySession | None,
+    patient: Patient,
+    reason: str,
+    username: str,
 ) -> LiveConfig:
-    """Ask the rig running the patient's session, if any, to take the new parameters."""
-    session = service.running_session(db, patient.id)
+    """Ask the rig running the patient's session, if any, to take the new parameters; a
+    refusal or silence raises a 409 so the request's unit of work rolls the change back."""
     if session is None:
         return LiveConfig(sent=False, accepted=None, reason="no running session")
     bridge = getattr(request.app.state, "bridge", None)
     if bridge is None or not getattr(bridge, "running", True):
-        text = "rig bridge not running; applies from the next session"
+        text = "rig bridge not running; saved, applies from the next session"
         return LiveConfig(sent=False, accepted=None, reason=text)
-    # The change and its audit trail are durable before the rig can apply it, and the
-    # database is not held (SQLite's write lock) while the rig is being waited for.
-    db.commit()
     try:
         result = bridge.send_config(
             session, params=service.effective_params(patient), reason=reason, user=username
         )
-    except TimeoutError:
+    except TimeoutError as exc:
         log.warning("config for session %s: the rig did not answer", session.id)
-        return LiveConfig(sent=True, accepted=None, reason="the rig did not answer in time")
-    except Exception as exc:  # the change stays saved; the rig gets it with the next session
+        raise DomainError(
+            409, f"rig {session.rig_id} did not answer in time; nothing was changed, try again"
+        ) from exc
+    except Exception as exc:  # the rig is unreachable: saved for the next session
         log.exception("config for session %s could not be sent", session.id)
         return LiveConfig(
-            sent=False, accepted=None, reason=f"could not reach the rig ({type(exc).__name__})"
+            sent=False,
+            accepted=None,
+            reason=f"could not reach the rig ({type(exc).__name__}); saved for the next session",
         )
-    return LiveConfig(sent=True, accepted=bool(result.accepted), reason=str(result.reason))
+    if not result.accepted:
+        raise DomainError(
+            409, f"rig {session.rig_id} refused the change: {result.reason} Nothing was changed."
+        )
+    return LiveConfig(sent=True, accepted=True, reason=str(result.reason))
 
 
 @router.post("/{patient_id}/archive", response_model=PatientOut)

@@ -171,9 +171,10 @@ def _command(
         new={"accepted": ack.accepted, "state": ack.state, "rig_id": rig_id},
         reason=reason,
     )
-    if session is not None and ack.accepted and kind in ("stop", "estop"):
+    running = session is not None and session.state == SessionState.RUNNING.value
+    if session is not None and running and ack.accepted and kind in ("stop", "estop"):
         if kind == "estop":
-            session.reason = "emergency stop from the dashboard"
+            session.reason = f"emergency stop by {user.username}"
         if ack.last_seq is not None and kind == "stop":
             session.last_seq = ack.last_seq
     return CommandResult(
@@ -186,32 +187,42 @@ def _command(
 
 @router.post("/sessions/{session_id}/stop", response_model=CommandResult)
 def stop_session(
-    session_id: str, body: Reason, request: Request, user: Therapist, db: DB
+    session_id: str, request: Request, user: Therapist, db: DB, body: Reason | None = None
 ) -> CommandResult:
+    """Stop a running session (the body, with a ``reason`` for the audit trail, is optional)."""
     row = _session(db, session_id)
     if row.state != SessionState.RUNNING.value:
         raise DomainError(409, f"session is {row.state}, not running")
-    return _command(request, db, user, row.rig_id, "stop", row, body.reason)
+    return _command(request, db, user, row.rig_id, "stop", row, _why(body))
 
 
 @router.post("/sessions/{session_id}/estop", response_model=CommandResult)
 def estop_session(
-    session_id: str, body: Reason, request: Request, user: Therapist, db: DB
+    session_id: str, request: Request, user: Therapist, db: DB, body: Reason | None = None
 ) -> CommandResult:
+    """Emergency stop of the session's rig, whatever it is doing; no body needed."""
     row = _session(db, session_id)
-    return _command(request, db, user, row.rig_id, "estop", row, body.reason)
+    return _command(request, db, user, row.rig_id, "estop", row, _why(body))
 
 
 @router.post("/rigs/{rig_id}/estop", response_model=CommandResult)
-def estop_rig(rig_id: str, body: Reason, request: Request, user: Staff, db: DB) -> CommandResult:
-    """Emergency stop of a rig, whatever it is doing."""
-    return _command(request, db, user, rig_id, "estop", None, body.reason)
+def estop_rig(
+    rig_id: str, request: Request, user: Staff, db: DB, body: Reason | None = None
+) -> CommandResult:
+    """Emergency stop of a rig, whatever it is doing; no body needed."""
+    return _command(request, db, user, rig_id, "estop", None, _why(body))
 
 
 @router.post("/rigs/{rig_id}/reset", response_model=CommandResult)
-def reset_rig(rig_id: str, body: Reason, request: Request, user: Staff, db: DB) -> CommandResult:
+def reset_rig(
+    rig_id: str, request: Request, user: Staff, db: DB, body: Reason | None = None
+) -> CommandResult:
     """Clear a latched safety or emergency stop."""
-    return _command(request, db, user, rig_id, "reset", None, body.reason)
+    return _command(request, db, user, rig_id, "reset", None, _why(body))
+
+
+def _why(body: Reason | None) -> str:
+    return body.reason if body is not None else ""
 
 
 @router.get("/sessions", response_model=list[SessionOut])
@@ -288,15 +299,19 @@ async def live(session_id: str, request: Request, user: Staff, db: DB) -> Stream
 async def _live_events(
     request: Request, bridge: Any, rig_id: str, session_id: str
 ) -> AsyncIterator[str]:
-    last = -1
-    idle = 0
+    """Only this session's samples, from about a second before the request on; the stream
+    ends with an ``end`` event once the rig no longer runs the session."""
+    if bridge is None:
+        yield 'event: error\ndata: {"detail": "bridge not running"}\n\n'
+        return
+    backlog = bridge.live_samples(rig_id, -1, session_id)
+    last = int(backlog["seq"][-1]) - 1000 if backlog.size else -1
+    quiet = 0
     while not await request.is_disconnected():
-        if bridge is None:
-            yield 'event: error\ndata: {"detail": "bridge not running"}\n\n'
-            return
-        samples = bridge.live_samples(rig_id, last)
-        status = bridge.live.get(rig_id)
-        state = status.status.state if status is not None and status.status else "unknown"
+        samples = bridge.live_samples(rig_id, last, session_id)
+        live = bridge.live.get(rig_id)
+        state = live.status.state if live is not None and live.status else "unknown"
+        current = live.status.session_id if live is not None and live.status else ""
         if samples.size:
             last = int(samples["seq"][-1])
             payload = {
@@ -313,10 +328,13 @@ async def _live_events(
                 "k_p": np.round(samples["k_p"], 2).tolist(),
             }
             yield f"data: {json.dumps(payload)}\n\n"
-            idle = 0
+            quiet = 0
         else:
-            idle += 1
-            if idle % 40 == 0:
+            quiet += 1
+            if current != session_id and quiet > 20:
+                yield f"event: end\ndata: {json.dumps({'session': session_id, 'state': state})}\n\n"
+                return
+            if quiet % 40 == 0:
                 yield ": keep-alive\n\n"
         await asyncio.sleep(0.05)
 

@@ -218,7 +218,7 @@ def test_a_live_a_h_change_reaches_the_rig_and_the_live_stream_flows(
         stored = [ln for ln in metrics.splitlines() if ln.startswith("rehab_ingest_samples_total")]
         assert stored and float(stored[0].split()[1]) > 0
         assert "rehab_rigs_online 1" in metrics
-        estop = client.post(f"/api/sessions/{session['id']}/estop", json={"reason": "test"})
+        estop = client.post(f"/api/sessions/{session['id']}/estop")  # no body needed
         assert estop.status_code == 200 and estop.json()["state"] == "estop"
         assert wait_for(lambda: rig.core.state.value == "estop")
         events = wait_for(

@@ -526,7 +526,8 @@ def test_a_running_session_gets_the_new_parameters(app: FastAPI, therapist: Test
     assert call["session"] == session_id
     assert call["reason"] == "wider band"
     assert call["user"] == "tina"
-    assert call["committed_a_h"] == 0.02, "saved before the rig is asked"
+    assert call["committed_a_h"] is None, "nothing is saved until the rig has accepted"
+    assert therapist.get(f"/api/patients/{created['id']}").json()["a_h"] == 0.02
     stage = _stages(therapist)["S2"]
     assert call["params"] == LawParams(**{**stage["params"], "a_h": 0.02, "k1": 4200})
     assert radii(call["params"]).as_dict() == pytest.approx(response.json()["effective"]["radii"])
@@ -538,18 +539,15 @@ def test_a_refusal_or_silence_of_the_rig_is_reported(app: FastAPI, therapist: Te
     created = _create(therapist)
     _running_session(app, created["id"])
     refused = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": 0.02})
-    assert refused.json()["live_config"] == {
-        "sent": True,
-        "accepted": False,
-        "reason": "hand outside H-DR",
-    }
-    assert refused.json()["a_h"] == 0.02, "the change is saved for the next session"
+    assert refused.status_code == 409
+    assert "hand outside H-DR" in refused.json()["detail"]
+    after = therapist.get(f"/api/patients/{created['id']}").json()
+    assert after["a_h"] is None, "a refused change is not saved: record and rig agree"
+    assert _audit(therapist, created["id"], "parameter_changed") == []
     bridge.answer = None
     silent = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": 0.03})
-    live = silent.json()["live_config"]
-    assert live["sent"] is True
-    assert live["accepted"] is None
-    assert live["reason"]
+    assert silent.status_code == 409 and "did not answer" in silent.json()["detail"]
+    assert therapist.get(f"/api/patients/{created['id']}").json()["a_h"] is None
     assert len(bridge.calls) == 2
 
 
