@@ -186,7 +186,11 @@ def run(
             thread.join(0.5)
         return 0
     except KeyboardInterrupt:
+        print("\nrehab demo: stopped", flush=True)
         return 0
+    except RuntimeError as exc:
+        print(f"rehab demo: {exc}", file=sys.stderr, flush=True)
+        return 1
     finally:
         server.should_exit = True
         thread.join(timeout=10.0)
