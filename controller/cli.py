@@ -181,7 +181,11 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         return 2
     params = SIM_DEFAULT.replace(**{"a_h": 0.03, **_law_overrides(args)})
     rig = simulated_rig(args.patient, seed=args.seed, rate_hz=args.rate)
-    limits = RuntimeLimits(link_policy=args.link_policy, link_grace_s=args.link_grace)
+    limits = RuntimeLimits(
+        link_policy=args.link_policy,
+        link_grace_s=args.link_grace,
+        overrun_streak=args.overrun_streak,
+    )
     listen = [args.listen] if args.listen else []
     connect = [args.connect] if args.connect else []
     if not listen and not connect:
@@ -284,6 +288,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("stop", "continue"),
         default="stop",
         help="what a running session does when the server disappears",
+    )
+    p.add_argument(
+        "--overrun-streak",
+        type=int,
+        default=10,
+        help="consecutive overrun periods that fault the rig",
     )
     p.add_argument(
         "--link-grace",

@@ -147,6 +147,8 @@ def run(
             "tremor",
             "--journal",
             str(var / "journal"),
+            "--overrun-streak",  # the demo shares a desktop machine: tolerate hiccups
+            "200",
         ],
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )

@@ -68,7 +68,15 @@ BOUNDS: dict[str, Bound] = {
 def _check(name: str, value: object) -> float:
     bound = BOUNDS[name]
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(name, value, bound.low, bound.high, bound.unit)
+        unit = f" {bound.unit}" if bound.unit else ""
+        raise ParameterError(
+            name,
+            value,
+            bound.low,
+            bound.high,
+            bound.unit,
+            f"{name} = {value!r} must be a number in [{bound.low:g}, {bound.high:g}]{unit}",
+        )
     number = float(value)
     if not (math.isfinite(number) and bound.low <= number <= bound.high):
         raise ParameterError(name, value, bound.low, bound.high, bound.unit)

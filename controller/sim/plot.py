@@ -61,11 +61,16 @@ def plot_run(result: SimResult, path: str | Path) -> Path:
     colours = np.array(["#2e7d32", "#ef6c00", "#c62828", "#6a1b9a"])
     step = max(1, log.shape[0] // 4000)
     ax.scatter(
-        log[::step, L.C_X],
-        log[::step, L.C_X + 1],
-        s=2,
-        c=colours[region[::step].astype(int)],
-        label="hand (coloured by region)",
+        log[::step, L.C_X], log[::step, L.C_X + 1], s=2, c=colours[region[::step].astype(int)]
+    )
+    for code, name in enumerate(("H-DR", "R-DR", "TS-SR", "SS-SR")):
+        ax.scatter([], [], s=8, color=colours[code], label=f"hand in {name}")
+    ax.text(
+        0.01,
+        0.01,
+        "bands: distance to the path; hand colour: distance to the moving desired point",
+        transform=ax.transAxes,
+        fontsize=6,
     )
     ax.plot(log[-1, L.C_X], log[-1, L.C_X + 1], "ko", ms=5, label="final position")
     ax.set_aspect("equal")

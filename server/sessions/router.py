@@ -48,7 +48,12 @@ def _out(row: TherapySession, user: User, detail: bool = False, db: Any = None) 
         data.patient_name = row.patient.name
     if detail and db is not None:
         assert isinstance(data, SessionDetail)
-        data.events = [e for e in map(_event, service.events_of(db, row.id))]
+        data.events = [_event(e) for e in service.events_of(db, row.id)]
+        if not _sees_patients(user):  # free text and names may identify the patient
+            for event in data.events:
+                event.snapshot.pop("user", None)
+                if event.kind == "config_applied":
+                    event.detail = "configuration applied"
     return data
 
 

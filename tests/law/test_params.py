@@ -35,7 +35,7 @@ def test_bad_value_names_parameter_value_and_range(field: str, value: object) ->
         LawParams(**kwargs)
     message = str(info.value)
     assert field in message
-    assert "allowed range" in message
+    assert "allowed range" in message or "must be a number" in message
     assert info.value.name == field
 
 

@@ -29,6 +29,7 @@ from controller.protocol import (
     encode,
 )
 from controller.protocol import telemetry as tm
+from controller.runtime.core import RuntimeLimits
 from controller.runtime.link import zenoh_config
 from controller.runtime.node import RigNode, simulated_rig
 from tests.runtime.conftest import FaultyRig
@@ -97,7 +98,10 @@ class Listener:
 @pytest.fixture
 def node(endpoint: str) -> Iterator[RigNode]:
     rig = simulated_rig("passive")
-    with RigNode("rig-z", rig, params=SIM_DEFAULT.replace(a_h=0.03), listen=[endpoint]) as n:
+    limits = RuntimeLimits(overrun_streak=100_000)  # a test machine is not real-time
+    with RigNode(
+        "rig-z", rig, params=SIM_DEFAULT.replace(a_h=0.03), listen=[endpoint], limits=limits
+    ) as n:
         yield n
 
 

@@ -16,6 +16,7 @@ from fastapi.testclient import TestClient
 from pydantic import SecretStr
 
 from controller.law.presets import SIM_DEFAULT
+from controller.runtime.core import RuntimeLimits
 from controller.runtime.node import RigNode, simulated_rig
 from server.app import create_app
 from server.auth.service import create_user
@@ -47,6 +48,8 @@ def rig(rig_endpoint: str, tmp_path: Path) -> Iterator[RigNode]:
         "rig-e2e",
         simulated_rig("tremor"),
         params=SIM_DEFAULT.replace(a_h=0.03),
+        # A test machine is not real-time: a long overrun streak must not fault the rig here.
+        limits=RuntimeLimits(overrun_streak=100_000),
         listen=[rig_endpoint],
         journal_dir=tmp_path / "journal",
     ) as node:
