@@ -96,6 +96,13 @@ def new_patient(client: TestClient) -> int:
     return int(r.json()["id"])
 
 
+def ready(client: TestClient) -> int:
+    """Sign in as the therapist, wait for the rig to be online, create a patient (its id)."""
+    login(client)
+    wait_for(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
+    return new_patient(client)
+
+
 def finished(client: TestClient, session_id: str) -> dict[str, Any] | None:
     body = client.get(f"/api/sessions/{session_id}").json()
     return body if body.get("metrics") is not None else None
@@ -107,9 +114,7 @@ def test_a_session_is_recorded_with_no_missing_samples(
     prepare(database_url)
     app = server_app(database_url, rig_endpoint)
     with TestClient(app) as client:
-        login(client)
-        wait_for(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
-        patient = new_patient(client)
+        patient = ready(client)
         r = client.post(
             "/api/sessions",
             json={
@@ -156,9 +161,7 @@ def test_a_server_restart_mid_session_loses_no_telemetry(
     prepare(database_url)
     app = server_app(database_url, rig_endpoint)
     with TestClient(app) as client:
-        login(client)
-        wait_for(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
-        patient = new_patient(client)
+        patient = ready(client)
         r = client.post("/api/sessions", json={"patient_id": patient, "rig_id": "rig-e2e"})
         session_id = r.json()["id"]
         time.sleep(1.5)
@@ -190,9 +193,7 @@ def test_a_live_a_h_change_reaches_the_rig_and_the_live_stream_flows(
     prepare(database_url)
     app = server_app(database_url, rig_endpoint)
     with TestClient(app) as client:
-        login(client)
-        wait_for(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
-        patient = new_patient(client)
+        patient = ready(client)
         session = client.post(
             "/api/sessions", json={"patient_id": patient, "rig_id": "rig-e2e"}
         ).json()
