@@ -18,7 +18,14 @@ from numpy.typing import NDArray
 
 from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
 from controller.sim import patients as pt
-from controller.sim.plant import PlantParams, hand, hand_velocity, human_force, step_period
+from controller.sim.plant import (
+    DriveArrays,
+    PlantParams,
+    hand,
+    hand_velocity,
+    human_force,
+    step_period,
+)
 from controller.sim.trajectories import Trajectory
 
 Vec = NDArray[np.float64]
@@ -97,6 +104,7 @@ class SimulatedRig:
         self._window_start = -1
         self._lead = 0
         self._drive: pt.PatientDrive | None = None
+        self._arrays: DriveArrays = pt.PatientDrive.zero(1).compiled()
         self._prefetch: dict[int, tuple[int, pt.PatientDrive]] = {}
         self._prefetching: threading.Thread | None = None
 
@@ -136,6 +144,7 @@ class SimulatedRig:
                 self._prefetching = None
             ready = self._prefetch.pop(start, None)
             self._lead, self._drive = ready if ready is not None else self._compute_window(start)
+            self._arrays = self._drive.compiled()
             self._window_start = start
             self._prefetching = threading.Thread(
                 target=self._prefetch_window, args=(start + per,), daemon=True
@@ -144,8 +153,6 @@ class SimulatedRig:
         return self._k - self._window_start + self._lead
 
     def _force(self, i: int) -> tuple[float, float]:
-        d = self._drive
-        assert d is not None
         q0, q1, w0, w1 = self._y
         x0, x1 = hand(self._packed, q0, q1)
         v0, v1 = hand_velocity(self._packed, q0, q1, w0, w1)
@@ -155,13 +162,7 @@ class SimulatedRig:
             x1,
             v0,
             v1,
-            d.x_int,
-            d.xd_int,
-            d.k_int,
-            d.d_int,
-            d.f_ext,
-            d.spastic_gain,
-            d.spastic_threshold,
+            self._arrays,
         )
 
     def read(self) -> RigReading:
@@ -178,8 +179,6 @@ class SimulatedRig:
 
     def write(self, tau: Vec) -> None:
         i = self._window_index()
-        d = self._drive
-        assert d is not None
         lim = self.plant.actuator_limit
         a0 = min(lim[0], max(-lim[0], float(tau[0]))) if self._enabled else 0.0
         a1 = min(lim[1], max(-lim[1], float(tau[1]))) if self._enabled else 0.0
@@ -197,13 +196,7 @@ class SimulatedRig:
             self.dt,
             self.plant.substeps,
             i,
-            d.x_int,
-            d.xd_int,
-            d.k_int,
-            d.d_int,
-            d.f_ext,
-            d.spastic_gain,
-            d.spastic_threshold,
+            self._arrays,
         )
         self._k += 1
 

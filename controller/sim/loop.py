@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.law import fast2dof as F
-from controller.sim.plant import hand, hand_velocity, human_force, step_period
+from controller.sim.plant import DriveArrays, hand, hand_velocity, human_force, step_period
 
 COLUMNS = (
     "t",
@@ -169,13 +169,7 @@ def run_loop(
     qd_init: NDArray[np.float64],
     theta_init: NDArray[np.float64],
     desired: NDArray[np.float64],
-    pat_x: NDArray[np.float64],
-    pat_xd: NDArray[np.float64],
-    pat_k: NDArray[np.float64],
-    pat_d: NDArray[np.float64],
-    pat_f: NDArray[np.float64],
-    sp_gain: float,
-    sp_thr: float,
+    drive: DriveArrays,
     noise: NDArray[np.float64],
     speed_limit: float,
     log: NDArray[np.float64],
@@ -195,9 +189,7 @@ def run_loop(
     for k in range(n):
         x0, x1 = hand(PP, q0, q1)
         v0, v1 = hand_velocity(PP, q0, q1, w0, w1)
-        fh0, fh1 = human_force(
-            k, x0, x1, v0, v1, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain, sp_thr
-        )
+        fh0, fh1 = human_force(k, x0, x1, v0, v1, drive)
         fm0 = fh0 + noise[k, 0]
         fm1 = fh1 + noise[k, 1]
         inp[0], inp[1] = q0, q1
@@ -263,12 +255,6 @@ def run_loop(
             dt,
             substeps,
             k,
-            pat_x,
-            pat_xd,
-            pat_k,
-            pat_d,
-            pat_f,
-            sp_gain,
-            sp_thr,
+            drive,
         )
     return stop

@@ -265,6 +265,14 @@ class PatientDrive:
     def __len__(self) -> int:
         return int(self.k_int.shape[0])
 
+    def compiled(
+        self,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The drive as the compiled plant takes it:
+        ``(x_int, xd_int, k_int, d_int, f_ext, [spastic_gain, spastic_threshold])``."""
+        spastic = np.array([self.spastic_gain, self.spastic_threshold], dtype=np.float64)
+        return self.x_int, self.xd_int, self.k_int, self.d_int, self.f_ext, spastic
+
     @classmethod
     def zero(cls, n: int) -> PatientDrive:
         """Drive of ``n`` steps that produces no force (all arrays zero)."""

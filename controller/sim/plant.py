@@ -153,6 +153,18 @@ def true_inertia(P: NDArray[np.float64], q1: float) -> tuple[float, float, float
     return P[0] + 2.0 * P[2] * c2, P[1] + P[2] * c2, P[1]
 
 
+#: A patient drive as the compiled code takes it (``PatientDrive.compiled()``):
+#: ``x_int (N,2), xd_int (N,2), k_int (N,), d_int (N,), f_ext (N,2), [gain, threshold]``.
+DriveArrays = tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+]
+
+
 @numba.njit(cache=True, inline="always")
 def human_force(
     k: int,
@@ -160,15 +172,11 @@ def human_force(
     x1: float,
     v0: float,
     v1: float,
-    pat_x: NDArray[np.float64],
-    pat_xd: NDArray[np.float64],
-    pat_k: NDArray[np.float64],
-    pat_d: NDArray[np.float64],
-    pat_f: NDArray[np.float64],
-    sp_gain: float,
-    sp_thr: float,
+    drive: DriveArrays,
 ) -> tuple[float, float]:
     """The patient's force (N) at step ``k`` on a hand at ``x`` moving at ``v``."""
+    pat_x, pat_xd, pat_k, pat_d, pat_f, spastic = drive
+    sp_gain, sp_thr = spastic[0], spastic[1]
     fx = pat_k[k] * (pat_x[k, 0] - x0) + pat_d[k] * (pat_xd[k, 0] - v0) + pat_f[k, 0]
     fy = pat_k[k] * (pat_x[k, 1] - x1) + pat_d[k] * (pat_xd[k, 1] - v1) + pat_f[k, 1]
     speed = math.sqrt(v0 * v0 + v1 * v1)
@@ -189,18 +197,12 @@ def _stage(
     a0: float,
     a1: float,
     k: int,
-    pat_x: NDArray[np.float64],
-    pat_xd: NDArray[np.float64],
-    pat_k: NDArray[np.float64],
-    pat_d: NDArray[np.float64],
-    pat_f: NDArray[np.float64],
-    sp_gain: float,
-    sp_thr: float,
+    drive: DriveArrays,
 ) -> tuple[float, float]:
     """``q̈`` at one RK4 stage, with the patient's force at that stage's hand state."""
     x0, x1 = hand(P, q0, q1)
     v0, v1 = hand_velocity(P, q0, q1, w0, w1)
-    f0, f1 = human_force(k, x0, x1, v0, v1, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain, sp_thr)
+    f0, f1 = human_force(k, x0, x1, v0, v1, drive)
     return accel(P, q0, q1, w0, w1, a0, a1, f0, f1)
 
 
@@ -216,36 +218,22 @@ def step_period(
     dt: float,
     substeps: int,
     k: int,
-    pat_x: NDArray[np.float64],
-    pat_xd: NDArray[np.float64],
-    pat_k: NDArray[np.float64],
-    pat_d: NDArray[np.float64],
-    pat_f: NDArray[np.float64],
-    sp_gain: float,
-    sp_thr: float,
+    drive: DriveArrays,
 ) -> tuple[float, float, float, float]:
     """Integrate one control period with RK4 (``substeps`` steps), torque ``(a0, a1)`` held and
     the patient's force of step ``k`` evaluated at every stage; returns ``q, q̇``."""
     h = dt / substeps
     for _ in range(substeps):
-        k1a0, k1a1 = _stage(
-            P, q0, q1, w0, w1, a0, a1, k, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain, sp_thr
-        )
+        k1a0, k1a1 = _stage(P, q0, q1, w0, w1, a0, a1, k, drive)
         qb0, qb1 = q0 + 0.5 * h * w0, q1 + 0.5 * h * w1
         wb0, wb1 = w0 + 0.5 * h * k1a0, w1 + 0.5 * h * k1a1
-        k2a0, k2a1 = _stage(
-            P, qb0, qb1, wb0, wb1, a0, a1, k, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain, sp_thr
-        )
+        k2a0, k2a1 = _stage(P, qb0, qb1, wb0, wb1, a0, a1, k, drive)
         qc0, qc1 = q0 + 0.5 * h * wb0, q1 + 0.5 * h * wb1
         wc0, wc1 = w0 + 0.5 * h * k2a0, w1 + 0.5 * h * k2a1
-        k3a0, k3a1 = _stage(
-            P, qc0, qc1, wc0, wc1, a0, a1, k, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain, sp_thr
-        )
+        k3a0, k3a1 = _stage(P, qc0, qc1, wc0, wc1, a0, a1, k, drive)
         qe0, qe1 = q0 + h * wc0, q1 + h * wc1
         we0, we1 = w0 + h * k3a0, w1 + h * k3a1
-        k4a0, k4a1 = _stage(
-            P, qe0, qe1, we0, we1, a0, a1, k, pat_x, pat_xd, pat_k, pat_d, pat_f, sp_gain, sp_thr
-        )
+        k4a0, k4a1 = _stage(P, qe0, qe1, we0, we1, a0, a1, k, drive)
         q0 += h / 6.0 * (w0 + 2.0 * wb0 + 2.0 * wc0 + we0)
         q1 += h / 6.0 * (w1 + 2.0 * wb1 + 2.0 * wc1 + we1)
         w0 += h / 6.0 * (k1a0 + 2.0 * k2a0 + 2.0 * k3a0 + k4a0)
