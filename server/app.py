@@ -59,6 +59,9 @@ def create_app(settings: Settings | None = None, *, bridge: bool | None = None) 
         try:
             yield
         finally:
+            hub = getattr(app.state, "viewer_hub", None)
+            if hub is not None:  # the 3D views' viser servers and threads, before the bridge
+                hub.stop_all()
             if app.state.bridge is not None:
                 app.state.bridge.stop()
 

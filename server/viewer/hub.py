@@ -27,7 +27,6 @@ from server.viewer.scene import RigScene, ViewSample, panel_text, sample_of
 
 log = logging.getLogger("rehab.viewer")
 DEFAULT_ARM = (0.4, 0.4)  # m, used until the rig says otherwise
-LIVE_HZ = 50.0  # scene updates per second at most
 REPLAY_HZ = 30.0
 
 
@@ -88,13 +87,29 @@ class View:
         self.idle_since: float | None = time.monotonic()
         self._halt = threading.Event()
 
+    def threads(self) -> list[threading.Thread]:
+        """The threads this view runs (viser's server thread and the view's own)."""
+        viser_thread = getattr(self.server, "_server_thread", None)  # viser keeps it private
+        return [viser_thread] if isinstance(viser_thread, threading.Thread) else []
+
     def stop(self) -> None:
+        """Stop the viser server (its port closes) and wait for the view's threads."""
+        threads = self.threads()
         self._halt.set()
         try:
             with contextlib.redirect_stdout(io.StringIO()):
                 self.server.stop()
         except Exception:  # already stopping
             log.debug("viser stop failed", exc_info=True)
+        _join(threads)
+
+
+def _join(threads: list[threading.Thread], timeout_s: float = 5.0) -> None:
+    """Wait up to ``timeout_s`` (s) in all for ``threads`` to end (never for the caller's)."""
+    end = time.monotonic() + timeout_s
+    for thread in threads:
+        if thread is not threading.current_thread() and thread.ident is not None:
+            thread.join(max(0.0, end - time.monotonic()))
 
 
 class LiveView(View):
@@ -140,6 +155,8 @@ class LiveView(View):
         return live.status if live is not None else None
 
     def _run(self) -> None:
+        """Draw the newest state as soon as it arrives (states that came meanwhile are
+        skipped, never queued), then, at 5 Hz, the slow parts."""
         next_slow = 0.0
         last_seq = -1
         while not self._halt.is_set():
@@ -147,13 +164,13 @@ class LiveView(View):
             self._fresh.clear()
             try:
                 state = self.latest
+                if state is not None and state.seq != last_seq:
+                    last_seq = state.seq
+                    self._show(state)
                 now = time.monotonic()
                 if now >= next_slow:
                     next_slow = now + 0.2
                     self._slow(state)
-                if state is not None and state.seq != last_seq:
-                    last_seq = state.seq
-                    self._show(state)
             except Exception:
                 log.exception("viewer of %s failed on an update", self.rig)
 
@@ -178,9 +195,11 @@ class LiveView(View):
             session_id=state.session_id,
         )
         self._last_sample = sample
-        if self.probe is not None:
-            self.probe.content = f"probe {state.wall:.6f}"
-        scene.show(sample)
+        with self.server.atomic():  # one state, one frame to the browser
+            if self.probe is not None:
+                self.probe.content = f"probe {state.wall:.6f}"
+            scene.show(sample)
+        self.server.flush()  # now, not at the end of viser's 1/60 s window
 
     def _exercise(self) -> Exercise | None:
         status = self._status()
@@ -217,14 +236,19 @@ class LiveView(View):
             )
         )
 
+    def threads(self) -> list[threading.Thread]:
+        return [*super().threads(), self._thread]
+
     def stop(self) -> None:
         if self._sub is not None:
             try:
                 self._sub.undeclare()
             except Exception:
                 log.debug("undeclare failed", exc_info=True)
+        self._halt.set()
+        self._fresh.set()  # wake the view's thread so that it sees the halt
+        _join([self._thread])  # no update after viser stopped
         super().stop()
-        self._fresh.set()
 
 
 class Recording:
@@ -371,25 +395,35 @@ class ReplayView(View):
         if playback is not None:
             playback.stop()
 
+    def threads(self) -> list[threading.Thread]:
+        return [*super().threads(), *(p._thread for p in list(self.playbacks.values()))]
+
     def stop(self) -> None:
-        for playback in list(self.playbacks.values()):
+        playbacks = list(self.playbacks.values())
+        for playback in playbacks:
             playback.stop()
+        _join([p._thread for p in playbacks])  # no update after viser stopped
         super().stop()
 
 
 class ViewerHub:
-    """The running views of one app, started and stopped with their viewers."""
+    """The running views of one app, started and stopped with their viewers; :meth:`stop_all`
+    (the app's shutdown) stops every view and timer, and no view starts after it."""
 
     def __init__(self, linger_s: float = 5.0, probe: bool = False) -> None:
         self.linger_s = linger_s
         self.probe = probe
         self.views: dict[str, View] = {}
+        self.closed = False
         self._lock = threading.Lock()
-        self._reaper: threading.Timer | None = None
+        self._timers: set[threading.Timer] = set()
 
     def acquire(self, key: str, make: Callable[[], View]) -> View:
-        """The view for ``key`` (made if needed), counting one more viewer."""
+        """The view for ``key`` (made if needed), counting one more viewer; ``RuntimeError``
+        once the hub is stopped."""
         with self._lock:
+            if self.closed:
+                raise RuntimeError("the viewer is shutting down")
             view = self.views.get(key)
             if view is None:
                 view = self.views[key] = make()
@@ -402,9 +436,18 @@ class ViewerHub:
             view.viewers = max(0, view.viewers - 1)
             if view.viewers == 0:
                 view.idle_since = time.monotonic()
-        timer = threading.Timer(self.linger_s + 0.05, self.reap)
-        timer.daemon = True
+            if self.closed:
+                return
+            timer = threading.Timer(self.linger_s + 0.05, self._reap_by_timer)
+            timer.daemon = True
+            timer.name = "viewer-reaper"
+            self._timers.add(timer)
         timer.start()
+
+    def _reap_by_timer(self) -> None:
+        with self._lock:
+            self._timers.discard(threading.current_thread())
+        self.reap()
 
     def reap(self) -> None:
         """Stop views without viewers for ``linger_s``."""
@@ -422,10 +465,22 @@ class ViewerHub:
             view.stop()
 
     def stop_all(self) -> None:
+        """Stop every view (their viser servers and threads) and the pending reapers."""
         with self._lock:
+            self.closed = True
             views, self.views = list(self.views.values()), {}
+            timers, self._timers = list(self._timers), set()
+        for timer in timers:
+            timer.cancel()
         for view in views:
             view.stop()
+        _join(list(timers))
+
+    def threads(self) -> list[threading.Thread]:
+        """Every thread the hub's views and timers run (alive or not)."""
+        with self._lock:
+            views, timers = list(self.views.values()), list(self._timers)
+        return [*timers, *(t for v in views for t in v.threads())]
 
     def live(self, rig: str) -> LiveView | None:
         view = self.views.get(f"rig:{rig}")

@@ -10,6 +10,7 @@ import asyncio
 import contextlib
 import gzip
 import logging
+import socket
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -133,13 +134,40 @@ def _authorise(conn: HTTPConnection, check: Any) -> tuple[int, str]:
         units.close()
 
 
+#: Bytes the relay lets wait between viser and the browser (kernel receive buffer of the
+#: upstream socket; the kernel doubles it). A small window keeps stale scene updates out of
+#: the relay: while the browser is slow to read, viser holds them, and its buffer keeps only
+#: the newest update of each node.
+UPSTREAM_WINDOW = 16 * 1024
+
+
+async def _upstream_socket(port: int) -> socket.socket:
+    """A connected loopback socket to viser with a small receive window (Nagle off)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UPSTREAM_WINDOW)  # before connect
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    sock.setblocking(False)
+    try:
+        await asyncio.wait_for(
+            asyncio.get_running_loop().sock_connect(sock, ("127.0.0.1", port)), 10
+        )
+    except BaseException:
+        sock.close()
+        raise
+    return sock
+
+
 async def _relay(ws: WebSocket, view: View) -> None:
-    """Pump frames both ways between the browser and the view's viser server."""
+    """Pump frames both ways between the browser and the view's viser server. Towards the
+    browser one frame at a time: a frame is read from viser only once the previous one is
+    handed to the browser's connection (no queue in between, ``max_queue=1``)."""
     offered = [Subprotocol(p) for p in ws.scope.get("subprotocols", [])]
     async with websockets.connect(
         f"ws://127.0.0.1:{view.port}/",
+        sock=await _upstream_socket(view.port),
         subprotocols=offered or None,
         max_size=None,
+        max_queue=1,
         compression=None,
         open_timeout=10,
         ping_interval=None,
@@ -180,7 +208,11 @@ async def _watch(ws: WebSocket, check: Any, key: str, make: Any) -> None:
         await ws.close(code=code, reason=reason[:120])
         return
     hub = hub_of(ws.app)
-    view = await run_in_threadpool(hub.acquire, key, make)
+    try:
+        view = await run_in_threadpool(hub.acquire, key, make)
+    except RuntimeError as exc:  # the app is shutting down
+        await ws.close(code=1012, reason=str(exc))
+        return
     try:
         await _relay(ws, view)
     except (websockets.exceptions.WebSocketException, OSError) as exc:

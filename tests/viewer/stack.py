@@ -27,14 +27,24 @@ from tests.runtime.conftest import free_port
 from tests.server.conftest import PASSWORD, SECRET, USERS, migrate
 
 
-def wait_for(predicate: Callable[[], Any], timeout: float = 20.0, every: float = 0.05) -> Any:
+def poll(predicate: Callable[[], Any], timeout: float = 20.0, every: float = 0.05) -> Any:
+    """``predicate()`` every ``every`` s until it is truthy or ``timeout`` s passed; its
+    last value."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         value = predicate()
         if value:
             return value
         time.sleep(every)
-    raise AssertionError("condition not met in time")
+    return predicate()
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float = 20.0, every: float = 0.05) -> Any:
+    """:func:`poll`, failing the test when the condition is not met in time."""
+    value = poll(predicate, timeout, every)
+    if not value:
+        raise AssertionError("condition not met in time")
+    return value
 
 
 @dataclass
@@ -54,6 +64,30 @@ class Stack:
             client.headers["X-CSRF-Token"] = r.json()["csrf_token"]
             yield client
 
+    def start_session(
+        self, client: httpx.Client, code: str, name: str, stage: int = 3, rig: str = "rig-v"
+    ) -> str:
+        """Create a patient (``code``, ``name``, the ``stage``-th recovery stage) and start a
+        circle session of theirs on ``rig``; the session's id."""
+        stages = client.get("/api/stages").json()
+        r = client.post(
+            "/api/patients",
+            json={
+                "code": code,
+                "name": name,
+                "stage_id": stages[stage]["id"],
+                "affected_side": "left",
+            },
+        )
+        assert r.status_code == 201, r.text
+        r = client.post(
+            "/api/sessions",
+            json={"patient_id": r.json()["id"], "rig_id": rig, "exercise": {"kind": "circle"}},
+        )
+        assert r.status_code == 201, r.text
+        session: str = r.json()["id"]
+        return session
+
     def cookie_header(self, username: str) -> str:
         with self.sign_in(username) as client:
             return "; ".join(f"{k}={v}" for k, v in client.cookies.items())
@@ -71,6 +105,22 @@ def prepare_database(database_url: str) -> None:
             create_user(db, username, PASSWORD, role, full_name=username.title())
         db.commit()
     app.state.db.engine.dispose()
+
+
+def serve(app: FastAPI, timeout_s: float = 60.0) -> tuple[uvicorn.Server, threading.Thread, str]:
+    """``app`` under uvicorn on a free loopback port (in a thread), once it serves: the
+    server (``should_exit = True`` runs the app's shutdown), its thread and its URL."""
+    port = free_port()
+    config = uvicorn.Config(
+        app, host="127.0.0.1", port=port, log_level="warning", ws="websockets-sansio"
+    )
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, daemon=True, name="uvicorn")
+    thread.start()
+    wait_for(lambda: server.started or not thread.is_alive(), timeout_s)
+    if not server.started:
+        raise RuntimeError("the server did not start")
+    return server, thread, f"http://127.0.0.1:{port}"
 
 
 @contextmanager
@@ -102,16 +152,8 @@ def stack(
             ),
             bridge=True,
         )
-        port = free_port()
-        server = uvicorn.Server(
-            uvicorn.Config(
-                app, host="127.0.0.1", port=port, log_level="warning", ws="websockets-sansio"
-            )
-        )
-        thread = threading.Thread(target=server.run, daemon=True, name="uvicorn")
-        thread.start()
-        wait_for(lambda: server.started, 20.0)
-        s = Stack(app=app, url=f"http://127.0.0.1:{port}", rigs=nodes, server=server)
+        server, thread, url = serve(app)
+        s = Stack(app=app, url=url, rigs=nodes, server=server)
         with s.sign_in("tina") as client:
             wait_for(
                 lambda: (
@@ -123,10 +165,7 @@ def stack(
         try:
             yield s
         finally:
-            hub = getattr(app.state, "viewer_hub", None)
-            if hub is not None:
-                hub.stop_all()
-            server.should_exit = True
+            server.should_exit = True  # the app's shutdown stops the viewers (and the bridge)
             thread.join(timeout=10.0)
             app.state.db.engine.dispose()
     finally:

@@ -81,6 +81,7 @@ class Watcher:
 
         self.stop = False
         self.messages = 0
+        self.closed_by_server = False
         self._thread = threading.Thread(target=asyncio.run, args=(self._run(url, cookie),))
         self._thread.start()
 
@@ -98,6 +99,9 @@ class Watcher:
                     self.messages += 1
                 except TimeoutError:
                     pass
+                except websockets.exceptions.ConnectionClosed:  # the server shut down
+                    self.closed_by_server = True
+                    return
 
     def close(self) -> None:
         self.stop = True
@@ -124,23 +128,7 @@ def _scene_matches(view: Any, expected: tuple[float, float, float]) -> bool:
 
 def test_tubes_follow_a_h_before_during_and_after_a_change(live: Stack) -> None:
     with live.sign_in("tina") as client:
-        stages = client.get("/api/stages").json()
-        r = client.post(
-            "/api/patients",
-            json={
-                "code": "P-L01",
-                "name": "Ada",
-                "stage_id": stages[3]["id"],
-                "affected_side": "left",
-            },
-        )
-        patient = r.json()["id"]
-        r = client.post(
-            "/api/sessions",
-            json={"patient_id": patient, "rig_id": "rig-v", "exercise": {"kind": "circle"}},
-        )
-        assert r.status_code == 201, r.text
-        session = r.json()["id"]
+        session = live.start_session(client, "P-L01", "Ada")
     watcher = Watcher(_ws_url(live, "/viewer/rig-v"), live.cookie_header("tina"))
     try:
         view = wait_for(lambda: live_view(live.app, "rig-v"))
@@ -201,11 +189,7 @@ def test_the_viewer_starts_with_its_first_viewer_and_stops_after_the_last(live: 
         second.close()
     wait_for(lambda: live_view(live.app, "rig-v") is None)
 
-    def closed() -> bool:
-        with socket.socket() as probe:
-            return probe.connect_ex(("127.0.0.1", port)) != 0
-
-    wait_for(closed, 10.0)  # the viser server is gone
+    wait_for(lambda: _closed(port), 10.0)  # the viser server is gone
 
 
 def test_idle_rig_shows_its_arm(live: Stack) -> None:
@@ -238,21 +222,7 @@ def test_anonymous_and_unknown_are_refused(live: Stack) -> None:
 
 def test_a_stored_session_replays(live: Stack, tmp_path: Path) -> None:
     with live.sign_in("tina") as client:
-        stages = client.get("/api/stages").json()
-        r = client.post(
-            "/api/patients",
-            json={
-                "code": "P-R01",
-                "name": "Bo",
-                "stage_id": stages[2]["id"],
-                "affected_side": "right",
-            },
-        )
-        r = client.post(
-            "/api/sessions",
-            json={"patient_id": r.json()["id"], "rig_id": "rig-v", "exercise": {"kind": "circle"}},
-        )
-        session = r.json()["id"]
+        session = live.start_session(client, "P-R01", "Bo", stage=2)
         time.sleep(2.5)
         client.post(f"/api/sessions/{session}/stop", json={"reason": "done"})
         wait_for(lambda: client.get(f"/api/sessions/{session}").json().get("metrics") is not None)
@@ -275,3 +245,39 @@ def test_a_stored_session_replays(live: Stack, tmp_path: Path) -> None:
         wait_for(lambda: playback.scene.samples_shown > shown)
     finally:
         watcher.close()
+
+
+def test_the_app_shutdown_stops_every_viser_server_and_thread(tmp_path: Path) -> None:
+    """Live and replay views, one with a viewer still connected, one whose viewer left (its
+    reaper pending): after the app's shutdown no viser port listens, no view thread lives."""
+    with stack(tmp_path) as s:
+        hub = hub_of(s.app)
+        hub.linger_s = 3600.0  # only the shutdown may stop them
+        with s.sign_in("tina") as client:
+            session = s.start_session(client, "P-S01", "Cy")
+            client.post(f"/api/sessions/{session}/stop", json={"reason": "done"})
+        cookie = s.cookie_header("tina")
+        live = Watcher(_ws_url(s, "/viewer/rig-v"), cookie)
+        replay = Watcher(_ws_url(s, f"/viewer/session/{session}"), cookie)
+        try:
+            views = wait_for(lambda: len(hub.views) == 2 and list(hub.views.values()), 60.0)
+            wait_for(lambda: live.messages > 5 and replay.messages > 5, 60.0)
+        finally:
+            replay.close()
+        wait_for(lambda: sum(v.viewers for v in views) == 1)
+        threads = hub.threads()
+        ports = [v.port for v in views]
+        assert all(t.is_alive() for t in threads)
+        assert {t.name for t in threads} >= {"viewer-rig-v", "viewer-reaper"}
+        assert all(not _closed(port) for port in ports)
+    # the stack is gone: uvicorn ran the app's shutdown
+    live.close()
+    assert live.closed_by_server
+    assert [t.name for t in threads if t.is_alive()] == []
+    assert all(_closed(port) for port in ports)
+    assert hub.views == {} and hub.closed
+
+
+def _closed(port: int) -> bool:
+    with socket.socket() as probe:
+        return probe.connect_ex(("127.0.0.1", port)) != 0
