@@ -308,6 +308,10 @@ class Status(Message):
     params: dict[str, Any] = Field(default_factory=dict)
     exercise: Exercise | None = None
     loop: LoopStats
+    arm: (
+        tuple[Annotated[float, Field(gt=0.0, le=5.0)], Annotated[float, Field(gt=0.0, le=5.0)]]
+        | None
+    ) = Field(default=None, description="the arm's link lengths l1, l2, m (base at the origin)")
 
 
 class ReplayRequest(Message):
