@@ -2,15 +2,13 @@
 file, the real Zenoh bridge when a simulated rig is wanted) and headless Debian Chromium
 driven by Playwright.
 
-Chromium is ``/usr/bin/chromium`` (``REHAB_CHROMIUM`` to override). Without it the tests are
-skipped with a message saying how to install it, unless ``REHAB_REQUIRE_BROWSER=1`` (set by
-``.ci/run``), which makes them fail instead. Every test leaves a screenshot of the page under
+Chromium is launched by :mod:`tests.browser` (``/usr/bin/chromium``, skipped with a message when
+missing unless ``REHAB_REQUIRE_BROWSER=1``). Every test leaves a screenshot of the page under
 ``tests/web/screenshots/`` (768 px wide, a tablet beside the rig).
 """
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -21,7 +19,7 @@ from typing import Any
 import pytest
 import uvicorn
 from argon2 import PasswordHasher
-from playwright.sync_api import Browser, Page, Request, ViewportSize, expect, sync_playwright
+from playwright.sync_api import Browser, Page, Request, ViewportSize, expect
 from pydantic import SecretStr
 
 import server.auth.service as auth_service
@@ -32,17 +30,10 @@ from server.app import create_app
 from server.auth.service import create_user
 from server.settings import Settings
 from server.web import attach, build_if_stale
+from tests.browser import chromium
 from tests.runtime.conftest import free_port
 from tests.server.conftest import PASSWORD, SECRET, migrate
 
-CHROMIUM = os.environ.get("REHAB_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--no-first-run",
-    "--enable-unsafe-swiftshader",
-]
 SCREENSHOTS = Path(__file__).parent / "screenshots"
 # A shared 2-core machine can be slow: wait up to 15 s for what the page should show.
 expect.set_options(timeout=15_000)
@@ -55,29 +46,11 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.browser)
 
 
-def require_chromium() -> str:
-    """Chromium's path; skip (fail with ``REHAB_REQUIRE_BROWSER=1``) when it is missing."""
-    if Path(CHROMIUM).is_file():
-        return CHROMIUM
-    message = (
-        f"Chromium not found at {CHROMIUM}: install it with `sudo apt-get install chromium` "
-        "(Debian) or set REHAB_CHROMIUM to its path"
-    )
-    if os.environ.get("REHAB_REQUIRE_BROWSER") == "1":
-        pytest.fail(message + " (REHAB_REQUIRE_BROWSER=1: the browser tests must run)")
-    pytest.skip(message)
-
-
 @pytest.fixture(scope="module")
 def chromium_browser() -> Iterator[Browser]:
-    """Headless Debian Chromium, one per test module."""
-    path = require_chromium()
-    with sync_playwright() as p:
-        launched = p.chromium.launch(executable_path=path, headless=True, args=CHROMIUM_ARGS)
-        try:
-            yield launched
-        finally:
-            launched.close()
+    """Headless Debian Chromium (:func:`tests.browser.chromium`), one per test module."""
+    with chromium() as launched:
+        yield launched
 
 
 @pytest.fixture
