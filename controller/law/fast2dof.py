@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from controller.arm.planar2 import TwoLinkParams
 from controller.law.params import LawParams
 from controller.law.projection import BISECTIONS, BOX_SLACK, MIN_GAIN, ParameterSet
+from controller.law.stiffness import CAP_BAND, cap_band_radii
 
 # Packed parameter indices.
 (
@@ -61,8 +62,9 @@ from controller.law.projection import BISECTIONS, BOX_SLACK, MIN_GAIN, Parameter
     P_THHI,
     P_CONE,
     P_DEADZONE,
-) = (*range(26), 26, 31, 36, 37)
-N_PARAMS_PACKED = 38
+    P_CAPBAND,
+) = (*range(26), 26, 31, 36, 37, 38)
+N_PARAMS_PACKED = 39
 
 # Input layout.
 IN_Q, IN_QD, IN_FH, IN_XS, IN_XSD, IN_XSDD = 0, 2, 4, 6, 8, 10
@@ -107,10 +109,16 @@ FAULT_NONE, FAULT_NONFINITE, FAULT_NUMERIC = 0, 1, 2
 
 
 def pack(
-    params: LawParams, arm: TwoLinkParams, parameter_set: ParameterSet | None = None
+    params: LawParams,
+    arm: TwoLinkParams,
+    parameter_set: ParameterSet | None = None,
+    *,
+    cap_band: float = CAP_BAND,
 ) -> NDArray[np.float64]:
     """Pack ``params``, the arm's geometry and the set ``θ̂`` is projected onto (default: the
-    plausible set of ``arm``, :meth:`TwoLinkParams.plausible_set`) for the compiled step."""
+    plausible set of ``arm``, :meth:`TwoLinkParams.plausible_set`) for the compiled step;
+    ``cap_band`` is the force cap's band ``δ`` (:data:`controller.law.stiffness.CAP_BAND`;
+    0 gives the hard ``min`` of the first version, for comparison)."""
     pset = parameter_set if parameter_set is not None else arm.plausible_set()
     if len(pset.low) != N_STATE:
         raise ValueError(f"the parameter set has {len(pset.low)} entries; expected {N_STATE}")
@@ -119,7 +127,8 @@ def pack(
     c = params._derived
     k_s, tau = params.gains_for(2)
     gains = params.adaptation_for(5)
-    cap = c.cap if c.cap is not None else (-1.0, -1.0)
+    edges = cap_band_radii(params, cap_band)
+    cap = (edges[0], edges[-1]) if edges else (-1.0, -1.0)  # outer edges of the cap band
     values = [
         params.a_h,
         params.a,
@@ -147,6 +156,7 @@ def pack(
         *pset.high,
         -1.0 if pset.inertia_margin is None else pset.inertia_margin,
         pset.deadzone,
+        cap_band,
     ]
     out = np.array(values, dtype=np.float64)
     assert out.shape == (N_PARAMS_PACKED,)
@@ -180,10 +190,20 @@ def _applied_stiffness(z: float, P: NDArray[np.float64]) -> tuple[float, float]:
     k = P[P_K1] * (1.0 - v) ** 2 * v
     dk = -P[P_A] * P[P_K1] * v * (1.0 - v) * (1.0 - 3.0 * v)
     lo, hi = P[P_CAPLO], P[P_CAPHI]
-    if lo > 0.0 and lo * lo < z < hi * hi:
+    if lo > 0.0 and lo * lo < z < hi * hi:  # the cap band (stiffness.cap_smooth)
+        flim, band = P[P_FLIM], P[P_CAPBAND]
         rho = math.sqrt(z)
-        k = P[P_FLIM] / rho
-        dk = -0.5 * P[P_FLIM] / (rho * z)
+        u = k * rho / flim
+        if u >= 1.0 + band:
+            k = flim / rho
+            dk = -0.5 * flim / (rho * z)
+        elif u > 1.0 - band:
+            t = (u - 1.0 + band) / (2.0 * band)
+            t3 = t * t * t
+            s = t3 * (10.0 + t * (-15.0 + 6.0 * t))
+            phi = min(1.0, u - 2.0 * band * t3 * t * (2.5 + t * (-3.0 + t)))
+            dk = (1.0 - s) * (dk + 0.5 * k / z) - 0.5 * flim * phi / (rho * z)
+            k = flim * phi / rho
     a_r = P[P_AR]
     if z > a_r * a_r:
         g, dg, _ = _falling(z, a_r * a_r, a_c * a_c)
@@ -469,10 +489,7 @@ def step2(
     n2 = th[2] - adapt * P[P_L3] * (y02 * sv0 + y12 * sv1)
     n3 = th[3] - adapt * P[P_L4] * (y03 * sv0)
     n4 = th[4] - adapt * P[P_L5] * (y04 * sv0 + y04 * sv1)
-    if not (
-        math.isfinite(raw)
-        and math.isfinite(n0 + n1 + n2 + n3 + n4)
-    ):
+    if not (math.isfinite(raw) and math.isfinite(n0 + n1 + n2 + n3 + n4)):
         _fault(out, FAULT_NUMERIC)
         return
     ok, n0, n1, n2, n3, n4 = _project(P, n0, n1, n2, n3, n4)

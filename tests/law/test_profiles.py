@@ -19,7 +19,7 @@ from controller.law import (
     weight,
     weight_gradient,
 )
-from controller.law.stiffness import applied_stiffness_z, stiffness_z
+from controller.law.stiffness import applied_stiffness_z, cap_band_radii, stiffness_z
 from controller.law.weight import gate_z, weight_z
 
 params_strategy = st.builds(
@@ -69,7 +69,8 @@ def test_applied_stiffness_equals_paper_inside_rdr_below_the_cap(
     params: LawParams, r: float
 ) -> None:
     c = params._derived
-    inside_cap = c.cap is not None and c.cap[0] < r < c.cap[1]
+    edges = cap_band_radii(params)
+    inside_cap = bool(edges) and edges[0] < r < edges[-1]
     if r <= c.a_r and not inside_cap:
         assert float(applied_stiffness(r, params)) == pytest.approx(float(stiffness(r, params)))
     if r >= c.a_c:

@@ -61,6 +61,7 @@ states = st.tuples(
     st.floats(0.5, 1.5),
     st.floats(0.0, 0.05),
     st.floats(20.0, 200.0),
+    st.one_of(st.just(6000.0), st.just(30000.0), st.floats(2000.0, 30000.0)),
 )
 def test_fast_path_equals_general_path(
     state: tuple[float, float, float, tuple[float, float]],
@@ -68,8 +69,11 @@ def test_fast_path_equals_general_path(
     theta_scale: float,
     a_h: float,
     force_limit: float,
+    k1: float,
 ) -> None:
-    params = CLINICAL.replace(a_h=a_h, force_limit=force_limit, torque_limit=(20.0, 12.0))
+    """Both paths agree, also in the force cap's band (with k1 up to 30 000 most draws put
+    the cap and its band inside R-DR)."""
+    params = CLINICAL.replace(a_h=a_h, force_limit=force_limit, k1=k1, torque_limit=(20.0, 12.0))
     q, qd, d = hand_state(params, *state)
     f_h = np.array(force)
     theta = ARM.theta() * theta_scale
@@ -86,14 +90,15 @@ def test_fast_path_equals_general_path(
     assert int(out[OUT_SECTOR]) == result.sector.code
 
 
+@pytest.mark.parametrize("k1", [6000.0, 30000.0])
 @pytest.mark.parametrize("target", ["clock", "paper"])
 @settings(max_examples=150)
 @given(states)
 def test_analytic_qdd_r_equals_central_difference(
-    target: str, state: tuple[float, float, float, tuple[float, float]]
+    target: str, k1: float, state: tuple[float, float, float, tuple[float, float]]
 ) -> None:
     """``q̈_r`` is the derivative of ``q̇_r(q, τ)`` along ``(q̇, τ̇ = rate)``."""
-    params = CLINICAL.replace(target=target)
+    params = CLINICAL.replace(target=target, k1=k1)
     t = state[0]
     q, qd, d = hand_state(params, *state)
     ref = reference(params, ARM, q, qd, d)
