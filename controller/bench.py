@@ -78,15 +78,18 @@ def bench_sim(duration: float = 60.0) -> dict[str, float]:
 
 def run_all(runtime_seconds: float = 60.0) -> dict[str, Any]:
     """Every benchmark of the law, the simulator and the runtime, as one JSON-ready dict
-    (``runtime_seconds = 0`` skips the runtime)."""
+    (``runtime_seconds = 0`` skips the runtime). Below 60 s the simulator run and the
+    platform figures shrink with it (``--runtime-seconds 10``: about a minute and a half in
+    all, for a quick look; 60 s for the figures of record)."""
     out: dict[str, Any] = {}
     out.update(bench_law())
-    out.update(bench_sim())
+    quick = min(1.0, max(runtime_seconds, 10.0) / 60.0)
+    out.update(bench_sim(60.0 * quick))
     if runtime_seconds > 0:
         from controller.runtime.bench import bench_rates, platform_jitter, spin_sweep, tick_work
 
         out.update(tick_work())
-        out.update(platform_jitter())
-        out.update(spin_sweep())
+        out.update(platform_jitter(5.0 * quick))
+        out.update(spin_sweep(max(1.0, 2.0 * quick)))
         out.update(bench_rates(runtime_seconds))
     return out

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -109,22 +110,39 @@ def _pack_id(text: str, what: str) -> bytes:
     return bytes([len(raw)]) + raw
 
 
+@lru_cache(maxsize=32)
+def _column_bytes(n: int) -> NDArray[np.intp]:
+    """For ``n`` records, the index of each column byte in the records' bytes, in wire order
+    (every column after the other): one gather turns records into columns, one scatter back.
+    """
+    rows = np.arange(n, dtype=np.intp)[:, None] * SAMPLE_DTYPE.itemsize
+    parts = []
+    for name in COLUMNS:
+        field, offset = SAMPLE_DTYPE.fields[name][:2]  # type: ignore[index]
+        parts.append((rows + offset + np.arange(field.itemsize, dtype=np.intp)).ravel())
+    index = np.concatenate(parts)
+    index.flags.writeable = False
+    return index
+
+
 def encode_frame(frame: TelemetryFrame) -> bytes:
     """The wire bytes of ``frame``; its samples must have consecutive ``seq``."""
     samples = frame.samples
     n = int(samples.shape[0])
-    if samples.dtype != SAMPLE_DTYPE or not 1 <= n <= MAX_SAMPLES:
+    if samples.dtype != SAMPLE_DTYPE or samples.ndim != 1 or not 1 <= n <= MAX_SAMPLES:
         raise ProtocolError(f"a frame holds 1..{MAX_SAMPLES} samples of SAMPLE_DTYPE")
     seq = samples["seq"]
-    if n > 1 and not np.all(np.diff(seq.astype(np.int64)) == 1):
+    if n > 1 and not bool((seq[1:] - seq[:-1] == 1).all()):
         raise ProtocolError("frame samples must have consecutive sequence numbers")
-    parts = [
-        _HEADER.pack(MAGIC, FRAME_VERSION, 0, n, int(seq[0])),
-        _pack_id(frame.rig, "rig"),
-        _pack_id(frame.session, "session"),
-    ]
-    parts.extend(np.ascontiguousarray(samples[name]).tobytes() for name in COLUMNS)
-    return b"".join(parts)
+    raw = np.ascontiguousarray(samples).view(np.uint8)
+    return b"".join(
+        (
+            _HEADER.pack(MAGIC, FRAME_VERSION, 0, n, int(seq[0])),
+            _pack_id(frame.rig, "rig"),
+            _pack_id(frame.session, "session"),
+            raw[_column_bytes(n)].tobytes(),
+        )
+    )
 
 
 def _read_id(buf: memoryview, offset: int, what: str) -> tuple[str, int]:
@@ -164,11 +182,6 @@ def decode_frame(payload: bytes | bytearray | memoryview) -> TelemetryFrame:
             f"frame of {n} samples needs {frame_size(n)} column bytes, has {len(buf) - offset}"
         )
     samples = np.zeros(n, dtype=SAMPLE_DTYPE)
+    samples.view(np.uint8)[_column_bytes(n)] = np.frombuffer(buf, dtype=np.uint8, offset=offset)
     samples["seq"] = np.arange(seq0, seq0 + n, dtype=np.uint64)
-    for name in COLUMNS:
-        field = SAMPLE_DTYPE[name]
-        count = n * int(np.prod(field.shape))
-        column = np.frombuffer(buf, dtype=field.base, count=count, offset=offset)
-        samples[name] = column.reshape((n, *field.shape))
-        offset += field.itemsize * n
     return TelemetryFrame(rig=rig, session=session, samples=samples)

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
+from numpy.typing import NDArray
 
 from controller.protocol import Command, RigKeys, TelemetryFrame, decode
 from controller.runtime.link import zenoh_config
@@ -91,9 +92,13 @@ def _share(a: tuple[float, float, float], b: tuple[float, float, float]) -> tupl
     return 100.0 * (b[1] - a[1]) / wall, 100.0 * (b[2] - a[2]) / wall
 
 
-def tick_work(ticks: int = 3000) -> dict[str, float]:
+def tick_work(ticks: int = 3000, paced_ticks: int = 1000) -> dict[str, float]:
     """``ControlCore.tick()`` alone on the simulated rig in a running session, timed tick
-    by tick (µs): the work the loop does per period, without the wait."""
+    by tick (µs): the work the loop does per period, without the wait. Back to back
+    (``tick_work_*``), then ``paced_ticks`` more each after a 1 ms sleep, as in the loop but
+    with no other thread (``tick_work_paced_*``, thread CPU time): what a tick costs when
+    the caches went cold in between (other processes ran on the core), which no interpreter
+    lock explains."""
     from controller.law.presets import SIM_DEFAULT
     from controller.runtime.core import ControlCore
     from controller.runtime.node import DEFAULT_EXERCISE
@@ -112,11 +117,26 @@ def tick_work(ticks: int = 3000) -> dict[str, float]:
         core.tick()
         work[i] = clock() - t0
         core.handoff.clear()
-    us = work / 1000.0
+    cpu = time.thread_time_ns
+    paced = np.zeros(paced_ticks, dtype=np.int64)
+    for i in range(paced_ticks):
+        time.sleep(1e-3)
+        t0 = cpu()
+        core.tick()
+        paced[i] = cpu() - t0
+        core.handoff.clear()
+    out = _percentiles("tick_work", work)
+    out.update(_percentiles("tick_work_paced", paced))
+    return out
+
+
+def _percentiles(name: str, ns: NDArray[np.int64]) -> dict[str, float]:
+    """p50, p99 and max of nanoseconds, in µs, keys ``{name}_p50_us`` …"""
+    us = ns / 1000.0 if ns.size else np.zeros(1)
     return {
-        "tick_work_p50_us": float(np.percentile(us, 50)),
-        "tick_work_p99_us": float(np.percentile(us, 99)),
-        "tick_work_max_us": float(np.max(us)),
+        f"{name}_p50_us": float(np.percentile(us, 50)),
+        f"{name}_p99_us": float(np.percentile(us, 99)),
+        f"{name}_max_us": float(np.max(us)),
     }
 
 
@@ -146,10 +166,27 @@ def bench_runtime(
     node = RigNode("bench", rig, rate_hz=rate_hz, listen=[endpoint])
     stamps: dict[int, int] = {}
     original = node.core.tick
+    # the tick's own CPU time while streaming: its wall time less this is time the loop
+    # thread was off the CPU inside the tick (preempted, or waiting for the interpreter)
+    tick_cpu = np.zeros(int(duration * rate_hz * 1.2) + 1000, dtype=np.int64)
+    tick_wall = np.zeros_like(tick_cpu)
+    counted = [0]
+    thread_ns, clock = time.thread_time_ns, time.perf_counter_ns
 
     def stamped_tick() -> None:
-        stamps[node.core.seq] = time.perf_counter_ns()
+        if not node.core.running:
+            stamps[node.core.seq] = clock()
+            original()
+            return
+        w0 = clock()
+        stamps[node.core.seq] = w0
+        c0 = thread_ns()
         original()
+        c1, w1 = thread_ns(), clock()
+        i = counted[0]
+        if i < tick_cpu.size:
+            tick_cpu[i], tick_wall[i] = c1 - c0, w1 - w0
+            counted[0] = i + 1
 
     node.core.tick = stamped_tick  # type: ignore[method-assign]
     arrivals: list[tuple[int, int, int]] = []
@@ -211,6 +248,10 @@ def bench_runtime(
         "loop_work_p50_us": summary["work_p50_us"],
         "loop_work_p99_us": summary["work_p99_us"],
         "loop_work_max_us": summary["work_max_us"],
+        **_percentiles("loop_work_cpu", tick_cpu[: counted[0]]),
+        "loop_work_offcpu_p99_us": float(
+            np.percentile((tick_wall - tick_cpu)[: max(1, counted[0])], 99) / 1000.0
+        ),
         "loop_cpu_idle_pct": idle_loop_cpu,
         "loop_cpu_streaming_pct": stream_loop_cpu,
         "process_cpu_idle_pct": idle_process_cpu,

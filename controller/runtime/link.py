@@ -61,6 +61,9 @@ REPLAY_RATE = 200_000.0
 #: Queries waiting at most, in all and per session; beyond, answered "busy" at once.
 REPLAY_QUEUE = 16
 REPLAY_PER_SESSION = 2
+#: Ticks the status's jitter figures cover (the newest; 2 s at 1 kHz): a short sort on the
+#: sender thread, which holds the interpreter lock the loop needs.
+STATUS_WINDOW = 2000
 
 
 class ReplayServer(threading.Thread):
@@ -285,7 +288,7 @@ class Sender(threading.Thread):
 
     def status(self) -> Status:
         core, stats = self.core, self.loop.stats
-        summary = stats.summary()
+        summary = stats.summary(STATUS_WINDOW, work=False)
         c = core.counters
         return Status(
             rig=core.rig_id,

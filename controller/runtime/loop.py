@@ -4,10 +4,18 @@ It sleeps until shortly before the deadline and spins the rest, so the period do
 depend on the scheduler's sleep granularity. It never waits on anything but the clock. The
 spin is adaptive: the loop measures how late ``time.sleep`` returns (the machine's wake-up
 latency) and spins only for ``spin_margin`` × the 99th percentile of the last 256 of those,
-within ``[min_spin_us, spin_us]``, so an idle controller does not burn a quarter of a core.
+within ``[min_spin_us, spin_us]`` and never more than half a period. With no session
+running it spins only ``idle_spin_us`` (default ``min_spin_us``): the idle loop keeps its
+rate but its period takes the sleep's jitter, so an idle controller sleeps, not spins.
 On Linux it asks for 1 µs timer slack (``PR_SET_TIMERSLACK``; the default 50 µs is pure
 added latency), ``SCHED_FIFO`` when privileged and, if given, a CPU of its own; it runs on
 without each when refused (:attr:`FixedRateLoop.realtime` tells what it got).
+
+The other threads of the process (sender, Zenoh callbacks, replay, watchdog) share the
+interpreter lock. While the loop sleeps the switch interval is ``switch_fast_s`` (0.1 ms): a
+thread holding the lock when the loop wakes gives it up within that. From waking to the
+end of the tick it is ``switch_hold_s`` (5 ms): a thread that asks for the lock then waits
+for the loop's next sleep instead of forcing it out of its spin or its tick.
 
 Python's cyclic garbage collector can stop every thread for milliseconds. The loop turns
 automatic collection off for the process (``manage_gc``) and runs the cheap young-generation
@@ -32,6 +40,7 @@ import threading
 import time
 
 import numpy as np
+from numpy.typing import NDArray
 
 from controller.runtime.core import ControlCore
 
@@ -55,30 +64,40 @@ class LoopStats:
         self._n += 1
         self.ticks += 1
 
-    def summary(self) -> dict[str, float]:
-        """Mean period and jitter percentiles (|period − nominal|), µs."""
+    def summary(self, last: int | None = None, *, work: bool = True) -> dict[str, float]:
+        """Mean period and jitter percentiles (|period − nominal|), µs, over the whole window
+        or its ``last`` ticks; ``work = False`` leaves out the work percentiles.
+
+        One sort per array (numpy sorts with the interpreter lock released): the status the
+        sender publishes 5 times a second asks for the last 2000 ticks only, so that no
+        other thread holds the lock for long while the loop wants it back."""
         n = min(self._n, self._periods.size)
+        if last is not None:
+            n = min(n, last)
+        keys = ["period_mean_us", "jitter_p50_us", "jitter_p99_us", "jitter_max_us"]
+        if work:
+            keys += ["work_p50_us", "work_p99_us", "work_max_us"]
         if n < 2:
-            return {
-                "period_mean_us": 0.0,
-                "jitter_p50_us": 0.0,
-                "jitter_p99_us": 0.0,
-                "jitter_max_us": 0.0,
-                "work_p50_us": 0.0,
-                "work_p99_us": 0.0,
-                "work_max_us": 0.0,
-            }
-        periods = self._periods[:n] if self._n <= self._periods.size else self._periods
-        jitter = np.abs(periods[1:] - self.period_ns) / 1000.0
-        return {
-            "period_mean_us": float(np.mean(periods[1:])) / 1000.0,
-            "jitter_p50_us": float(np.percentile(jitter, 50)),
-            "jitter_p99_us": float(np.percentile(jitter, 99)),
-            "jitter_max_us": float(np.max(jitter)),
-            "work_p50_us": float(np.percentile(self._work[:n], 50)) / 1000.0,
-            "work_p99_us": float(np.percentile(self._work[:n], 99)) / 1000.0,
-            "work_max_us": float(np.max(self._work[:n])) / 1000.0,
-        }
+            return dict.fromkeys(keys, 0.0)
+        size = self._periods.size
+        end = self._n % size
+        idx = np.arange(end - n, end) % size  # the newest n, oldest first
+        periods = self._periods[idx[1:]]
+        out = {"period_mean_us": float(periods.mean()) / 1000.0}
+        out.update(_spread("jitter", np.sort(np.abs(periods - self.period_ns))))
+        if work:
+            out.update(_spread("work", np.sort(self._work[idx])))
+        return out
+
+
+def _spread(name: str, ordered: NDArray[np.int64]) -> dict[str, float]:
+    """p50, p99 and max (µs) of sorted nanoseconds (nearest rank)."""
+    last = ordered.size - 1
+    return {
+        f"{name}_p50_us": float(ordered[round(0.50 * last)]) / 1000.0,
+        f"{name}_p99_us": float(ordered[round(0.99 * last)]) / 1000.0,
+        f"{name}_max_us": float(ordered[last]) / 1000.0,
+    }
 
 
 _PR_SET_TIMERSLACK = 29  # linux/prctl.h
@@ -116,8 +135,12 @@ def realtime_setup(priority: int = 10, cpu: int | None = None) -> dict[str, obje
 class FixedRateLoop(threading.Thread):
     """Calls ``core.tick()`` at ``rate_hz`` until :meth:`stop`.
 
-    ``spin_us`` is the longest spin before a deadline (µs) and ``min_spin_us`` the
-    shortest; ``adaptive = False`` always spins ``spin_us``. ``cpu`` pins the loop thread.
+    ``spin_us`` is the longest spin before a deadline (µs, at most half the period) and
+    ``min_spin_us`` the shortest; ``idle_spin_us`` the spin with no session running;
+    ``adaptive = False`` always spins ``spin_us``. ``cpu`` pins the loop thread.
+    ``switch_fast_s`` / ``switch_hold_s`` are the interpreter's switch intervals (s) while
+    the loop sleeps / from its wake to the end of its tick (``switch_hold_s = 0`` keeps
+    ``switch_fast_s`` throughout).
     """
 
     def __init__(
@@ -133,15 +156,22 @@ class FixedRateLoop(threading.Thread):
         spin_margin: float = 1.5,
         cpu: int | None = None,
         realtime: bool = True,
+        idle_spin_us: float | None = None,
+        switch_fast_s: float = 1e-4,
+        switch_hold_s: float = 5e-3,
     ) -> None:
         super().__init__(name=f"loop-{core.rig_id}", daemon=True)
         if not (100.0 <= rate_hz <= 4000.0):
             raise ValueError(f"rate {rate_hz!r} Hz must lie in [100, 4000]")
         self.core = core
         self.period_ns = round(1e9 / rate_hz)
-        self.max_spin_ns = round(spin_us * 1000)
+        # at most half the period: the loop sleeps (and lets the other threads run) every tick
+        self.max_spin_ns = min(round(spin_us * 1000), self.period_ns // 2)
         self.min_spin_ns = min(self.max_spin_ns, round(min_spin_us * 1000))
         self.spin_ns = self.max_spin_ns  # current spin; adapted when ``adaptive``
+        #: spin with no session running: the idle loop's jitter matters less than its CPU
+        self.idle_spin_ns = self.min_spin_ns if idle_spin_us is None else round(idle_spin_us * 1000)
+        self.switch_fast_s, self.switch_hold_s = switch_fast_s, switch_hold_s
         self.adaptive = adaptive
         self.spin_margin = spin_margin
         self._late = np.zeros(256, dtype=np.int64)  # how late sleep() returned, ns
@@ -176,6 +206,15 @@ class FixedRateLoop(threading.Thread):
             with contextlib.suppress(Exception):
                 self.core.watchdog_expired(f"loop error ({type(exc).__name__})")
 
+    def spin(self) -> int:
+        """How long (ns) the loop spins before the next deadline: the adaptive spin while a
+        session runs, ``idle_spin_ns`` otherwise (with ``adaptive``): an idle loop still ticks
+        at the full rate (the watchdog, the damping stops) but takes the sleep's own jitter
+        rather than a core's worth of spinning."""
+        if self.adaptive and not self.core.running:
+            return self.idle_spin_ns
+        return self.spin_ns
+
     def _adapt(self, late_ns: int) -> None:
         """Learn the wake-up latency: every 256 sleeps, spin = margin × their p99."""
         self._late[self._late_n] = late_ns
@@ -187,7 +226,8 @@ class FixedRateLoop(threading.Thread):
             self.spin_ns = min(self.max_spin_ns, max(self.min_spin_ns, spin))
 
     def run(self) -> None:
-        sys.setswitchinterval(1e-4)
+        fast, hold = self.switch_fast_s, self.switch_hold_s
+        sys.setswitchinterval(fast)
         if self.use_realtime:
             # Real-time priority and a CPU when permitted; otherwise the normal scheduler.
             self.realtime = realtime_setup(cpu=self.cpu)
@@ -202,9 +242,14 @@ class FixedRateLoop(threading.Thread):
         try:
             while not self._halt.is_set():
                 remaining = deadline - clock()
-                if remaining > self.spin_ns:
-                    wake = deadline - self.spin_ns
+                spin = self.spin()
+                if remaining > spin:
+                    wake = deadline - spin
+                    if hold:
+                        sys.setswitchinterval(fast)
                     time.sleep(max(0, wake - clock()) / 1e9)
+                    if hold:
+                        sys.setswitchinterval(hold)
                     if self.adaptive:
                         self._adapt(max(0, clock() - wake))
                 while clock() < deadline:
@@ -228,6 +273,10 @@ class FixedRateLoop(threading.Thread):
                     missed = (end - deadline) // period + 1
                     self.stats.missed += int(missed)
                     deadline += missed * period
+                    if hold:  # no sleep before the next tick: let the others run once
+                        sys.setswitchinterval(fast)
+                        time.sleep(0)
+                        sys.setswitchinterval(hold)
                 elif (
                     self.manage_gc
                     and self.stats.ticks % self.gc_every == 0
@@ -237,6 +286,8 @@ class FixedRateLoop(threading.Thread):
         except BaseException as exc:  # the loop must not die silently
             self.error = exc
             raise
+        finally:
+            sys.setswitchinterval(fast)
 
 
 class Watchdog(threading.Thread):
