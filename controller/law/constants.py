@@ -12,8 +12,9 @@ Besides the paper's radii ``a_i, a_r, a_t`` the law uses three of its own (errat
     whatever ``δx`` is. Because ``a_g > a_c``, the gate and the cut-off do not overlap
     while ``δx ≈ Δx``.
 ``ρ1, ρ2``
-    where the restoring force ``k_p(ρ)·ρ`` crosses ``force_limit``; between them the
-    applied stiffness is ``force_limit/ρ`` (a saturated, still conservative spring).
+    where the restoring force ``k_p(ρ)·ρ`` crosses ``force_limit``; around and between them
+    the applied stiffness is the smooth cap of :mod:`controller.law.stiffness` (never above
+    ``min(k_p, force_limit/ρ)``, C² across the band where ``k_p·ρ`` nears ``force_limit``).
 """
 
 from __future__ import annotations
