@@ -8,13 +8,16 @@ one session through the API as a therapist would, prints its metrics and exits.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import threading
 import time
 import uuid
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import httpx
 from pydantic import SecretStr
@@ -25,21 +28,103 @@ DEMO_USERS = (
     ("admin", "admin", "Ada Admin"),
 )
 DEMO_PASSWORD = "rehab-demo-password"
+#: Demo patients: code, name, affected side, diagnosis. Their stage and ``a_h`` now are
+#: those of their last seeded session (:data:`DEMO_HISTORY`).
 DEMO_PATIENTS = (
-    ("P-001", "Alex Morgan", "S1", "right", "ischaemic stroke, 3 weeks"),
-    ("P-002", "Sam Rivera", "S3", "left", "haemorrhagic stroke, 4 months"),
-    ("P-003", "Jo Chen", "S5", "right", "ischaemic stroke, 9 months"),
+    ("P-001", "Alex Morgan", "right", "ischaemic stroke, 3 weeks"),
+    ("P-002", "Sam Rivera", "left", "haemorrhagic stroke, 4 months"),
+    ("P-003", "Jo Chen", "right", "ischaemic stroke, 9 months"),
+    ("P-004", "Kim Osei", "left", "ischaemic stroke, 6 weeks"),
 )
 
 
+@dataclass(frozen=True)
+class DemoSession:
+    """One seeded past session: the simulated patient model, the stage in force and the
+    patient's own ``a_h`` (m; ``None``: the stage's) — the parameters it ran with."""
+
+    model: str
+    stage: str
+    a_h: float | None = None
+
+
+#: Past sessions per demo patient, oldest first: a believable progression (the free band
+#: widens from stage to stage), the last ones with the parameters in force today, so the
+#: recommendation reads them: P-001 keep at 0 (robot-dominant), P-002 keep (almost 80 % in
+#: H-DR), P-003 widen, P-004 narrow (just moved up, rarely in the free band yet).
+DEMO_HISTORY: dict[str, tuple[DemoSession, ...]] = {
+    "P-001": (
+        DemoSession("passive", "S1"),
+        DemoSession("passive", "S1"),
+        DemoSession("intent", "S1"),
+    ),
+    "P-002": (
+        DemoSession("tremor", "S2"),
+        DemoSession("tremor", "S2", 0.015),
+        DemoSession("tremor", "S3"),
+        DemoSession("tremor", "S3"),
+        DemoSession("tremor", "S3"),
+    ),
+    "P-003": (
+        DemoSession("intent", "S4"),
+        DemoSession("fatigue", "S4", 0.04),
+        DemoSession("intent", "S4", 0.045),
+        DemoSession("intent", "S5"),
+        DemoSession("fatigue", "S5"),
+        DemoSession("intent", "S5"),
+    ),
+    "P-004": (
+        DemoSession("passive", "S1"),
+        DemoSession("intent", "S1"),
+        DemoSession("intent", "S2"),
+    ),
+}
+#: Simulated length of each seeded session (s at 1 kHz): a short exercise block.
+DEMO_SESSION_S = 30.0
+DEMO_RIG = "rig-1"
+#: ``sessions.reason`` of the seeded sessions (so they can be told from recorded ones).
+DEMO_REASON = "demo history, simulated"
+#: Days between seeded sessions.
+DEMO_DAYS_APART = 3
+
+
+def _stage_values(code: str, a_h: float | None) -> dict[str, Any]:
+    """The region parameters of stage ``code`` with the patient's ``a_h`` (when set), as
+    :func:`server.patients.service.effective_params` merges them."""
+    from controller.law.presets import STAGE_PRESETS
+    from server.bootstrap import STAGE_FIELDS
+
+    preset = next(p for p in STAGE_PRESETS if p.code == code)
+    values = {k: v for k, v in preset.params.to_dict().items() if k in STAGE_FIELDS}
+    if a_h is not None:
+        values["a_h"] = a_h
+    return values
+
+
+def _change_reason(before: DemoSession, after: DemoSession, a_h_before: float) -> str:
+    a_h_after = float(_stage_values(after.stage, after.a_h)["a_h"])
+    move = "widened" if a_h_after > a_h_before else "narrowed"
+    where = f"stage {before.stage} → {after.stage}" if after.stage != before.stage else "same stage"
+    return (
+        f"{move} a_h {a_h_before * 100:.1f} → {a_h_after * 100:.1f} cm ({where}): the hand "
+        "stayed calm near the path in the last sessions (demo history)"
+    )
+
+
 def seed(database_url: str) -> None:
-    """Demo users and patients (idempotent)."""
+    """Demo users and patients (idempotent). A new demo patient gets the stage and ``a_h``
+    of its last seeded session, and an audit trail of the parameter changes its history
+    implies (created before the first session, each change the day before the session that
+    first ran with it)."""
+    from datetime import timedelta
+
     from sqlalchemy import select
 
+    from server.audit.service import record
     from server.auth.models import User
     from server.auth.service import create_user
     from server.bootstrap import ensure_reference_data
-    from server.db import Database
+    from server.db import Database, utcnow
     from server.patients.models import Patient
     from server.stages.models import Stage
 
@@ -49,39 +134,67 @@ def seed(database_url: str) -> None:
         for username, role, name in DEMO_USERS:
             if session.scalar(select(User).where(User.username == username)) is None:
                 create_user(session, username, DEMO_PASSWORD, role, full_name=name)
+        therapist = session.scalar(select(User).where(User.username == "therapist"))
         stages = {s.code: s.id for s in session.scalars(select(Stage))}
-        for code, name, stage, side, diagnosis in DEMO_PATIENTS:
-            if session.scalar(select(Patient).where(Patient.code == code)) is None:
-                session.add(
-                    Patient(
-                        code=code,
-                        name=name,
-                        stage_id=stages[stage],
-                        affected_side=side,
-                        diagnosis=diagnosis,
-                    )
-                )
+        now = utcnow()
+        for code, name, side, diagnosis in DEMO_PATIENTS:
+            if session.scalar(select(Patient).where(Patient.code == code)) is not None:
+                continue
+            history = DEMO_HISTORY[code]
+            first, last = history[0], history[-1]
+            patient = Patient(
+                code=code, name=name, stage_id=stages[first.stage], a_h=first.a_h,
+                affected_side=side, diagnosis=diagnosis,
+            )  # fmt: skip
+            session.add(patient)
+            session.flush()
+            created = record(
+                session, therapist, "patient_created", entity="patient", entity_id=patient.id,
+                new={"code": code, "name": name, "stage_id": stages[first.stage], "a_h": first.a_h},
+            )  # fmt: skip
+            created.at = _started(now, len(history), 0) - timedelta(days=1)
+            for i in range(1, len(history)):
+                before, after = history[i - 1], history[i]
+                if (before.stage, before.a_h) == (after.stage, after.a_h):
+                    continue
+                old: dict[str, Any] = {"a_h": before.a_h}
+                new: dict[str, Any] = {"a_h": after.a_h}
+                if after.stage != before.stage:
+                    old["stage_id"], new["stage_id"] = stages[before.stage], stages[after.stage]
+                a_h_before = float(_stage_values(before.stage, before.a_h)["a_h"])
+                entry = record(
+                    session, therapist, "parameter_changed", entity="patient",
+                    entity_id=patient.id, old=old, new=new,
+                    reason=_change_reason(before, after, a_h_before),
+                )  # fmt: skip
+                entry.at = _started(now, len(history), i) - timedelta(days=1)
+            patient.stage_id, patient.a_h = stages[last.stage], last.a_h
         session.commit()
     db.engine.dispose()
 
 
-#: Past sessions seeded per demo patient: (simulated patient model, a_h in m), oldest first.
-#: Each is a real simulated run (20 s at 1 kHz) stored like a rig's telemetry, so history,
-#: metrics and progress are not empty on first start.
-DEMO_HISTORY: dict[str, tuple[tuple[str, float], ...]] = {
-    "P-001": (("passive", 0.0), ("passive", 0.005), ("intent", 0.005)),
-    "P-002": (("tremor", 0.02), ("tremor", 0.025), ("intent", 0.025), ("intent", 0.03)),
-    "P-003": (("intent", 0.04), ("intent", 0.045), ("fatigue", 0.05), ("intent", 0.05)),
-}
-DEMO_SESSION_S = 20.0
-DEMO_RIG = "rig-1"
+def _started(now: Any, count: int, index: int) -> Any:
+    """When seeded session ``index`` of ``count`` started: every few days, the last one
+    :data:`DEMO_DAYS_APART` days ago, each at 10:00 UTC-ish (``now`` less whole days)."""
+    from datetime import timedelta
+
+    return now - timedelta(days=DEMO_DAYS_APART * (count - index), hours=2)
 
 
 def simulated_samples(
-    patient: str, a_h: float, seconds: float, *, seed: int = 0, first_seq: int = 0
+    patient: str,
+    a_h: float,
+    seconds: float,
+    *,
+    seed: int = 0,
+    first_seq: int = 0,
+    params: Any = None,
+    exercise: Any = None,
 ) -> Any:
     """Telemetry (``SAMPLE_DTYPE``) of a simulated session: the compiled simulator with the
-    named patient model on the default circle, as a rig would have recorded it."""
+    named patient model, as a rig would have recorded it. ``params`` (``LawParams``, its
+    ``a_h`` replaced by ``a_h`` m) default to the simulator's; ``exercise`` (an
+    ``Exercise``) to the simulator's default circle."""
     import numpy as np
 
     from controller.law.presets import SIM_DEFAULT
@@ -91,10 +204,9 @@ def simulated_samples(
     from controller.sim.scenarios import simulate
     from controller.sim.trajectories import Circle
 
-    result = simulate(
-        SIM_DEFAULT.replace(a_h=a_h), Circle(), make_patient(patient), duration=seconds,
-        seed=seed, name=patient,
-    )  # fmt: skip
+    law = (params if params is not None else SIM_DEFAULT).replace(a_h=a_h)
+    path = exercise.path() if exercise is not None else Circle()
+    result = simulate(law, path, make_patient(patient), duration=seconds, seed=seed, name=patient)
     log = result.log
     s = np.zeros(log.shape[0], dtype=tm.SAMPLE_DTYPE)
     s["seq"] = first_seq + np.arange(log.shape[0])
@@ -114,54 +226,105 @@ def simulated_samples(
     return s
 
 
-def seed_history(database_url: str) -> int:
-    """Past sessions of the demo patients, made by the simulator and stored and finalised
-    exactly as recorded ones (chunks, metrics); only for patients with no session yet.
-    Returns how many sessions were added."""
-    from datetime import timedelta
+def demo_session_id(code: str, index: int) -> str:
+    """The id of seeded session ``index`` (0-based) of patient ``code``: a UUID like every
+    session id (the API refuses others), the same on every machine."""
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"rehab-demo/{code}/{index + 1}"))
 
+
+def patients_to_seed(database_url: str) -> list[str]:
+    """Codes of the demo patients that exist and have no session yet (oldest first)."""
     from sqlalchemy import select
 
-    from controller.protocol import Exercise
-    from server.bridge.ingest import runs
-    from server.db import Database, utcnow
+    from server.db import Database
     from server.patients.models import Patient
-    from server.patients.service import effective_params
-    from server.rigs.models import Rig
-    from server.sessions.models import SessionState, TelemetryChunk, TherapySession
-    from server.sessions.service import finalise_session
-    from server.sessions.store import CODEC, encode_chunk, summarise
+    from server.sessions.models import TherapySession
 
     db = Database(database_url)
-    added = 0
     try:
-        with db.writer() as session:
-            if session.get(Rig, DEMO_RIG) is None:
-                session.add(Rig(id=DEMO_RIG, name="demo rig (simulated)"))
-            now = utcnow()
-            seq = 0
-            for code, history in DEMO_HISTORY.items():
+        with db.sessions() as session:
+            out = []
+            for code in DEMO_HISTORY:
                 patient = session.scalar(select(Patient).where(Patient.code == code))
                 if patient is None:
                     continue
                 has = session.scalar(
                     select(TherapySession.id).where(TherapySession.patient_id == patient.id)
                 )
-                if has is not None:
+                if has is None:
+                    out.append(code)
+            return out
+    finally:
+        db.engine.dispose()
+
+
+Progress = Callable[[str], None]
+
+
+def seed_history(
+    database_url: str, codes: Sequence[str] | None = None, progress: Progress | None = None
+) -> int:
+    """Past sessions of the demo patients ``codes`` (default: :func:`patients_to_seed`),
+    made by the simulator with the parameters of :data:`DEMO_HISTORY` and stored and
+    finalised exactly as recorded ones (chunks, metrics). Each patient's sessions are
+    simulated first, then written in one short transaction (a running server keeps
+    writing meanwhile). ``progress`` gets one line per session. Returns how many sessions
+    were added."""
+    from datetime import timedelta
+
+    from sqlalchemy import select
+
+    from controller.law import LawParams
+    from controller.protocol import Exercise
+    from server.bridge.ingest import runs
+    from server.db import Database, utcnow
+    from server.patients.models import Patient
+    from server.rigs.models import Rig
+    from server.sessions.models import SessionState, TelemetryChunk, TherapySession
+    from server.sessions.service import finalise_session
+    from server.sessions.store import CODEC, encode_chunk, summarise
+
+    todo = list(patients_to_seed(database_url) if codes is None else codes)
+    total = sum(len(DEMO_HISTORY[c]) for c in todo)
+    exercise = Exercise(duration=DEMO_SESSION_S)
+    db = Database(database_url)
+    added = 0
+    try:
+        now = utcnow()
+        for p_index, code in enumerate(todo):
+            history = DEMO_HISTORY[code]
+            simulated = []
+            for i, entry in enumerate(history):
+                values = _stage_values(entry.stage, entry.a_h)
+                params = LawParams(**values)
+                if progress is not None:
+                    progress(
+                        f"seeding demo data: patient {p_index + 1}/{len(todo)} ({code}), "
+                        f"session {added + i + 1}/{total} — stage {entry.stage}, a_h "
+                        f"{params.a_h * 100:.1f} cm, {DEMO_SESSION_S:g} s simulated"
+                    )
+                seq0 = (list(DEMO_HISTORY).index(code) * 100 + i) * 1_000_000  # disjoint
+                samples = simulated_samples(
+                    entry.model, params.a_h, DEMO_SESSION_S, seed=i, first_seq=seq0,
+                    params=params, exercise=exercise,
+                )  # fmt: skip
+                simulated.append((i, values, samples))
+            with db.writer() as session:
+                if session.get(Rig, DEMO_RIG) is None:
+                    session.add(Rig(id=DEMO_RIG, name="demo rig (simulated)"))
+                patient = session.scalar(select(Patient).where(Patient.code == code))
+                if patient is None:
                     continue
-                for i, (model, a_h) in enumerate(history):
-                    samples = simulated_samples(model, a_h, DEMO_SESSION_S, seed=i, first_seq=seq)
-                    seq += int(samples.size) + 1000
-                    started = now - timedelta(days=3 * (len(history) - i), hours=2)
+                for i, values, samples in simulated:
+                    started = _started(now, len(history), i)
                     row = TherapySession(
-                        # a UUID like every session id (the API refuses others), stable per run
-                        id=str(uuid.uuid5(uuid.NAMESPACE_URL, f"rehab-demo/{code}/{i + 1}")),
+                        id=demo_session_id(code, i),
                         patient_id=patient.id,
                         rig_id=DEMO_RIG,
-                        exercise=Exercise().model_dump(),
-                        params=effective_params(patient).replace(a_h=a_h).to_dict(),
+                        exercise=exercise.model_dump(),
+                        params=LawParams(**values).to_dict(),
                         state=SessionState.COMPLETED.value,
-                        reason="completed (demo history, simulated)",
+                        reason=DEMO_REASON,
                         created_at=started,
                         started_at=started,
                         ended_at=started + timedelta(seconds=DEMO_SESSION_S),
@@ -185,8 +348,8 @@ def seed_history(database_url: str) -> int:
                     session.flush()
                     finalise_session(session, row.id)
                     row.state = SessionState.COMPLETED.value
-                    added += 1
-            session.commit()
+                session.commit()
+            added += len(simulated)
     finally:
         db.engine.dispose()
     return added
@@ -254,6 +417,32 @@ def drive_session(base: str, rig: str, seconds: float) -> dict[str, Any]:
     raise RuntimeError("the session's metrics did not arrive in time")
 
 
+#: Periodic lines of ``rehab controller`` (its start line and its 5-s status): kept in
+#: ``var/controller.log``, not on the demo's console.
+_CONTROLLER_CHATTER = re.compile(r"^(rig \S+: simulated, |\s+\S+\s+seq\s+\d+\s)")
+
+
+def _relay_controller(stream: IO[str], log_path: Path) -> None:
+    """Copy the controller's output to ``log_path``; echo to stderr what is not periodic
+    status (errors, warnings, tracebacks), prefixed ``controller:``."""
+    with log_path.open("a", encoding="utf-8") as log:
+        for line in stream:
+            log.write(line)
+            log.flush()
+            if not _CONTROLLER_CHATTER.match(line):
+                print(f"controller: {line.rstrip()}", file=sys.stderr, flush=True)
+
+
+def _start_seeder(database_url: str, codes: Sequence[str]) -> subprocess.Popen[str]:
+    """``python -m server.demo``: the past sessions of ``codes`` simulated in a process of
+    their own (the simulator's compile and run never hold the server's interpreter)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "server.demo", database_url, *codes],
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        text=True,
+    )
+
+
 def run(
     *,
     host: str = "127.0.0.1",
@@ -262,7 +451,13 @@ def run(
     duration: float | None = None,
     var: Path = Path("var"),
 ) -> int:
-    """Start the controller and the server; serve until Ctrl-C (or drive one session)."""
+    """Start the controller and the server; serve until Ctrl-C (or drive one session).
+
+    The demo history is simulated in the background while the controller and the server
+    start (its progress printed line by line); with ``duration`` it is waited for before
+    the session is driven."""
+    began = time.monotonic()
+    print("rehab demo: preparing the demo database and sign-ins …", flush=True)
     import uvicorn
 
     from server.app import create_app
@@ -273,11 +468,12 @@ def run(
     database_url = f"sqlite:///{(var / 'demo.db').resolve()}"
     upgrade(database_url)
     seed(database_url)
-    seeded = seed_history(database_url)
-    if seeded:
-        print(f"rehab demo: {seeded} past sessions simulated for the demo patients", flush=True)
-    endpoint = f"tcp/127.0.0.1:{rig_port}"
-    pki_dir = _demo_pki(var / "pki-demo")  # the demo's bus runs on mutual TLS too
+    todo = patients_to_seed(database_url)
+    seeder = _start_seeder(database_url, todo) if todo else None
+    # The bus runs on mutual TLS: say so in the endpoint itself (tls/…, not tcp/…).
+    endpoint = f"tls/127.0.0.1:{rig_port}"
+    pki_dir = _demo_pki(var / "pki-demo")
+    controller_log = (var / "controller.log").resolve()
     controller = subprocess.Popen(
         [
             sys.executable,
@@ -286,7 +482,7 @@ def run(
             "controller",
             "--sim",
             "--rig",
-            "rig-1",
+            DEMO_RIG,
             "--listen",
             endpoint,
             "--patient",
@@ -299,7 +495,14 @@ def run(
             str(pki_dir),
         ],
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
+    assert controller.stdout is not None
+    threading.Thread(
+        target=_relay_controller, args=(controller.stdout, controller_log), daemon=True
+    ).start()
     settings = Settings(
         database_url=database_url,
         demo=True,
@@ -315,20 +518,32 @@ def run(
     thread.start()
     base = f"http://{host}:{port}"
     try:
-        _wait(f"{base}/healthz")
-        print(f"\nrehab demo is running — the dashboard: {base}/")
+        _wait(f"{base}/healthz", timeout=120.0)
+        up = time.monotonic() - began
+        print(f"\nrehab demo is running — the dashboard: {base}/  (up in {up:.0f} s)")
         print(f"  sign in as therapist / engineer / admin, password: {DEMO_PASSWORD}")
         print(f"  API documentation: {base}/docs and {base}/redoc")
         print(
-            f"  simulated rig 'rig-1' on {endpoint.replace('tcp/', 'tls/')} "
-            f"(mutual TLS + access control, throw-away CA in {pki_dir})"
+            f"  simulated rig '{DEMO_RIG}' on {endpoint} (mutual TLS + access control, "
+            f"throw-away CA in {pki_dir}); its log: {controller_log}"
         )
-        print(f"  data: {database_url} (demo mode: not for patient data)\n", flush=True)
+        print(f"  data: {database_url} (demo mode: not for patient data)")
+        if seeder is not None:
+            n = sum(len(DEMO_HISTORY[c]) for c in todo)
+            print(
+                f"  first start: {n} past sessions of {len(todo)} demo patients are being "
+                "simulated in the background (progress below); each patient's history and "
+                "progress appear when theirs is done"
+            )
+            threading.Thread(target=_report_seeder, args=(seeder, base, began), daemon=True).start()
+        print("  Ctrl-C stops the demo\n", flush=True)
         if duration is not None:
-            body = drive_session(base, "rig-1", duration)
+            if seeder is not None and seeder.wait(timeout=600.0) != 0:
+                raise RuntimeError("simulating the demo history failed (see above)")
+            body = drive_session(base, DEMO_RIG, duration)
             m = body["metrics"]
             tf = "  ".join(f"{k} {v * 100:.1f}%" for k, v in m["time_fraction"].items())
-            print(f"session {body['id']} on rig-1 for {body['patient_code']}: {body['state']}")
+            print(f"session {body['id']} on {DEMO_RIG} for {body['patient_code']}: {body['state']}")
             print(
                 f"  {body['samples_stored']} samples stored, {m['missing_samples']} missing; {tf}"
             )
@@ -350,8 +565,42 @@ def run(
     finally:
         server.should_exit = True
         thread.join(timeout=10.0)
-        controller.terminate()
-        try:
-            controller.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            controller.kill()
+        for child in (seeder, controller):
+            if child is None or child.poll() is not None:
+                continue
+            child.terminate()
+            try:
+                child.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                child.kill()
+
+
+def _report_seeder(seeder: subprocess.Popen[str], base: str, began: float) -> None:
+    """One line when the background seeding ends: done (with the dashboard's address) or
+    failed."""
+    code = seeder.wait()
+    if code == 0:
+        print(
+            f"rehab demo: demo data ready ({time.monotonic() - began:.0f} s after start) — "
+            f"the dashboard: {base}/",
+            flush=True,
+        )
+    elif code > 0:
+        print(f"rehab demo: simulating the demo history failed (exit {code})", file=sys.stderr)
+
+
+def _seed_main(argv: Sequence[str]) -> int:
+    """``python -m server.demo DATABASE_URL CODE…``: :func:`seed_history` of those patients
+    with a progress line per session (what ``rehab demo`` runs in the background)."""
+    if not argv:
+        print("usage: python -m server.demo DATABASE_URL [PATIENT_CODE ...]", file=sys.stderr)
+        return 2
+    try:
+        seed_history(argv[0], argv[1:] or None, progress=lambda line: print(line, flush=True))
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_seed_main(sys.argv[1:]))

@@ -17,13 +17,19 @@ pytestmark = pytest.mark.slow
 def _demo(folder: Path) -> subprocess.CompletedProcess[str]:
     command = [sys.executable, "-m", "server.cli", "demo", "--duration", "3",
                "--port", str(free_port()), "--rig-port", str(free_port())]  # fmt: skip
-    return subprocess.run(command, cwd=folder, capture_output=True, text=True, timeout=180)
+    return subprocess.run(command, cwd=folder, capture_output=True, text=True, timeout=300)
 
 
 def test_demo_runs_a_session_end_to_end_and_again_on_its_own_data(tmp_path: Path) -> None:
     first = _demo(tmp_path)
     assert first.returncode == 0, first.stdout + first.stderr
     assert "rehab demo is running" in first.stdout
+    # progress while the history is simulated; the bus named as it runs (TLS); the
+    # controller's periodic status kept off the console (it goes to var/controller.log)
+    assert "seeding demo data: patient 1/" in first.stdout
+    assert "tls/127.0.0.1:" in first.stdout and "tcp/" not in first.stdout + first.stderr
+    assert " seq " not in first.stdout + first.stderr
+    assert (tmp_path / "var" / "controller.log").exists()
     assert "0 missing" in first.stdout
     assert (tmp_path / "var" / "demo.db").exists()
     again = _demo(tmp_path)  # the rig is remembered as seen: it must be waited for anyway
@@ -34,9 +40,12 @@ def test_demo_runs_a_session_end_to_end_and_again_on_its_own_data(tmp_path: Path
 def test_demo_history_is_simulated_stored_and_finalised_once(tmp_path: Path) -> None:
     from sqlalchemy import select
 
+    from server.audit.models import AuditEntry
     from server.db import Database
     from server.demo import DEMO_HISTORY, DEMO_SESSION_S, seed, seed_history
     from server.migrate import upgrade
+    from server.patients.models import Patient
+    from server.patients.service import effective_params
     from server.sessions.models import TherapySession
     from server.sessions.service import load_samples
 
@@ -44,7 +53,9 @@ def test_demo_history_is_simulated_stored_and_finalised_once(tmp_path: Path) -> 
     upgrade(url)
     seed(url)
     expected = sum(len(h) for h in DEMO_HISTORY.values())
-    assert seed_history(url) == expected
+    lines: list[str] = []
+    assert seed_history(url, progress=lines.append) == expected
+    assert len(lines) == expected and f"session {expected}/{expected}" in lines[-1]
     assert seed_history(url) == 0  # a second start adds nothing
     db = Database(url)
     with db.sessions() as session:
@@ -58,5 +69,38 @@ def test_demo_history_is_simulated_stored_and_finalised_once(tmp_path: Path) -> 
             assert samples.size == row.samples_stored
             assert row.metrics["rms_error_m"] > 0.0
         stages = {row.patient.stage_id for row in rows}
-        assert len(stages) == len(DEMO_HISTORY)  # patients at different stages
+        assert len(stages) == len(DEMO_HISTORY)  # patients at different stages now
+
+        for patient in session.scalars(select(Patient)):
+            history = list(
+                session.scalars(
+                    select(TherapySession)
+                    .where(TherapySession.patient_id == patient.id)
+                    .order_by(TherapySession.started_at)
+                )
+            )
+            in_force = effective_params(patient)
+            # the last session ran with the parameters in force today, the earlier ones
+            # with a free band no wider (a progression, never a jump back)
+            assert history[-1].params == in_force.to_dict(), patient.code
+            bands = [row.params["a_h"] for row in history]
+            assert bands == sorted(bands), (patient.code, bands)
+            # every change between sessions is in the audit trail, before the session
+            changes = list(
+                session.scalars(
+                    select(AuditEntry)
+                    .where(AuditEntry.action == "parameter_changed")
+                    .where(AuditEntry.entity_id == str(patient.id))
+                    .order_by(AuditEntry.at)
+                )
+            )
+            moved = [
+                i for i in range(1, len(history)) if history[i].params != history[i - 1].params
+            ]
+            assert len(changes) == len(moved), patient.code
+            for entry, i in zip(changes, moved, strict=True):
+                before, after = history[i - 1].started_at, history[i].started_at
+                assert before is not None and after is not None
+                assert before < entry.at < after
+                assert entry.reason
     db.engine.dispose()
