@@ -81,6 +81,13 @@ class SessionTrack:
     dropped_from_memory: int = 0
     end_state: str = ""
     end_reason: str = ""
+    #: Ranges the rig answered, completely, that it no longer holds (its journal and ring
+    #: are gone there): not asked for again, counted as missing at the end.
+    gone: list[Interval] = field(default_factory=list)
+    piece: int = 20_000  # samples per replay query (halved on a timeout, doubled on success)
+    backoff: float = 0.0  # s before the next replay after a failed one (busy, timeout, away)
+    retry_at: float = 0.0  # monotonic time the next replay may be asked
+    replay_failures: int = 0  # replays in a row that did not get a complete answer
 
     @property
     def ended(self) -> bool:
@@ -156,10 +163,22 @@ class SessionTrack:
         return chunks
 
     def commit(self, chunks: list[NDArray[np.void]]) -> None:
-        """The chunks of the last :meth:`peek_chunks` are stored."""
-        for chunk in chunks:
-            self.mark_stored(int(chunk["seq"][0]), int(chunk["seq"][-1]))
-        self.pending, self.pending_since = [], None
+        """The chunks (all or the first few of the last :meth:`peek_chunks`) are stored;
+        the rest stays pending."""
+        done = [(int(c["seq"][0]), int(c["seq"][-1])) for c in chunks if c.size]
+        for a, b in done:
+            self.mark_stored(a, b)
+        rest: list[NDArray[np.void]] = []
+        for p in self.pending:
+            seq = p["seq"].astype(np.int64)
+            keep = np.ones(seq.size, dtype=bool)
+            for a, b in done:
+                keep &= (seq < a) | (seq > b)
+            if keep.any():
+                rest.append(p[keep])
+        self.pending = rest
+        if not rest:
+            self.pending_since = None
 
     def mark_stored(self, first: int, last: int) -> None:
         self.stored = merge([*self.stored, (first, last)])
@@ -181,6 +200,21 @@ class SessionTrack:
             seq = p["seq"]
             covered.extend((int(seq[i]), int(seq[j - 1])) for i, j in runs(seq))
         return subtract((self.first_seq, hi), merge(covered))
+
+    def wanted(self, settle: int = 300) -> list[Interval]:
+        """The missing ranges the rig may still hold (:meth:`missing` less :attr:`gone`)."""
+        out: list[Interval] = []
+        gone = merge(self.gone)
+        for gap in self.missing(settle):
+            out.extend(subtract(gap, gone))
+        return out
+
+    def mark_gone(self, ranges: list[Interval]) -> None:
+        """The rig answered that it holds nothing of ``ranges`` (only up to :attr:`max_seen`:
+        what it has not sent yet is not gone)."""
+        clipped = [(a, min(b, self.max_seen)) for a, b in ranges if a <= self.max_seen]
+        if clipped:
+            self.gone = merge([*self.gone, *clipped])
 
     def stored_count(self) -> int:
         return sum(b - a + 1 for a, b in self.stored)

@@ -3,7 +3,11 @@ events, and the configuration requests and commands it sends (waiting for their 
 
 Zenoh callbacks only decode and enqueue; one worker thread owns the ingest state and the
 database writes, so the order of frames and events is kept. Replays run on short-lived
-threads and feed their frames back through the same queue.
+threads (one at a time per session) and feed their frames back through the same queue.
+Nothing the rig still holds is given up: what is missing is asked for again, with backoff,
+until it is stored, the rig answers completely that it no longer holds it, or the rig has
+been away for longer than ``JOURNAL_WAIT_S``; a session finalised with samples missing is
+audited (``session_incomplete``).
 
 Storage is lossless: samples are acknowledged to the rig (:class:`StoredAck`) only once
 committed; a failed write leaves them pending in memory (and on the rig) and is retried with
@@ -59,7 +63,7 @@ from controller.protocol.telemetry import SAMPLE_DTYPE
 from controller.protocol.transport import require_identity, zenoh_config
 from server.audit.service import record
 from server.bridge import guard
-from server.bridge.ingest import SessionTrack
+from server.bridge.ingest import SessionTrack, merge, subtract
 from server.db import Database, utcnow
 from server.rigs.models import Rig
 from server.sessions import service
@@ -74,8 +78,15 @@ LOST_GRACE_S = 15.0  # s without a rig's liveliness before its running session i
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.2, 5.0  # retry delays of failed database writes
 MAX_PENDING_SAMPLES = 600_000  # per session in memory (10 min at 1 kHz); the rest by replay
 MAX_DEFERRED = 200_000  # messages waiting for the database
-REPLAY_PIECE = 100_000  # samples per replay query
-GIVE_UP_S = 15.0  # s after its end is known before a session is finalised with gaps
+FLUSH_MAX_SAMPLES = 20_000  # per transaction (a replayed outage is written in several)
+REPLAY_PIECE = 100_000  # most samples per replay query (a session starts at 20 000)
+REPLAY_PIECE_MIN = 1_000  # fewest samples per replay query (a slow rig: halved on timeouts)
+REPLAY_TIMEOUT_S = 10.0  # s a replay query waits for the rig's answer
+RETRY_MIN_S, RETRY_MAX_S = 1.0, 30.0  # delays after a replay without a complete answer
+#: s a rig may stay away (no liveliness) before an ended session of it is finalised with
+#: what is still missing; while the rig is there, the server asks until it has everything
+#: or the rig answers it no longer holds it.
+JOURNAL_WAIT_S = 600.0
 #: Stop reasons of the rig's safety stops (the patient's movement): the session is
 #: ``stopped`` and counts for progress; any other stop (fault, emergency) is ``aborted``.
 SAFETY_STOPS = ("entered SS-SR", "force limit", "speed limit")
@@ -90,6 +101,7 @@ class Counters:
     gaps_detected: int = 0
     gap_samples_filled: int = 0
     replay_requests: int = 0
+    replay_failures: int = 0  # replays without a complete answer (timeout, busy, no rig)
     malformed: int = 0
     unknown_session: int = 0
     storage_failures: int = 0
@@ -148,6 +160,9 @@ class Bridge:
         self._reasons: dict[str, tuple[str, str]] = {}  # config request → (user, reason)
         self._orphans: dict[str, set[str]] = {}  # rig → sessions aborted for lost contact
         self._newest: dict[str, int] = {}  # rig → newest seq it has shown (server.bridge.guard)
+        self._away: dict[str, float] = {}  # rig → since when it is gone (liveliness, status)
+        self._queriers: dict[str, Any] = {}  # rig → its replay querier (matching status)
+        self._started = time.monotonic()
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -189,7 +204,8 @@ class Bridge:
             self._worker.join(timeout=5.0)
         for track in list(self.tracks.values()):
             try:
-                self._flush_track(track, force=True)
+                while track.pending and track.peek_chunks(1 << 30, MAX_PENDING_SAMPLES):
+                    self._flush_track(track, force=True)
             except SQLAlchemyError:  # still on the rig: replayed after the restart
                 log.warning("could not store what was pending of %s", track.session_id)
         for item in self._declared:
@@ -406,23 +422,8 @@ class Bridge:
             gone = self.tracks.get(message)
             if gone is not None and (gone.last_seq is None or gone.last_seq < 0):
                 gone.last_seq = gone.max_seen
-        elif kind == "tail":
-            away = self.tracks.get(message)
-            if away is not None and away.last_seq == -1:
-                away.last_seq = away.max_seen
-                self._close_away(away)
         elif kind == "replayed":
-            session_id, frames = message
-            track = self.tracks.get(session_id)
-            if track is not None:
-                track.inflight = max(0, track.inflight - 1)
-                before = track.pending_count()
-                for frame in frames:
-                    if track.add(frame.samples) is not None:
-                        self._rig_stopped(track)
-                filled = track.pending_count() - before
-                track.gaps_filled += filled
-                self.counters.gap_samples_filled += filled
+            self._on_replayed(*message)
 
     # ------------------------------------------------------------------ messages
 
@@ -487,6 +488,7 @@ class Bridge:
         live.online = True
         now = time.monotonic()
         live.last_status = now
+        self._away.pop(rig, None)
         self._newest[rig] = max(self._newest.get(rig, -1), status.seq)
         restarted = previous is not None and status.seq < previous.seq
         if rig in self._orphans:
@@ -534,7 +536,8 @@ class Bridge:
 
     def _status_stop(self, track: SessionTrack, status: Status) -> None:
         now = time.monotonic()
-        if now - track.tail_asked > 3.0 and track.max_seen + 1 <= status.seq:
+        due = now - track.tail_asked > 3.0 and now >= track.retry_at and not track.inflight
+        if due and track.max_seen + 1 <= status.seq:
             track.tail_asked = now
             self._replay(track, (track.max_seen + 1, status.seq))
         with self.db.writer() as db:
@@ -548,8 +551,10 @@ class Bridge:
         self._live(rig).online = present
         if present:
             self._lost.pop(rig, None)
+            self._away.pop(rig, None)
         else:
             self._lost.setdefault(rig, time.monotonic())
+            self._away.setdefault(rig, time.monotonic())
         with self.db.writer() as db:
             row = db.get(Rig, rig) or Rig(id=rig)
             row.online = present
@@ -735,15 +740,21 @@ class Bridge:
                 return
             self._fill_gaps(track, now)
         self._storage_recovered()
+        wait = float(getattr(self.settings, "rig_journal_wait_s", JOURNAL_WAIT_S))
         for track in list(self.tracks.values()):
             resolved = track.ended and track.last_seq is not None and track.last_seq >= 0
             if not resolved:
                 continue
             if track.resolved_since is None:
                 track.resolved_since = now
-            # Complete, or what is still missing was asked for long enough: the rig no longer
-            # holds it (it is counted as missing, from what is actually stored).
-            given_up = track.inflight == 0 and now - track.resolved_since > GIVE_UP_S
+            # Complete, or what is still missing is gone: the rig answered that it no
+            # longer holds it, or the rig has been away for longer than JOURNAL_WAIT_S. It is
+            # counted as missing (from what is actually stored) and audited.
+            given_up = (
+                track.inflight == 0
+                and not track.pending
+                and (not track.wanted() or self._away_for(track.rig_id, now) > wait)
+            )
             if track.complete() or given_up:
                 try:
                     self._finalise(track)
@@ -819,6 +830,7 @@ class Bridge:
         with self.db.writer() as db:
             for rig in silent:
                 self.live[rig].online = False
+                self._away.setdefault(rig, now)
                 row = db.get(Rig, rig)
                 if row is not None:
                     row.online = False
@@ -834,13 +846,20 @@ class Bridge:
         if not track.pending or not due:
             return
         chunks = track.peek_chunks(size, MAX_PENDING_SAMPLES)
+        total = 0
+        for n, chunk in enumerate(chunks):
+            total += int(chunk.size)
+            if total > FLUSH_MAX_SAMPLES and n > 0:
+                chunks = chunks[:n]  # the rest in the next transaction
+                break
         if not chunks:
             return
         start = time.perf_counter()
         written = sum(int(c.size) for c in chunks)
+        # Encoded before the write lock is taken: the transaction only inserts.
+        encoded = [(chunk, *encode_chunk(chunk), summarise(chunk)) for chunk in chunks]
         with self.db.writer() as db:
-            for chunk in chunks:
-                data, t0, t1 = encode_chunk(chunk)
+            for chunk, data, t0, t1, summary in encoded:
                 db.add(
                     TelemetryChunk(
                         session_id=track.session_id,
@@ -851,7 +870,7 @@ class Bridge:
                         t1=t1,
                         codec=CODEC,
                         data=data,
-                        summary=summarise(chunk),
+                        summary=summary,
                     )
                 )
             row = db.get(TherapySession, track.session_id)
@@ -872,71 +891,142 @@ class Bridge:
             self.session.put(RigKeys(track.rig_id).stored, encode(ack))
 
     def _fill_gaps(self, track: SessionTrack, now: float) -> None:
-        """Ask for the first missing range not asked for in the last 2 s (one replay at a
-        time per session: the rig serves replays slowly, on purpose)."""
-        if track.inflight:
+        """Ask for the first range the rig may still hold, one replay at a time per session
+        (the rig serves replays slowly, on purpose), never before :attr:`SessionTrack.retry_at`
+        (after a replay without a complete answer: 1 s, doubling to 30 s). A session whose
+        tail is being fetched (``last_seq == -1``) asks for it again until the rig answers."""
+        if track.inflight or now < track.retry_at:
             return
-        for gap in track.missing():
-            asked = track.requested.get(gap)
-            if asked is not None and now - asked < 2.0:
-                continue
-            if asked is None:
+        if track.last_seq == -1:
+            self._replay(track, (track.max_seen + 1, track.max_seen + 10_000_000))
+            return
+        for gap in track.wanted():
+            if gap not in track.requested:
                 self.counters.gaps_detected += 1
             self._replay(track, gap)
             return
 
     def _replay(self, track: SessionTrack, gap: tuple[int, int]) -> None:
         """Ask the rig for a range of the session, on one replay thread at a time per
-        session, in pieces of at most :data:`REPLAY_PIECE` samples."""
-        if self.session is None or gap[1] < gap[0]:
-            return
+        session, in pieces of :attr:`SessionTrack.piece` samples. The worker gets back the
+        frames, the ranges the rig answered it no longer holds, and whether every answer was
+        complete (:meth:`_on_replayed`)."""
+        if self.session is None or gap[1] < gap[0] or track.inflight:
+            return  # one at a time: the worker asks for the rest when this one is back
         track.requested[gap] = time.monotonic()
         track.replay_attempts += 1
         track.inflight += 1
         self.counters.replay_requests += 1
-        session = self.session
+        querier = self._querier(track.rig_id)
+        tail = track.last_seq == -1
+        piece = max(REPLAY_PIECE_MIN, min(REPLAY_PIECE, track.piece))
 
         def run() -> None:
             frames: list[TelemetryFrame] = []
+            gone: list[tuple[int, int]] = []
+            outcome = "complete"
             lo = gap[0]
             try:
                 while lo <= gap[1]:
-                    hi = min(gap[1], lo + REPLAY_PIECE - 1)
-                    got = self._replay_piece(session, track, lo, hi)
+                    hi = min(gap[1], lo + piece - 1)
+                    got, outcome = self._replay_piece(querier, track.session_id, lo, hi)
                     frames.extend(got)
-                    if not got:
+                    if outcome != "complete":
                         break
-                    if max(f.last_seq for f in got) < hi:
-                        break  # the rig holds nothing more of this range
+                    held = merge([(f.first_seq, f.last_seq) for f in got])
+                    gone.extend(subtract((lo, hi), held))
+                    if tail and max((f.last_seq for f in got), default=lo - 1) < hi:
+                        break  # the rig holds nothing more of the session
                     lo = hi + 1
             except Exception:
+                outcome = "error"
                 log.warning("replay of %s %s failed", track.session_id, gap, exc_info=True)
-            self._queue.put(("replayed", track.rig_id, (track.session_id, frames)))
-            if track.last_seq == -1:
-                self._queue.put(("tail", track.rig_id, track.session_id))
+            self._queue.put(("replayed", track.rig_id, (track.session_id, frames, gone, outcome)))
 
         threading.Thread(target=run, daemon=True, name="bridge-replay").start()
 
+    def _querier(self, rig: str) -> Any:
+        """The rig's replay querier (its matching status tells an answer from no rig)."""
+        querier = self._queriers.get(rig)
+        if querier is None:
+            assert self.session is not None
+            querier = self._queriers[rig] = self.session.declare_querier(
+                RigKeys(rig).replay,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=REPLAY_TIMEOUT_S,
+            )
+        return querier
+
     def _replay_piece(
-        self, session: zenoh.Session, track: SessionTrack, lo: int, hi: int
-    ) -> list[TelemetryFrame]:
+        self, querier: Any, session_id: str, lo: int, hi: int
+    ) -> tuple[list[TelemetryFrame], str]:
+        """The frames the rig holds of ``[lo, hi]`` and how it answered: ``complete`` (the
+        rig's whole answer: what is not in it, it no longer holds), ``timeout``, ``busy``
+        (an error reply) or ``unreachable`` (no rig answers replays now)."""
+        if not querier.matching_status.matching:
+            return [], "unreachable"
         frames: list[TelemetryFrame] = []
-        replies = session.get(
-            RigKeys(track.rig_id).replay,
-            payload=encode(ReplayRequest(from_seq=lo, to_seq=hi, session_id=track.session_id)),
-            consolidation=zenoh.ConsolidationMode.NONE,
-            timeout=5.0,
-        )
-        for reply in replies:
+        outcome = "complete"
+        request = ReplayRequest(from_seq=lo, to_seq=hi, session_id=session_id)
+        for reply in querier.get(payload=encode(request)):
             if reply.ok is None:
+                text = reply.err.payload.to_bytes()[:40] if reply.err is not None else b""
+                outcome = "timeout" if text.startswith(b"Timeout") else "busy"
                 continue
             frame = decode(
                 str(reply.ok.key_expr).replace("/replay", "/telemetry"),
                 reply.ok.payload.to_bytes(),
             )
-            if isinstance(frame, TelemetryFrame) and frame.session == track.session_id:
+            if isinstance(frame, TelemetryFrame) and frame.session == session_id:
                 frames.append(frame)
-        return frames
+        if outcome == "complete" and not frames and not querier.matching_status.matching:
+            outcome = "unreachable"  # the rig left during the query: not its answer
+        return frames, outcome
+
+    def _on_replayed(
+        self, session_id: str, frames: list[TelemetryFrame], gone: list[Any], outcome: str
+    ) -> None:
+        """A replay's frames, and what it says of the rig: a complete answer marks what it
+        did not hold as gone (and ends a tail being fetched); any other answer is asked
+        again later, with backoff, in smaller pieces after a timeout."""
+        track = self.tracks.get(session_id)
+        if track is None:
+            return
+        track.inflight = max(0, track.inflight - 1)
+        before = track.pending_count()
+        for frame in frames:
+            if track.add(frame.samples) is not None:
+                self._rig_stopped(track)
+        filled = track.pending_count() - before
+        track.gaps_filled += filled
+        self.counters.gap_samples_filled += filled
+        if outcome == "complete":
+            track.replay_failures, track.backoff, track.retry_at = 0, 0.0, 0.0
+            track.piece = min(REPLAY_PIECE, track.piece * 2)
+            if track.last_seq == -1:
+                track.last_seq = track.max_seen
+                self._close_away(track)
+            else:
+                track.mark_gone([tuple(g) for g in gone])
+            return
+        track.replay_failures += 1
+        self.counters.replay_failures += 1
+        if outcome == "timeout":
+            track.piece = max(REPLAY_PIECE_MIN, track.piece // 2)
+        track.backoff = min(RETRY_MAX_S, max(RETRY_MIN_S, track.backoff * 2.0))
+        track.retry_at = time.monotonic() + track.backoff
+        if track.replay_failures in (1, 10) or track.replay_failures % 100 == 0:
+            log.warning(
+                "replay of %s: %s (%d in a row), asking again in %.0f s",
+                session_id, outcome, track.replay_failures, track.backoff,
+            )  # fmt: skip
+
+    def _away_for(self, rig: str, now: float) -> float:
+        """s the rig has been gone (no liveliness; never seen: since the bridge started)."""
+        live = self.live.get(rig)
+        if live is not None and live.online:
+            return 0.0
+        return now - self._away.get(rig, self._started)
 
     def _finalise(self, track: SessionTrack) -> None:
         from server.sessions.service import finalise_session
@@ -957,6 +1047,7 @@ class Bridge:
                     )
                 )
             finalise_session(db, track.session_id, missing=track.missing())
+            self._audit_loss(db, track)
             db.commit()
         if self.session is not None and track.last_seq is not None:
             # Everything of the session the server keeps is stored: the rig may drop its
@@ -965,6 +1056,24 @@ class Bridge:
             ack = StoredAck(session_id=track.session_id, up_to_seq=up_to)
             self.session.put(RigKeys(track.rig_id).stored, encode(ack))
         self.tracks.pop(track.session_id, None)
+
+    def _audit_loss(self, db: Session, track: SessionTrack) -> None:
+        """A session finalised with samples missing says so in the audit trail: how many,
+        where, and why they could not be fetched."""
+        row = db.get(TherapySession, track.session_id)
+        missing = int((row.metrics or {}).get("missing_samples", 0)) if row is not None else 0
+        if row is None or missing <= 0:
+            return
+        if track.wanted():
+            away = self._away_for(track.rig_id, time.monotonic())
+            why = f"rig {track.rig_id} away for {away:.0f} s: {missing} samples not fetched"
+        else:
+            why = f"rig {track.rig_id} no longer holds {missing} samples of the session"
+        record(db, None, "session_incomplete", entity="session", entity_id=row.id,
+               new={"missing_samples": missing, "ranges": [list(g) for g in track.missing()[:20]],
+                    "rig_id": track.rig_id, "by": "bridge"},
+               reason=why)  # fmt: skip
+        log.error("session %s finalised with samples missing: %s", row.id, why)
 
     # ------------------------------------------------------------------ monitoring
 
@@ -993,6 +1102,12 @@ class Bridge:
                 c.gap_samples_filled,
             ),
             ("rehab_replay_requests_total", "counter", "Replay queries sent.", c.replay_requests),
+            (
+                "rehab_replay_failures_total",
+                "counter",
+                "Replays without a complete answer (asked again).",
+                c.replay_failures,
+            ),
             ("rehab_messages_malformed_total", "counter", "Dropped messages.", c.malformed),
             (
                 "rehab_db_write_seconds_total",
