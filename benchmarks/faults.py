@@ -2,7 +2,8 @@
 simulated rig's controller, the session server on a SQLite file or a PostgreSQL database),
 one therapy session per fault, and a table of what happened.
 
-    python -m benchmarks.faults [--only NAME ...] [--postgres URL] [--json FILE]
+    rehab faults [--list] [--only NAME ...] [--postgres URL] [--json FILE]
+    python -m benchmarks.faults ...   (the same)
 
 Each row: the samples the rig produced for the session (its own span, ``last_seq −
 first_seq + 1``; after a controller ``kill -9``, what its journal holds), the samples stored,
@@ -41,6 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 RIG = "rig-f"
 PASSWORD = "faults-password-0123456789"
 SECRET = "faults-benchmark-secret-" + "x" * 32
+STARTUP_S = 300.0  # s a process may take to start (its imports on a loaded machine)
 
 
 def free_port() -> int:
@@ -188,6 +190,7 @@ class Stack:
         self.env = {**os.environ, "REHAB_DEMO": "1", "PYTHONUNBUFFERED": "1"}
         self.api = httpx.Client(base_url=self.base, timeout=20.0)
         self.admin = httpx.Client(base_url=self.base, timeout=20.0)
+        self.busy_logins = 0  # sign-ins answered 503 (asked again)
 
     # ---------------------------------------------------------------- processes
 
@@ -218,13 +221,13 @@ class Stack:
         else:
             go.touch()
             self.procs["router"] = self.procs.pop("next-router")
-        self.wait(lambda: log.read_text().count("listening") > before, 120.0, "no router")
+        self.wait(lambda: log.read_text().count("listening") > before, STARTUP_S, "no router")
 
     def park_router(self) -> Path:
         go = self.work / f"go-router-{uuid.uuid4().hex[:8]}"
         args = ["-m", "benchmarks.faults", "router", "--listen", self.router_endpoint]
         self._spawn("next-router", [*args, "--go", str(go)])
-        self.wait(lambda: Path(f"{go}.parked").exists(), 120.0, "the next router did not park")
+        self.wait(lambda: Path(f"{go}.parked").exists(), STARTUP_S, "the next router did not park")
         return go
 
     def start_controller(self) -> None:
@@ -240,18 +243,18 @@ class Stack:
         a restart after a kill takes the time of a real restart, not of the imports)."""
         go = self.work / f"go-{uuid.uuid4().hex[:8]}"
         self._spawn_server(["--go", str(go)], name="next-server")
-        self.wait(lambda: Path(f"{go}.parked").exists(), 120.0, "the next server did not park")
+        self.wait(lambda: Path(f"{go}.parked").exists(), STARTUP_S, "the next server did not park")
         return go
 
     def release_server(self, go: Path) -> None:
         go.touch()
         self.procs["server"] = self.procs.pop("next-server")
-        self.wait(lambda: self._healthy(), 120.0, "the server did not start")
+        self.wait(lambda: self._healthy(), STARTUP_S, "the server did not start")
         self.login()
 
     def start_server(self) -> None:
         self._spawn_server([], name="server")
-        self.wait(lambda: self._healthy(), 120.0, "the server did not start")
+        self.wait(lambda: self._healthy(), STARTUP_S, "the server did not start")
         self.login()
 
     def _spawn_server(self, extra: list[str], name: str) -> None:
@@ -273,9 +276,17 @@ class Stack:
             return False
 
     def login(self) -> None:
+        """Sign both clients in; a 503 (the database busy, on a loaded machine) is asked
+        again after its Retry-After, for a minute at most, and noted."""
         for client, user in ((self.api, "tina"), (self.admin, "root")):
             client.cookies.clear()
-            r = client.post("/api/auth/login", json={"username": user, "password": PASSWORD})
+            end = time.monotonic() + 60.0
+            while True:
+                r = client.post("/api/auth/login", json={"username": user, "password": PASSWORD})
+                if r.status_code != 503 or time.monotonic() > end:
+                    break
+                self.busy_logins += 1
+                time.sleep(float(r.headers.get("Retry-After", "1")))
             r.raise_for_status()
             client.headers["X-CSRF-Token"] = r.json()["csrf_token"]
 
@@ -299,7 +310,9 @@ class Stack:
         raise TimeoutError(what)
 
     def rig(self) -> dict[str, Any]:
-        rows = [r for r in self.api.get("/api/rigs").json() if r["id"] == RIG]
+        r = self.api.get("/api/rigs")
+        r.raise_for_status()
+        rows = [row for row in r.json() if row["id"] == RIG]
         return rows[0] if rows else {}
 
     def ready_rig(self) -> None:
@@ -362,6 +375,8 @@ def _server_kill(seconds: float) -> Callable[[Stack, str, Row], None]:
         time.sleep(seconds)
         stack.release_server(go)
         row.note = f"server away {time.monotonic() - gone:.1f} s"
+        if stack.busy_logins:
+            row.note += f"; {stack.busy_logins} sign-ins answered 503 (database busy), asked again"
         time.sleep(3.0)
 
     return fault
@@ -553,6 +568,19 @@ SQLITE_ONLY = {"db-locked"}
 POSTGRES_ONLY = {"pg-terminated", "pg-gone"}
 
 
+def listing() -> str:
+    """One line per fault: its name (for ``--only``), the database it needs, what it does."""
+    lines = []
+    for name, (label, _) in FAULTS.items():
+        where = (
+            "SQLite only" if name in SQLITE_ONLY
+            else "PostgreSQL only (--postgres)" if name in POSTGRES_ONLY
+            else "SQLite and PostgreSQL"
+        )  # fmt: skip
+        lines.append(f"{name:<16} {label}  [{where}]")
+    return "\n".join(lines)
+
+
 def run_fault(stack: Stack, watch: StatusWatch, journals: JournalWatch, name: str) -> Row:
     label, fault = FAULTS[name]
     row = Row(fault=label)
@@ -702,7 +730,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default=None, help="also write the rows as JSON here")
     parser.add_argument("--postgres-only", action="store_true", help="skip the SQLite run")
     parser.add_argument("--work", default=None, help="keep the processes' logs in this folder")
+    parser.add_argument("--list", action="store_true", help="list the faults and exit")
     args = parser.parse_args(argv)
+    if args.list:
+        print(listing())
+        return 0
+    needs_pg = sorted(set(args.only or ()) & POSTGRES_ONLY)
+    if needs_pg and not args.postgres:
+        parser.error(f"{', '.join(needs_pg)} need --postgres URL")
     if args.command == "serve":
         return serve(args.port, args.go)
     if args.command == "router":

@@ -20,6 +20,11 @@ run by ``controller.cli.main``) plus:
 [--password-stdin]``
     a new user; the password comes from stdin with ``--password-stdin``, otherwise from two
     prompts.
+``rehab faults [--list] [--only NAME ...] [--postgres URL] [--postgres-only] [--json FILE]``
+    the fault table of ``docs/reliability.md``: the product in separate processes on
+    loopback, one session per fault (``benchmarks/faults.py``, run from the repository
+    checkout: the benchmarks are not part of the installed package, and the command says
+    so when they are missing).
 
 Server modules are imported only by these subcommands, so the controller's commands start as
 fast as before.
@@ -35,7 +40,7 @@ from typing import Any
 from controller.cli import build_parser as controller_parser
 from controller.cli import main as controller_main
 
-SERVER_COMMANDS = ("server", "db", "user", "demo", "web", "pki")
+SERVER_COMMANDS = ("server", "db", "user", "demo", "web", "pki", "faults")
 ROLES = ("admin", "therapist", "engineer")
 
 
@@ -235,6 +240,40 @@ def _cmd_web_client(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- rehab faults -------------------------------------------------------------------------
+
+
+def _cmd_faults(args: argparse.Namespace) -> int:
+    try:
+        from benchmarks import faults
+    except ImportError as exc:  # an installed package without the repository
+        raise CommandError(
+            "needs the repository checkout (benchmarks/faults.py is not installed with the "
+            "package): run it from the repository, e.g. `uv run rehab faults`"
+        ) from exc
+    if args.list:
+        print(faults.listing())
+        return 0
+    unknown = sorted(set(args.only or ()) - set(faults.FAULTS))
+    if unknown:
+        raise CommandError(
+            f"unknown fault {', '.join(unknown)}; the faults are {', '.join(faults.FAULTS)}"
+        )
+    needs_pg = sorted(set(args.only or ()) & faults.POSTGRES_ONLY)
+    if (needs_pg or args.postgres_only) and not args.postgres:
+        raise CommandError(f"{', '.join(needs_pg) or '--postgres-only'} need --postgres URL")
+    argv: list[str] = []
+    if args.only:
+        argv += ["--only", *args.only]
+    for flag, value in (("--postgres", args.postgres), ("--json", args.json),
+                        ("--work", args.work)):  # fmt: skip
+        if value:
+            argv += [flag, value]
+    if args.postgres_only:
+        argv.append("--postgres-only")
+    return int(faults.main(argv))
+
+
 # --- the parser ---------------------------------------------------------------------------
 
 
@@ -259,7 +298,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """``controller.cli.build_parser()`` plus ``server``, ``db`` and ``user``."""
+    """``controller.cli.build_parser()`` plus ``server``, ``db``, ``user``, ``web``, ``pki``
+    and ``faults``."""
     parser = controller_parser()
     parser.description = (
         "One entry point for the law, the simulator, the benchmarks, the rig runtime and the "
@@ -320,6 +360,27 @@ def build_parser() -> argparse.ArgumentParser:
         "client", help="regenerate web/src/api/schema.d.ts from the server's OpenAPI document"
     )
     p.set_defaults(func=_cmd_web_client)
+
+    p = sub.add_parser(
+        "faults",
+        help="the fault table: inject faults on loopback, report what each one cost",
+        description="The product in separate processes on 127.0.0.1 (a Zenoh router, a "
+        "simulated rig, the server on SQLite, and with --postgres on a PostgreSQL database of "
+        "its own), one therapy session per fault, bounded in time; prints the table of "
+        "docs/reliability.md. Needs the repository checkout (benchmarks/faults.py).",
+    )
+    p.add_argument("--list", action="store_true", help="list the faults and exit")
+    p.add_argument("--only", nargs="+", metavar="NAME", help="these faults only (see --list)")
+    p.add_argument(
+        "--postgres",
+        metavar="URL",
+        default=None,
+        help="also on this PostgreSQL server (a database of its own, dropped after)",
+    )
+    p.add_argument("--postgres-only", action="store_true", help="skip the SQLite run")
+    p.add_argument("--json", metavar="FILE", default=None, help="also write the rows as JSON")
+    p.add_argument("--work", metavar="DIR", default=None, help="keep the processes' logs here")
+    p.set_defaults(func=_cmd_faults)
 
     from controller.protocol.pki import add_parser as add_pki_parser
 

@@ -280,3 +280,44 @@ def test_module_entry(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "assistive" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+# --- rehab faults (server.cli) ------------------------------------------------------------
+
+
+def test_faults_parses_its_options() -> None:
+    from server.cli import build_parser
+
+    args = build_parser().parse_args(
+        ["faults", "--only", "flood", "pg-gone", "--postgres", "postgresql://h/db", "--json", "f"]
+    )
+    assert args.command == "faults"
+    assert (args.only, args.postgres, args.json) == (["flood", "pg-gone"], "postgresql://h/db", "f")
+
+
+def test_faults_lists_every_fault_of_the_table(capsys: pytest.CaptureFixture[str]) -> None:
+    from server.cli import main as rehab
+
+    assert rehab(["faults", "--list"]) == 0
+    out = capsys.readouterr().out
+    names = [line.split()[0] for line in out.splitlines()]
+    for name in ("baseline", "server-kill-20s", "pg-terminated", "pg-gone", "flood", "replays"):
+        assert name in names
+    assert "PostgreSQL only" in out.splitlines()[names.index("pg-gone")]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--only", "no-such-fault"], "unknown fault no-such-fault"),
+        (["--only", "pg-terminated"], "need --postgres"),
+    ],
+)
+def test_faults_refuses_what_it_cannot_run(
+    capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
+    from server.cli import main as rehab
+
+    assert rehab(["faults", *argv]) == 2  # refused before any process starts
+    out, err = capsys.readouterr()
+    assert out == "" and message in err and "Traceback" not in err
