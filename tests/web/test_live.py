@@ -46,6 +46,37 @@ def _samples(page: Page) -> int:
     return int(page.get_by_test_id("live-samples").inner_text())
 
 
+def _page_shot(page: Page, name: str) -> Path:
+    """A full-page screenshot taken from the top of the page: a page scrolled while the test
+    worked would draw the sticky emergency-stop bar at that scroll offset, over content, and
+    leave its reserved place empty (an artefact of the capture, not of the page)."""
+    page.evaluate("window.scrollTo(0, 0)")
+    return shot(page, name)
+
+
+_REGION_PIXELS = """(hexes) => {
+  const canvas = document.querySelector('[data-testid="chart-regions"] canvas');
+  const { data } = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height);
+  const rgb = hexes.map((h) => [1, 3, 5].map((i) => parseInt(h.slice(i, i + 2), 16)));
+  const counts = rgb.map(() => 0);
+  for (let i = 0; i < data.length; i += 4)
+    rgb.forEach(([r, g, b], k) => {
+      const d = Math.abs(data[i] - r) + Math.abs(data[i + 1] - g) + Math.abs(data[i + 2] - b);
+      if (d < 12) counts[k]++;
+    });
+  return counts;
+}"""
+
+
+def _palette() -> list[str]:
+    """``REGION_COLOURS`` of web/src/regions.ts (the dashboard's one palette)."""
+    import re
+
+    text = (Path(__file__).parents[2] / "web" / "src" / "regions.ts").read_text()
+    line = next(x for x in text.splitlines() if "REGION_COLOURS" in x and "=" in x)
+    return re.findall(r"#[0-9a-fA-F]{6}", line)
+
+
 def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
     stack = rig_stack
     offsite = watch_origin(tab, stack.base)
@@ -85,6 +116,10 @@ def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
         "SS-SR",
     }
     expect(tab.get_by_test_id("estop-rig-web")).to_be_visible()  # on every page while running
+    # "Time in each region" draws each bar in its region's colour (the palette), not grey.
+    palette = _palette()
+    assert len(palette) == 4, palette
+    wait_until(lambda: sum(tab.evaluate(_REGION_PIXELS, palette)) > 200)
 
     # A live a_h change: pending, then accepted by the rig.
     tab.get_by_test_id("live-ah-number").fill("4.5")
@@ -106,10 +141,10 @@ def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
         expect(tab.get_by_test_id("live-ah-status")).to_have_count(0)
         expect(tab.get_by_test_id("live-ah-error")).to_contain_text(words)
         expect(tab.get_by_test_id("live-ah-send")).to_be_disabled()
-    shot(tab, "11-live-a_h-refused")
+    _page_shot(tab, "11-live-a_h-refused")
     tab.get_by_test_id("live-ah-number").fill("4.5")
     time.sleep(1.5)
-    shot(tab, "11-live-session")
+    _page_shot(tab, "11-live-session")
 
     tab.get_by_test_id("stop").click()
     expect(tab.get_by_test_id("stop-result")).to_contain_text("Stop confirmed")
@@ -123,7 +158,7 @@ def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
     expect(tab.get_by_test_id("param-changes")).to_contain_text("1 live parameter change")
     for chart in ("review-distance", "review-force"):
         expect(tab.get_by_test_id(chart).locator("canvas")).to_be_visible()
-    assert tab.get_by_test_id("review-path").locator("polyline.trace").count() >= 1  # the trace
+    assert tab.get_by_test_id("review-path").locator(".trace").count() >= 1  # the trace
     tab.get_by_test_id("note-text").fill("Good effort; tired after 3 minutes.")
     tab.get_by_test_id("note-add").click()
     expect(tab.get_by_test_id("notes")).to_contain_text("Good effort; tired after 3 minutes.")
@@ -131,7 +166,7 @@ def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
         tab.get_by_test_id("csv").click()
     lines = Path(download.value.path()).read_text().splitlines()
     assert len(lines) > 1000 and "seq" in lines[0]
-    shot(tab, "12-session-review")
+    _page_shot(tab, "12-session-review")
 
     # Progress follows the live change: the session counts with the a_h in force after it.
     tab.goto(stack.url(f"/patients/{pid}/progress"))
@@ -155,6 +190,28 @@ def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Pag
     expect(button).to_be_visible()
     expect(tab.get_by_test_id("patient-table")).to_contain_text("running now")
     shot(tab, "14-estop-bar")
+    # At tablet width the top bar is one row (sign-out does not wrap), and the e-stop bar
+    # takes its own space above it: nothing lies under it at the top of the page.
+    bar = tab.locator(".estop-bar").bounding_box()
+    top = tab.locator("header.top").bounding_box()
+    brand = tab.locator("header.top .brand").bounding_box()
+    signout = tab.get_by_test_id("signout").bounding_box()
+    assert bar and top and brand and signout
+    assert bar["y"] + bar["height"] <= top["y"] + 0.5, (bar, top)
+    assert signout["height"] < 56 and abs(signout["y"] - brand["y"]) < 24, (signout, brand)
+    # Scrolled down, the e-stop stays in view; a control above that gets the keyboard focus
+    # is scrolled to below the bar, not under it.
+    tab.goto(stack.url(f"/patients/{pid}"))
+    first = tab.locator("main button").first
+    expect(first).to_be_visible()
+    tab.evaluate("window.scrollTo(0, document.body.scrollHeight)")
+    expect(button).to_be_in_viewport()
+    first.focus()
+    focused = first.bounding_box()
+    bar = tab.locator(".estop-bar").bounding_box()
+    assert focused and bar and focused["y"] >= bar["y"] + bar["height"] - 0.5, (focused, bar)
+    tab.goto(stack.url("/patients"))  # the stop below from the list, as before
+    expect(tab.get_by_test_id("patient-table")).to_contain_text("running now")
 
     stopped_at: list[float] = []
     core: Any = stack.rig.core

@@ -78,7 +78,7 @@ export function RigPage({ rigId }: { rigId: string }) {
     es.onmessage = (ev) => {
       const p = JSON.parse(ev.data) as LivePayload;
       for (let i = 0; i < p.seq.length; i += 10) {
-        buf.current.push(`${p.seq[i]}  t=${p.t[i].toFixed(3)}  x=(${p.x[i][0].toFixed(4)}, ${p.x[i][1].toFixed(4)})  f_h=(${p.f_h[i][0].toFixed(2)}, ${p.f_h[i][1].toFixed(2)})  region=${p.region[i]} sector=${p.sector[i]} k_p=${p.k_p[i].toFixed(1)}  ${p.state}`);
+        buf.current.push(`${p.seq[i]}  t=${p.t[i].toFixed(3)} s  x=(${p.x[i][0].toFixed(4)}, ${p.x[i][1].toFixed(4)}) m  f_h=(${p.f_h[i][0].toFixed(2)}, ${p.f_h[i][1].toFixed(2)}) N  region=${p.region[i]} sector=${p.sector[i]}  k_p=${p.k_p[i].toFixed(1)} N/m  ${p.state}`);
       }
       if (buf.current.length > 200) buf.current.splice(0, buf.current.length - 200);
       setLines(buf.current.slice(-40));

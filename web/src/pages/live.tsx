@@ -263,7 +263,7 @@ function Live({ session }: { session: SessionDetail }) {
           title="Time in each region so far (%)"
           testId="chart-regions"
           data={EMPTY_BARS}
-          series={[{ label: "% of the session", stroke: "#374151", fill: "rgba(55,65,81,0.35)", paths: barPaths() }]}
+          series={[{ label: "% of the session", stroke: REGION_COLOURS[0], fill: REGION_COLOURS[0], paths: barPaths() }]}
           xLabel="region"
           xTicks={{ splits: [0, 1, 2, 3], labels: [...REGION_NAMES] }}
           yLabel="%"
@@ -324,7 +324,10 @@ function Live({ session }: { session: SessionDetail }) {
   );
 }
 
-/** uPlot bar paths, built lazily so the module loads without a plot. */
+/** uPlot bar paths, built lazily so the module loads without a plot: one bar per region,
+ * each in its region's colour (the palette of ../regions). */
 function barPaths(): uPlot.Series.PathBuilder {
-  return uPlotLib.paths.bars!({ size: [0.6, 90], align: 0 });
+  // 3 = BarsPathBuilderFacetUnit.Color (a const enum: not importable under isolatedModules)
+  const colour = { unit: 3 as uPlot.Series.BarsPathBuilderFacetUnit, values: () => [...REGION_COLOURS] };
+  return uPlotLib.paths.bars!({ size: [0.6, 90], align: 0, disp: { fill: colour, stroke: colour } });
 }

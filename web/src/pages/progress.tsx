@@ -11,13 +11,23 @@ type ProgressOut = {
   current_a_h: number;
 };
 
-const PLOTS: [string, string, string, (v: number) => number][] = [
-  ["time_fraction_hdr", "Time in the free band (%)", "%", (v) => v * 100],
-  ["rms_error_m", "Typical distance from the path (cm)", "cm", (v) => v * 100],
-  ["work_patient_J", "Patient's work (J)", "J", (v) => v],
-  ["smoothness_sparc", "Smoothness (SPARC, closer to 0 is smoother)", "SPARC", (v) => v],
-  ["safety_stops", "Safety stops", "count", (v) => v],
+/** Each plot: the series key, its title, the legend's words, the axis unit, the value shown
+ * (from SI), and whether the axis starts at 0 (so that a small change is not drawn as a
+ * big one; SPARC is negative and keeps its own range). */
+const PLOTS: [string, string, string, string, (v: number) => number, "zero" | "percent" | "auto"][] = [
+  ["time_fraction_hdr", "Time in the free band (%)", "time in the free band (%)", "%", (v) => v * 100, "percent"],
+  ["rms_error_m", "Typical distance from the path (cm)", "typical distance (cm)", "cm", (v) => v * 100, "zero"],
+  ["work_patient_J", "Patient's work (J)", "patient's work (J)", "J", (v) => v, "zero"],
+  ["smoothness_sparc", "Smoothness (SPARC, closer to 0 is smoother)", "SPARC", "SPARC", (v) => v, "auto"],
+  ["safety_stops", "Safety stops", "safety stops", "count", (v) => v, "zero"],
 ];
+
+function yRange(values: (number | null)[], kind: "zero" | "percent" | "auto"): [number, number] | undefined {
+  if (kind === "percent") return [0, 100];
+  if (kind === "auto") return undefined;
+  const top = Math.max(0, ...values.map((v) => v ?? 0));
+  return [0, top > 0 ? top * 1.2 : 1];
+}
 
 export function Progress({ patientId }: { patientId: number }) {
   const patient = useLoad(async () => data(await api.GET("/api/patients/{patient_id}", { params: { path: { patient_id: patientId } } })), [patientId]);
@@ -40,13 +50,15 @@ export function Progress({ patientId }: { patientId: number }) {
         <p class="muted">No finished session yet: progress appears after the first one.</p>
       ) : (
         <div class="charts" data-testid="progress-charts">
-          {PLOTS.filter(([k]) => k in p.series).map(([k, title, unit, f]) => (
+          {PLOTS.filter(([k]) => k in p.series).map(([k, title, legend, unit, f, kind]) => {
+            const values = p.series[k].map((v) => (v == null ? null : f(v)));
+            return (
             <Chart
               key={k}
               title={`${title}, with a_h (cm) in force`}
-              data={[x, p.series[k].map((v) => (v == null ? null : f(v))), ah] as unknown as [number[], number[], number[]]}
+              data={[x, values, ah] as unknown as [number[], number[], number[]]}
               series={[
-                { label: `${unit}`, stroke: "#1f3a93", width: 2, points: { show: true, size: 7 } },
+                { label: legend, stroke: "#1f3a93", width: 2, points: { show: true, size: 7 } },
                 { label: "a_h in force (cm)", stroke: "#2e9d5b", width: 2, dash: [5, 4], scale: "y2", points: { show: true, size: 6 } },
               ]}
               y2Label="a_h (cm)"
@@ -54,10 +66,11 @@ export function Progress({ patientId }: { patientId: number }) {
               xRange={[0.5, Math.max(1, n) + 0.5]}
               xLabel="session number"
               yLabel={unit}
-              yRange={k === "safety_stops" ? [0, Math.max(1, ...p.series[k].map((v) => Number(v ?? 0))) * 1.2] : undefined}
+              yRange={yRange(values, kind)}
               height={190}
             />
-          ))}
+            );
+          })}
         </div>
       )}
       <StopsAcrossSessions patientId={patientId} />
