@@ -27,7 +27,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controller.law.checks import finite_array, finite_scalar
-from controller.law.constants import force_cap_interval
 from controller.law.params import LawParams, ParameterError
 from controller.law.smoothstep import falling_blend
 
@@ -131,14 +130,46 @@ def cap_band_radii(params: LawParams, band: float = CAP_BAND) -> tuple[float, ..
     return _band_radii(params, band)
 
 
+def _spring_force(rho: float, params: LawParams) -> float:
+    """The paper's spring force ``k_p(ρ)·ρ`` in N."""
+    if rho <= params.a_h:
+        return 0.0
+    v = math.exp(-params.a * (rho * rho - params.a_h**2))
+    return params.k1 * (1.0 - v) ** 2 * v * rho
+
+
+def _crossing(params: LawParams, level: float, lo: float, hi: float) -> float:
+    """The radius in ``[lo, hi]`` where ``k_p ρ`` crosses ``level`` (N), by bisection."""
+    below = _spring_force(lo, params) < level
+    while hi - lo > 4e-16 * hi:
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if (_spring_force(mid, params) < level) == below:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 @lru_cache(maxsize=256)
 def _band_radii(params: LawParams, band: float) -> tuple[float, ...]:
-    far = params._derived.a_r + params.h_t
+    # k_p ρ rises from 0 at a_h to one maximum and decays: golden-section search for it.
+    lo, hi = params.a_h, params._derived.a_r + params.h_t
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    while hi - lo > 1e-15 * hi:
+        c, d = hi - g * (hi - lo), lo + g * (hi - lo)
+        if _spring_force(c, params) > _spring_force(d, params):
+            hi = d
+        else:
+            lo = c
+    peak = 0.5 * (lo + hi)
+    top = _spring_force(peak, params)
+    far = 10.0 * (params._derived.a_r + params.h_t) + 10.0
     out: list[float] = []
-    for limit in ((1.0 - band) * params.force_limit, (1.0 + band) * params.force_limit):
-        edge = force_cap_interval(params.a_h, params.a, params.k1, limit, far=far)
-        if edge is not None:
-            out.extend(edge)
+    for level in ((1.0 - band) * params.force_limit, (1.0 + band) * params.force_limit):
+        if top > level:
+            out += [_crossing(params, level, params.a_h, peak), _crossing(params, level, peak, far)]
     return tuple(sorted(out))
 
 
