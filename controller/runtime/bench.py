@@ -205,7 +205,7 @@ def bench_runtime(
         idle_from = _cpu(node)
         time.sleep(min(10.0, max(2.0, duration / 4)))
         idle_loop_cpu, idle_process_cpu = _share(idle_from, _cpu(node))
-        idle_spin = node.loop.spin_ns / 1000.0
+        idle_spin = node.loop.spin() / 1000.0  # what an idle loop spins (idle_spin_us)
         node.core.submit_command(Command(command_id="b", kind="start", session_id="bench"))
         start_ticks, start_overruns = node.loop.stats.ticks, node.loop.stats.overruns
         start_missed = node.loop.stats.missed
@@ -222,7 +222,7 @@ def bench_runtime(
         missed = node.loop.stats.missed - start_missed
         sub.undeclare()
         realtime = dict(node.loop.realtime)
-        stream_spin = node.loop.spin_ns / 1000.0
+        stream_spin = node.loop.spin() / 1000.0
         extra = (
             _with_replays(node, session, keys, min(10.0, max(2.0, duration / 3))) if replays else {}
         )
