@@ -1,5 +1,5 @@
 """Dashboard figures in headless Chromium against the real server (run from the repository
-root: ``python benchmarks/web_bench.py [--live-seconds 60] [--json]``).
+root: ``python benchmarks/web_bench.py [--only review] [--live-seconds 60] [--json]``).
 
 - **patient list**: time from navigation to the list of 500 patients painted (and the
   browser's first contentful paint), signed in, SQLite.
@@ -15,12 +15,14 @@ Figures vary with the machine; nothing here asserts a time.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import tempfile
 import threading
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -155,19 +157,96 @@ _READY_REVIEW = """() => {
 }"""
 
 
+def _at_first(ready: str) -> str:
+    """``ready`` that also records in the page the moment it first holds (``__readyAt``, ms
+    from navigation), so the figure does not include the round trip back to Playwright."""
+    return f"""() => {{
+  if (window.__readyAt === undefined && ({ready})()) window.__readyAt = performance.now();
+  return window.__readyAt !== undefined;
+}}"""
+
+
 def _timed(page: Any, url: str, ready: str, runs: int) -> list[float]:
     """ms from navigation start to ``ready`` (checked on every animation frame)."""
     out = []
     for _ in range(runs):
         page.goto(url, wait_until="commit")
         try:
-            page.wait_for_function(ready, polling="raf", timeout=60_000)
+            page.wait_for_function(_at_first(ready), polling="raf", timeout=60_000)
         except Exception:
             page.screenshot(path="var/web_bench_failure.png", full_page=True)
             print(f"not ready: {url} (screenshot var/web_bench_failure.png)", file=sys.stderr)
             raise
-        out.append(float(page.evaluate("performance.now()")))
+        out.append(float(page.evaluate("window.__readyAt")))
     return out
+
+
+@contextlib.contextmanager
+def _rig(endpoint: str, tmp: Path) -> Iterator[None]:
+    """A simulated rig listening on ``endpoint`` (Zenoh on loopback)."""
+    from controller.law.presets import SIM_DEFAULT
+    from controller.runtime.core import RuntimeLimits
+    from controller.runtime.node import RigNode, simulated_rig
+
+    node = RigNode(
+        "rig-live", simulated_rig("tremor"), params=SIM_DEFAULT.replace(a_h=0.03),
+        limits=RuntimeLimits(overrun_streak=10**9), listen=[endpoint],
+        journal_dir=tmp / "journal",
+    )  # fmt: skip
+    with node:
+        yield
+
+
+def _requests(page: Any) -> list[dict[str, Any]]:
+    """The API requests of the last navigation: path, start and duration (ms), bytes."""
+    entries = page.evaluate(
+        """() => performance.getEntriesByType('resource')
+            .filter((e) => e.name.includes('/api/'))
+            .map((e) => ({path: new URL(e.name).pathname + new URL(e.name).search,
+                          start_ms: Math.round(e.startTime), ms: Math.round(e.duration),
+                          kB: Math.round(e.encodedBodySize / 1024)}))"""
+    )
+    return list(entries)
+
+
+def _live(page: Any, context: Any, base: str, seconds: float) -> list[dict[str, Any]]:
+    """Frames per second and JS heap of the live page of a session on the simulated rig."""
+    import httpx
+
+    with httpx.Client(base_url=base, timeout=10.0) as c:
+        r = c.post("/api/auth/login", json={"username": "tina", "password": PASSWORD})
+        c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+        end = time.monotonic() + 20
+        while time.monotonic() < end and not any(x["online"] for x in c.get("/api/rigs").json()):
+            time.sleep(0.2)
+        pid = c.get("/api/patients", params={"q": "B-0001"}).json()[0]["id"]
+        live = c.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-live"}).json()
+        page.close()  # a fresh page: no DOM left from the list and the review
+        page = context.new_page()
+        page.goto(f"{base}/sessions/{live['id']}/live")
+        page.get_by_test_id("rig-state").wait_for()
+        cdp = context.new_cdp_session(page)
+        cdp.send("Performance.enable")
+        samples = []
+        t0 = time.monotonic()
+        last_frames = int(page.evaluate("window.__rehabFrames ?? 0"))
+        last_t = t0
+        while time.monotonic() - t0 < seconds:
+            time.sleep(min(5.0, seconds / 6))
+            now = time.monotonic()
+            frames = int(page.evaluate("window.__rehabFrames ?? 0"))
+            metrics = {m["name"]: m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]}
+            samples.append(
+                {
+                    "t_s": round(now - t0, 1),
+                    "fps": round((frames - last_frames) / (now - last_t), 1),
+                    "js_heap_mb": round(metrics["JSHeapUsedSize"] / 2**20, 2),
+                    "dom_nodes": int(metrics["Nodes"]),
+                }
+            )
+            last_frames, last_t = frames, now
+        c.post(f"/api/sessions/{live['id']}/stop", json={})
+    return samples
 
 
 def main() -> None:
@@ -176,7 +255,13 @@ def main() -> None:
     parser.add_argument("--live-seconds", type=float, default=60.0)
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--only",
+        choices=("list", "review", "live"),
+        help="measure one page only (review: no rig and no Zenoh are started)",
+    )
     args = parser.parse_args()
+    wanted = {args.only} if args.only else {"list", "review", "live"}
 
     from playwright.sync_api import sync_playwright
 
@@ -190,101 +275,67 @@ def main() -> None:
         session_id = _prepare(url, args.patients)
         figures["prepare_s"] = round(time.perf_counter() - t, 1)
 
-        from controller.law.presets import SIM_DEFAULT
-        from controller.runtime.core import RuntimeLimits
-        from controller.runtime.node import RigNode, simulated_rig
-
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
-        node = RigNode(
-            "rig-live", simulated_rig("tremor"), params=SIM_DEFAULT.replace(a_h=0.03),
-            limits=RuntimeLimits(overrun_streak=10**9), listen=[endpoint],
-            journal_dir=Path(tmp) / "journal",
-        )  # fmt: skip
-        with node, sync_playwright() as p:
-            base, server, thread = _serve(url, [endpoint])
+        with contextlib.ExitStack() as stack:
+            endpoint = ""
+            if "live" in wanted:
+                endpoint = f"tcp/127.0.0.1:{_free_port()}"
+                stack.enter_context(_rig(endpoint, Path(tmp)))
+            p = stack.enter_context(sync_playwright())
+            base, server, thread = _serve(url, [endpoint] if endpoint else [])
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
             context = browser.new_context(viewport={"width": 768, "height": 1024})
             context.add_init_script("localStorage.setItem('rehab.viewer', 'off')")
             page = context.new_page()
             _sign_in(page, base)
-
-            times = _timed(page, base + "/patients", _READY_LIST, args.runs)
-            fcp = page.evaluate(
-                "performance.getEntriesByName('first-contentful-paint')[0]?.startTime ?? null"
-            )
-            figures["patient_list_ms"] = {
-                "median": sorted(times)[len(times) // 2],
-                "max": max(times),
-                "fcp_ms": fcp,
-            }
-            times = _timed(page, f"{base}/sessions/{session_id}", _READY_REVIEW, args.runs)
-            figures["review_30min_ms"] = {
-                "median": sorted(times)[len(times) // 2],
-                "max": max(times),
-            }
-
-            # Live: start a session on the simulated rig through the API, open its page.
-            import httpx
-
-            with httpx.Client(base_url=base, timeout=10.0) as c:
-                r = c.post("/api/auth/login", json={"username": "tina", "password": PASSWORD})
-                c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
-                end = time.monotonic() + 20
-                while time.monotonic() < end and not any(
-                    x["online"] for x in c.get("/api/rigs").json()
-                ):
-                    time.sleep(0.2)
-                pid = c.get("/api/patients", params={"q": "B-0001"}).json()[0]["id"]
-                live = c.post(
-                    "/api/sessions", json={"patient_id": pid, "rig_id": "rig-live"}
-                ).json()
-                page.close()  # a fresh page: no DOM left from the list and the review
-                page = context.new_page()
-                page.goto(f"{base}/sessions/{live['id']}/live")
-                page.get_by_test_id("rig-state").wait_for()
-                cdp = context.new_cdp_session(page)
-                cdp.send("Performance.enable")
-                samples = []
-                t0 = time.monotonic()
-                last_frames = int(page.evaluate("window.__rehabFrames ?? 0"))
-                last_t = t0
-                while time.monotonic() - t0 < args.live_seconds:
-                    time.sleep(min(5.0, args.live_seconds / 6))
-                    now = time.monotonic()
-                    frames = int(page.evaluate("window.__rehabFrames ?? 0"))
-                    metrics = {
-                        m["name"]: m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]
-                    }
-                    samples.append(
-                        {
-                            "t_s": round(now - t0, 1),
-                            "fps": round((frames - last_frames) / (now - last_t), 1),
-                            "js_heap_mb": round(metrics["JSHeapUsedSize"] / 2**20, 2),
-                            "dom_nodes": int(metrics["Nodes"]),
-                        }
-                    )
-                    last_frames, last_t = frames, now
-                c.post(f"/api/sessions/{live['id']}/stop", json={})
-            figures["live"] = samples
+            if "list" in wanted:
+                times = _timed(page, base + "/patients", _READY_LIST, args.runs)
+                fcp = page.evaluate(
+                    "performance.getEntriesByName('first-contentful-paint')[0]?.startTime ?? null"
+                )
+                figures["patient_list_ms"] = {
+                    "median": sorted(times)[len(times) // 2],
+                    "max": max(times),
+                    "fcp_ms": fcp,
+                }
+            if "review" in wanted:
+                times = _timed(page, f"{base}/sessions/{session_id}", _READY_REVIEW, args.runs)
+                figures["review_30min_ms"] = {
+                    "median": sorted(times)[len(times) // 2],
+                    "max": max(times),
+                    "requests": _requests(page),
+                }
+            if "live" in wanted:
+                figures["live"] = _live(page, context, base, args.live_seconds)
             browser.close()
             server.should_exit = True
             thread.join(timeout=15)
     if args.json:
         print(json.dumps(figures, indent=2))
         return
-    pl, rv = figures["patient_list_ms"], figures["review_30min_ms"]
-    print(f"set-up (500 patients, a stored 30-minute session): {figures['prepare_s']} s")
     print(
-        f"patient list, {args.patients} patients painted: median {pl['median']:.0f} ms, "
-        f"max {pl['max']:.0f} ms (first contentful paint {pl['fcp_ms']:.0f} ms)"
+        f"set-up ({args.patients} patients, a stored 30-minute session): {figures['prepare_s']} s"
     )
-    print(f"30-minute session review ready: median {rv['median']:.0f} ms, max {rv['max']:.0f} ms")
-    print("live page:  t (s)   fps   JS heap (MB)   DOM nodes")
-    for s in figures["live"]:
+    if "patient_list_ms" in figures:
+        pl = figures["patient_list_ms"]
         print(
-            f"          {s['t_s']:6.1f} {s['fps']:5.1f}   {s['js_heap_mb']:8.2f}"
-            f"      {s['dom_nodes']}"
+            f"patient list, {args.patients} patients painted: median {pl['median']:.0f} ms, "
+            f"max {pl['max']:.0f} ms (first contentful paint {pl['fcp_ms']:.0f} ms)"
         )
+    if "review_30min_ms" in figures:
+        rv = figures["review_30min_ms"]
+        print(
+            f"30-minute session review ready: median {rv['median']:.0f} ms, "
+            f"max {rv['max']:.0f} ms; its requests (last run):"
+        )
+        for r in rv["requests"]:
+            print(f"    {r['start_ms']:5d} ms +{r['ms']:4d} ms {r['kB']:5d} kB  {r['path']}")
+    if "live" in figures:
+        print("live page:  t (s)   fps   JS heap (MB)   DOM nodes")
+        for s in figures["live"]:
+            print(
+                f"          {s['t_s']:6.1f} {s['fps']:5.1f}   {s['js_heap_mb']:8.2f}"
+                f"      {s['dom_nodes']}"
+            )
 
 
 if __name__ == "__main__":

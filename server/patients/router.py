@@ -3,20 +3,25 @@
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 from fastapi import APIRouter, Query, Request
 
+from server.audit.service import record
 from server.deps import DB, PathId, Therapist
-from server.errors import DomainError
+from server.errors import DomainError, conflict
 from server.patients import service
 from server.patients.models import Patient
 from server.patients.schemas import (
+    Dismissal,
     EffectiveOut,
     LiveConfig,
     PatientCreate,
     PatientOut,
     PatientUpdate,
     PatientUpdated,
+    RecommendationAnswer,
+    RecommendationOut,
 )
 from server.sessions.models import TherapySession
 from server.stages.schemas import RadiiOut
@@ -139,3 +144,66 @@ def archive_patient(patient_id: PathId, user: Therapist, db: DB) -> PatientOut:
 def unarchive_patient(patient_id: PathId, user: Therapist, db: DB) -> PatientOut:
     patient = service.get_patient(db, patient_id)
     return _out(service.set_archived(db, user, patient, False))
+
+
+def _current(db: DB, patient: Patient, body: RecommendationAnswer) -> dict[str, Any]:
+    """The patient's recommendation now, which must be the one the client answers."""
+    from server.sessions.service import recommendation
+
+    _, rec, current = recommendation(db, patient)
+    if rec["change"] == "keep":
+        raise conflict(f"there is nothing to answer: the recommendation is to keep a_h at "
+                       f"{current * 100:.1f} cm")  # fmt: skip
+    if body.change != rec["change"] or abs(body.recommended_a_h - rec["recommended_a_h"]) > 1e-9:
+        raise conflict(
+            f"the recommendation has changed (now {rec['change']} a_h to "
+            f"{rec['recommended_a_h'] * 100:.1f} cm): reload the page"
+        )
+    return rec
+
+
+@router.post("/{patient_id}/recommendation/dismiss", response_model=RecommendationOut)
+def dismiss_recommendation(
+    patient_id: PathId, body: RecommendationAnswer, user: Therapist, db: DB
+) -> RecommendationOut:
+    """Dismiss the recommended next ``a_h`` (audited ``recommendation_dismissed``: who, when,
+    which recommendation, the optional reason). It stays dismissed until a new one differs
+    (another value, change or set of sessions); ``a_h`` is not changed."""
+    from server.sessions.service import DISMISSED, dismissal_of, recommendation_key
+
+    patient = service.get_patient(db, patient_id)
+    if patient.archived:
+        raise conflict(f"patient {patient.code!r} is archived")
+    rec = _current(db, patient, body)
+    record(db, user, DISMISSED, entity="patient", entity_id=patient.id,
+           new=recommendation_key(rec), reason=body.reason)  # fmt: skip
+    db.flush()
+    dismissed = dismissal_of(db, patient.id, rec)
+    return RecommendationOut(
+        recommendation=rec, dismissed=Dismissal.model_validate(dismissed) if dismissed else None
+    )
+
+
+@router.post("/{patient_id}/recommendation/approve", response_model=RecommendationOut)
+def approve_recommendation(
+    patient_id: PathId, body: RecommendationAnswer, request: Request, user: Therapist, db: DB
+) -> RecommendationOut:
+    """Approve the recommended next ``a_h``: one change of the patient's ``a_h``, audited as
+    ``parameter_changed`` with the reason ``recommendation approved (…)`` and sent to a
+    running session's rig like any change (409 with nothing changed if the rig refuses)."""
+    patient = service.get_patient(db, patient_id)
+    rec = _current(db, patient, body)
+    before = service.effective_params(patient).a_h
+    why = (f"recommendation approved ({rec['change']} {before * 100:.1f} → "
+           f"{rec['recommended_a_h'] * 100:.1f} cm)")  # fmt: skip
+    reason = f"{why}: {body.reason}" if body.reason else why
+    session = service.running_session(db, patient.id)
+    update = service.update_patient(db, user, patient, {"a_h": rec["recommended_a_h"]}, reason)
+    live = LiveConfig(sent=False, accepted=None, reason="parameters unchanged")
+    if update.parameters_changed:
+        live = _send_live_config(request, session, patient, reason, user.username)
+    return RecommendationOut(
+        recommendation=rec,
+        dismissed=None,
+        patient=PatientUpdated(**_out(patient).model_dump(), live_config=live),
+    )

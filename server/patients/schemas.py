@@ -133,3 +133,33 @@ class LiveConfig(BaseModel):
 
 class PatientUpdated(PatientOut):
     live_config: LiveConfig
+
+
+class RecommendationAnswer(BaseModel):
+    """Approve or dismiss the recommendation the progress page shows: the client names the
+    one it showed (``recommended_a_h``, m, and ``change``), so a stale page is refused."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    recommended_a_h: Number = Field(
+        description="m, as in the progress answer", ge=_A_H.low, le=_A_H.high
+    )
+    change: Literal["widen", "narrow"]
+    reason: Annotated[str, Line(500)] = Field(
+        default="", description="optional; saved in the audit trail"
+    )
+
+
+class Dismissal(BaseModel):
+    at: datetime
+    username: str
+    reason: str
+
+
+class RecommendationOut(BaseModel):
+    """The recommendation after the answer, and its dismissal (if dismissed)."""
+
+    recommendation: dict[str, Any]
+    dismissed: Dismissal | None
+    patient: PatientUpdated | None = Field(
+        default=None, description="the patient after an approval"
+    )

@@ -1,12 +1,12 @@
-"""Rigs as seen on Zenoh: online or offline, last seen, loop health."""
+"""Rigs as seen on Zenoh: online or offline, last seen, loop health, the arm's geometry."""
 
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import APIRouter, Request
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from server.deps import DB, RigIdPath, Staff
@@ -14,6 +14,45 @@ from server.errors import not_found
 from server.rigs.models import Rig
 
 router = APIRouter(prefix="/api", tags=["rigs"])
+
+
+#: Clearance a path keeps from the edges of the reachable annulus (m), as the rigs check it
+#: (``controller.sim.trajectories.validate``).
+PATH_MARGIN_M = 0.02
+
+
+class RigGeometry(BaseModel):
+    """The planar arm of a rig in its base frame (m): a path must lie in the annulus
+    ``reach_min_m + margin_m ≤ ‖x − base_m‖ ≤ reach_max_m − margin_m``."""
+
+    l1_m: float = Field(description="shoulder-to-elbow link length, m")
+    l2_m: float = Field(description="elbow-to-handle link length, m")
+    base_m: list[float] = Field(
+        min_length=2, max_length=2, description="the shoulder joint (x, y) in the base frame, m"
+    )
+    reach_min_m: float = Field(description="inner radius of the reachable annulus, |l1 − l2|")
+    reach_max_m: float = Field(description="outer radius of the reachable annulus, l1 + l2")
+    margin_m: float = Field(description="clearance a path keeps from both edges, m")
+    source: Literal["rig", "nominal"] = Field(
+        description="'rig': reported by the rig; 'nominal': the product's nominal arm, used "
+        "while the rig's status does not carry its links"
+    )
+
+
+def geometry_of(status: Any) -> RigGeometry:
+    """The arm a rig reports in its status, else the product's nominal arm."""
+    from controller.arm.planar2 import TwoLinkParams
+
+    arm = getattr(status, "arm", None) if status is not None else None
+    source: Literal["rig", "nominal"] = "rig"
+    if not (isinstance(arm, tuple | list) and len(arm) == 2 and min(arm) > 0):
+        nominal = TwoLinkParams()
+        arm, source = (nominal.l1, nominal.l2), "nominal"
+    l1, l2 = float(arm[0]), float(arm[1])
+    return RigGeometry(
+        l1_m=l1, l2_m=l2, base_m=[0.0, 0.0], reach_min_m=abs(l1 - l2), reach_max_m=l1 + l2,
+        margin_m=PATH_MARGIN_M, source=source,
+    )  # fmt: skip
 
 
 class RigOut(BaseModel):
@@ -26,12 +65,19 @@ class RigOut(BaseModel):
     last_seen: datetime | None
     health: dict[str, Any]
     session_id: str = ""
+    geometry: RigGeometry
+
+
+_ROW_FIELDS = ("id", "name", "online", "state", "first_seen", "last_seen", "health")
 
 
 def _with_live(request: Request, row: Rig) -> RigOut:
-    out = RigOut.model_validate(row)
     bridge = request.app.state.bridge
     live = bridge.live.get(row.id) if bridge is not None else None
+    status = live.status if live is not None else None
+    out = RigOut.model_validate(
+        {**{k: getattr(row, k) for k in _ROW_FIELDS}, "geometry": geometry_of(status)}
+    )
     if live is not None:
         out.online = live.online
         out.session_id = live.session_id

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 from fastapi import APIRouter, Query, Request
-from fastapi.responses import StreamingResponse
+from fastapi.responses import Response, StreamingResponse
 from sqlalchemy import select
 
 from controller.law import radii
@@ -26,6 +26,7 @@ from server.sessions.schemas import (
     CommandResult,
     NoteIn,
     NoteOut,
+    OverviewOut,
     ParamChangeOut,
     Reason,
     SessionCreate,
@@ -404,6 +405,26 @@ def session_series(
     return data
 
 
+@router.get(
+    "/sessions/{session_id}/overview",
+    response_model=OverviewOut,
+    responses={200: {"model": OverviewOut}},
+)
+def session_overview(
+    session_id: SessionIdPath,
+    user: Staff,
+    db: DB,
+    width: int = Query(default=1000, ge=100, le=4000, description="chart width, px"),
+    trace_points: int = Query(default=6000, ge=100, le=20000),
+) -> Response:
+    """Everything the review page draws in one answer: the charts min/max-decimated to one
+    bucket per pixel of ``width`` (spikes are kept), the hand's trace and the region radii
+    (from the 50 Hz chunk summaries; cached while the stored telemetry is unchanged)."""
+    row = _session(db, session_id)
+    body = service.overview(db, row.id, width, trace_points, radii(_law(row.params)).as_dict())
+    return Response(body, media_type="application/json")
+
+
 def _law(params: dict[str, Any]) -> Any:
     from controller.law import LawParams
 
@@ -502,42 +523,17 @@ def state_of_flags(flags: int) -> str:
     return "running" if flags & tm.FLAG_SESSION else "idle"
 
 
-def _history_entry(db: DB, row: TherapySession) -> dict[str, Any]:
-    """A finished session for progress: its metrics, the ``a_h`` in force at its end, the one
-    it started with and every live change (rig sample ``seq``, rig time ``t`` in s)."""
-    changes = service.param_changes_of(db, row.id)
-    a_h = row.params.get("a_h")
-    start = changes[0].params.get("before", {}).get("a_h", a_h) if changes else a_h
-    return {
-        **(row.metrics or {}),
-        "state": row.state,
-        "id": row.id,
-        "a_h": a_h,
-        "a_h_start": start,
-        "a_h_changes": [{"seq": c.seq, "t": c.t, "a_h": c.a_h} for c in changes],
-        "started_at": row.started_at.isoformat() if row.started_at else None,
-    }
-
-
 @router.get("/patients/{patient_id}/progress")
 def progress(patient_id: PathId, user: Therapist, db: DB) -> dict[str, Any]:
-    """Metrics across a patient's sessions and the recommended next ``a_h`` (to be approved
-    by the therapist, who applies it by updating the patient)."""
-    from server.patients.service import effective_params
-    from server.sessions.progress import progress_series, recommend_a_h
+    """Metrics across a patient's sessions and the recommended next ``a_h`` (approved or
+    dismissed by the therapist: ``POST /api/patients/{id}/recommendation/approve|dismiss``);
+    ``dismissed`` says who dismissed this very recommendation, when and why (else null)."""
+    from server.sessions.progress import progress_series
 
     patient = db.get(Patient, patient_id)
     if patient is None:
         raise not_found("patient")
-    rows = list(
-        db.scalars(
-            select(TherapySession)
-            .where(TherapySession.patient_id == patient_id)
-            .order_by(TherapySession.created_at)
-        )
-    )
-    history = [_history_entry(db, r) for r in rows if r.metrics is not None]
-    current = effective_params(patient).a_h
+    history, rec, current = service.recommendation(db, patient)
     return {
         "patient_id": patient_id,
         "sessions": [
@@ -552,6 +548,7 @@ def progress(patient_id: PathId, user: Therapist, db: DB) -> dict[str, Any]:
             for h in history
         ],
         "series": progress_series(history),
-        "recommendation": recommend_a_h(history, current),
+        "recommendation": rec,
+        "dismissed": service.dismissal_of(db, patient.id, rec),
         "current_a_h": current,
     }

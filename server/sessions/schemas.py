@@ -109,3 +109,32 @@ class CommandResult(BaseModel):
     reason: str
     state: str
     session: SessionOut | None = None
+
+
+class OverviewCharts(BaseModel):
+    """Chart series, two points per pixel bucket (its minimum and maximum)."""
+
+    t: list[float] = Field(description="s from the session's first sample")
+    error_cm: list[float] = Field(description="distance of the hand from the path, cm")
+    force_n: list[float] = Field(description="magnitude of the patient's force, N")
+    allowed_n: list[float] = Field(description="magnitude of the force allowed, N")
+    k_p: list[float] = Field(description="restoring stiffness applied, N/m")
+
+
+class OverviewTrace(BaseModel):
+    """The hand's trace and the desired path in the rig's base frame (m)."""
+
+    x: list[tuple[float, float]]
+    x_des: list[tuple[float, float]]
+    region: list[int] = Field(description="the outermost band of the samples each point covers")
+
+
+class OverviewOut(BaseModel):
+    """What the review page draws, in one answer."""
+
+    t0: float = Field(description="rig time of the first sample, s")
+    duration_s: float
+    samples: int = Field(description="summary samples the overview was made from (50 Hz)")
+    charts: OverviewCharts
+    trace: OverviewTrace
+    radii: dict[str, float] = Field(description="a_h, a_i, a_r, a_t of the session's end, m")

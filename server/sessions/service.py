@@ -3,7 +3,9 @@ and the metrics computed when a session ends. No I/O besides the caller's DB ses
 
 from __future__ import annotations
 
+import threading
 import uuid
+from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -133,6 +135,132 @@ def series(db: Session, session_id: str, max_points: int = 2000) -> dict[str, li
         "sector": data["sector"].tolist(),
         "k_p": data["k_p"].round(2).tolist(),
     }
+
+
+#: Overviews kept in memory (encoded answers), newest used last: a finished session's
+#: stored telemetry does not change, and a late replay changes the key.
+OVERVIEW_CACHE_SIZE = 16
+_overview_cache: OrderedDict[tuple[Any, ...], bytes] = OrderedDict()
+_overview_lock = threading.Lock()
+#: Sessions whose decoded summaries are kept (about 5 MB for 30 minutes at 50 Hz).
+SUMMARY_CACHE_SIZE = 4
+_summary_cache: OrderedDict[str, tuple[tuple[int, int, int], NDArray[np.void]]] = OrderedDict()
+
+
+def _stored_key(db: Session, session_id: str) -> tuple[int, int, int]:
+    """``(chunks, samples, newest seq)`` stored: changes whenever a chunk is added."""
+    from sqlalchemy import func
+
+    count, n, last = db.execute(
+        select(
+            func.count(TelemetryChunk.id),
+            func.coalesce(func.sum(TelemetryChunk.n), 0),
+            func.coalesce(func.max(TelemetryChunk.last_seq), -1),
+        ).where(TelemetryChunk.session_id == session_id)
+    ).one()
+    return int(count), int(n), int(last)
+
+
+def summary_samples(db: Session, session_id: str) -> NDArray[np.void]:
+    """Every chunk summary of a session (one sample per 20 ms at 1 kHz), in order."""
+    rows = db.execute(
+        select(TelemetryChunk.summary)
+        .where(TelemetryChunk.session_id == session_id)
+        .order_by(TelemetryChunk.first_seq)
+    ).scalars()
+    raw = b"".join(read_summary(s).tobytes() for s in rows)
+    return np.frombuffer(raw, dtype=SUMMARY_DTYPE)
+
+
+def envelope(
+    t: NDArray[np.float64], columns: dict[str, NDArray[Any]], buckets: int
+) -> dict[str, NDArray[Any]]:
+    """Min/max decimation for a chart ``buckets`` pixels wide: per bucket of consecutive
+    samples (at most ``buckets`` of equal length) two points, at its first and last time,
+    holding each column's minimum and maximum in the order they occurred (a spike inside a
+    bucket is kept)."""
+    n = t.size
+    if n <= 2 * buckets:
+        return {"t": t, **columns}
+    k = -(-n // buckets)  # samples per bucket
+    m = -(-n // k)  # buckets
+    pad = m * k - n
+    first = np.arange(m) * k
+    last = np.minimum(first + k - 1, n - 1)
+    out: dict[str, NDArray[Any]] = {"t": np.stack([t[first], t[last]], axis=1).ravel()}
+    for name, v in columns.items():
+        rows = np.concatenate([v, np.repeat(v[-1:], pad)]).reshape(m, k)
+        lo = first + rows.argmin(axis=1)
+        hi = first + rows.argmax(axis=1)
+        a, b = np.minimum(lo, hi), np.maximum(lo, hi)
+        out[name] = np.stack([v[np.minimum(a, n - 1)], v[np.minimum(b, n - 1)]], axis=1).ravel()
+    return out
+
+
+def overview(
+    db: Session, session_id: str, width: int, trace_points: int, radii: dict[str, float]
+) -> bytes:
+    """The review page's data in one JSON answer (see ``OverviewOut``): the charts' series
+    min/max-decimated to ``width`` buckets, the hand's trace and desired path at most
+    ``trace_points`` points (each point's band is the outermost one of the samples it
+    stands for), from the 50 Hz summaries; cached per stored state."""
+    import json
+
+    stored = _stored_key(db, session_id)
+    key = (session_id, width, trace_points, tuple(sorted(radii.items())), *stored)
+    with _overview_lock:
+        hit = _overview_cache.get(key)
+        if hit is not None:
+            _overview_cache.move_to_end(key)
+            return hit
+        cached = _summary_cache.get(session_id)
+    if cached is not None and cached[0] == stored:
+        data = cached[1]
+    else:
+        data = summary_samples(db, session_id)
+        with _overview_lock:
+            _summary_cache[session_id] = (stored, data)
+            while len(_summary_cache) > SUMMARY_CACHE_SIZE:
+                _summary_cache.popitem(last=False)
+    t = data["t"].astype(np.float64)
+    x = data["x"].astype(np.float64)
+    x_des = data["x_des"].astype(np.float64)
+    columns = {
+        "error_m": np.hypot(*(x - x_des).T) if data.size else np.zeros(0),
+        "f_h_N": np.hypot(*data["f_h"].astype(np.float64).T) if data.size else np.zeros(0),
+        "f_allowed_N": (
+            np.hypot(*data["f_allowed"].astype(np.float64).T) if data.size else np.zeros(0)
+        ),
+        "k_p": data["k_p"].astype(np.float64),
+    }
+    charts = envelope(t, columns, width)
+    stride = max(1, -(-data.size // trace_points))
+    starts = np.arange(0, data.size, stride)
+    region = np.maximum.reduceat(data["region"], starts) if data.size else np.zeros(0, np.uint8)
+    answer = {
+        "t0": float(t[0]) if t.size else 0.0,
+        "duration_s": float(t[-1] - t[0]) if t.size else 0.0,
+        "samples": int(data.size),
+        "charts": {
+            "t": np.round(charts["t"] - (t[0] if t.size else 0.0), 3).tolist(),
+            "error_cm": np.round(charts["error_m"] * 100, 3).tolist(),
+            "force_n": np.round(charts["f_h_N"], 2).tolist(),
+            "allowed_n": np.round(charts["f_allowed_N"], 2).tolist(),
+            "k_p": np.round(charts["k_p"], 1).tolist(),
+        },
+        "trace": {
+            "x": np.round(x[starts], 4).tolist(),
+            "x_des": np.round(x_des[starts], 4).tolist(),
+            "region": region.tolist(),
+        },
+        "radii": radii,
+    }
+    body = json.dumps(answer, separators=(",", ":")).encode()
+    with _overview_lock:
+        _overview_cache[key] = body
+        while len(_overview_cache) > OVERVIEW_CACHE_SIZE:
+            _overview_cache.popitem(last=False)
+    return body
 
 
 def csv_rows(samples: NDArray[np.void]) -> Iterator[str]:
@@ -284,3 +412,74 @@ def finalise_session(db: Session, session_id: str, missing: Sequence[Interval] =
         row.last_seq = int(samples["seq"][-1]) if row.last_seq in (None, -1) else row.last_seq
     if row.state == SessionState.RUNNING.value:
         row.state = SessionState.STOPPED.value
+
+
+def history_entry(db: Session, row: TherapySession) -> dict[str, Any]:
+    """A finished session for progress: its metrics, the ``a_h`` in force at its end, the one
+    it started with and every live change (rig sample ``seq``, rig time ``t`` in s)."""
+    changes = param_changes_of(db, row.id)
+    a_h = row.params.get("a_h")
+    start = changes[0].params.get("before", {}).get("a_h", a_h) if changes else a_h
+    return {
+        **(row.metrics or {}),
+        "state": row.state,
+        "id": row.id,
+        "a_h": a_h,
+        "a_h_start": start,
+        "a_h_changes": [{"seq": c.seq, "t": c.t, "a_h": c.a_h} for c in changes],
+        "started_at": row.started_at.isoformat() if row.started_at else None,
+    }
+
+
+def recommendation(
+    db: Session, patient: Patient
+) -> tuple[list[dict[str, Any]], dict[str, Any], float]:
+    """``(history, recommendation, current a_h in m)`` of a patient: the finished sessions
+    oldest first and :func:`server.sessions.progress.recommend_a_h` over them."""
+    from server.patients.service import effective_params
+    from server.sessions.progress import recommend_a_h
+
+    rows = db.scalars(
+        select(TherapySession)
+        .where(TherapySession.patient_id == patient.id)
+        .order_by(TherapySession.created_at)
+    )
+    history = [history_entry(db, r) for r in rows if r.metrics is not None]
+    current = effective_params(patient).a_h
+    return history, recommend_a_h(history, current), current
+
+
+def recommendation_key(rec: dict[str, Any]) -> dict[str, Any]:
+    """What identifies a recommendation: a new one differs in one of these."""
+    return {
+        "recommended_a_h": rec["recommended_a_h"],
+        "change": rec["change"],
+        "based_on": [str(x) for x in rec.get("based_on", [])],
+    }
+
+
+#: The audit action of a dismissed recommendation.
+DISMISSED = "recommendation_dismissed"
+
+
+def dismissal_of(db: Session, patient_id: int, rec: dict[str, Any]) -> dict[str, Any] | None:
+    """``{"at", "username", "reason"}`` when the patient's newest dismissal (audit trail)
+    is of this very recommendation, else ``None``."""
+    from server.audit.models import AuditEntry
+
+    entry = db.scalars(
+        select(AuditEntry)
+        .where(
+            AuditEntry.action == DISMISSED,
+            AuditEntry.entity == "patient",
+            AuditEntry.entity_id == str(patient_id),
+        )
+        .order_by(AuditEntry.id.desc())
+        .limit(1)
+    ).first()
+    if entry is None or entry.new is None:
+        return None
+    dismissed = {k: entry.new.get(k) for k in ("recommended_a_h", "change", "based_on")}
+    if dismissed != recommendation_key(rec):
+        return None
+    return {"at": entry.at.isoformat(), "username": entry.username, "reason": entry.reason}

@@ -257,12 +257,57 @@ export interface paths {
         };
         /**
          * Progress
-         * @description Metrics across a patient's sessions and the recommended next ``a_h`` (to be approved
-         *     by the therapist, who applies it by updating the patient).
+         * @description Metrics across a patient's sessions and the recommended next ``a_h`` (approved or
+         *     dismissed by the therapist: ``POST /api/patients/{id}/recommendation/approve|dismiss``);
+         *     ``dismissed`` says who dismissed this very recommendation, when and why (else null).
          */
         get: operations["progress_api_patients__patient_id__progress_get"];
         put?: never;
         post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/recommendation/approve": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Approve Recommendation
+         * @description Approve the recommended next ``a_h``: one change of the patient's ``a_h``, audited as
+         *     ``parameter_changed`` with the reason ``recommendation approved (…)`` and sent to a
+         *     running session's rig like any change (409 with nothing changed if the rig refuses).
+         */
+        post: operations["approve_recommendation_api_patients__patient_id__recommendation_approve_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/patients/{patient_id}/recommendation/dismiss": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Dismiss Recommendation
+         * @description Dismiss the recommended next ``a_h`` (audited ``recommendation_dismissed``: who, when,
+         *     which recommendation, the optional reason). It stays dismissed until a new one differs
+         *     (another value, change or set of sessions); ``a_h`` is not changed.
+         */
+        post: operations["dismiss_recommendation_api_patients__patient_id__recommendation_dismiss_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -539,6 +584,28 @@ export interface paths {
          *     not its text).
          */
         post: operations["add_note_api_sessions__session_id__notes_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/overview": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Session Overview
+         * @description Everything the review page draws in one answer: the charts min/max-decimated to one
+         *     bucket per pixel of ``width`` (spikes are kept), the hand's trace and the region radii
+         *     (from the 50 Hz chunk summaries; cached while the stored telemetry is unchanged).
+         */
+        get: operations["session_overview_api_sessions__session_id__overview_get"];
+        put?: never;
+        post?: never;
         delete?: never;
         options?: never;
         head?: never;
@@ -888,6 +955,18 @@ export interface components {
             /** State */
             state: string;
         };
+        /** Dismissal */
+        Dismissal: {
+            /**
+             * At
+             * Format: date-time
+             */
+            at: string;
+            /** Reason */
+            reason: string;
+            /** Username */
+            username: string;
+        };
         /**
          * EffectiveOut
          * @description The region parameters a session of this patient runs with, and their radii.
@@ -1063,6 +1142,85 @@ export interface components {
             id: number;
             /** Text */
             text: string;
+        };
+        /**
+         * OverviewCharts
+         * @description Chart series, two points per pixel bucket (its minimum and maximum).
+         */
+        OverviewCharts: {
+            /**
+             * Allowed N
+             * @description magnitude of the force allowed, N
+             */
+            allowed_n: number[];
+            /**
+             * Error Cm
+             * @description distance of the hand from the path, cm
+             */
+            error_cm: number[];
+            /**
+             * Force N
+             * @description magnitude of the patient's force, N
+             */
+            force_n: number[];
+            /**
+             * K P
+             * @description restoring stiffness applied, N/m
+             */
+            k_p: number[];
+            /**
+             * T
+             * @description s from the session's first sample
+             */
+            t: number[];
+        };
+        /**
+         * OverviewOut
+         * @description What the review page draws, in one answer.
+         */
+        OverviewOut: {
+            charts: components["schemas"]["OverviewCharts"];
+            /** Duration S */
+            duration_s: number;
+            /**
+             * Radii
+             * @description a_h, a_i, a_r, a_t of the session's end, m
+             */
+            radii: {
+                [key: string]: number;
+            };
+            /**
+             * Samples
+             * @description summary samples the overview was made from (50 Hz)
+             */
+            samples: number;
+            /**
+             * T0
+             * @description rig time of the first sample, s
+             */
+            t0: number;
+            trace: components["schemas"]["OverviewTrace"];
+        };
+        /**
+         * OverviewTrace
+         * @description The hand's trace and the desired path in the rig's base frame (m).
+         */
+        OverviewTrace: {
+            /**
+             * Region
+             * @description the outermost band of the samples each point covers
+             */
+            region: number[];
+            /** X */
+            x: [
+                number,
+                number
+            ][];
+            /** X Des */
+            x_des: [
+                number,
+                number
+            ][];
         };
         /**
          * ParamChangeOut
@@ -1330,6 +1488,42 @@ export interface components {
              */
             reason: string;
         };
+        /**
+         * RecommendationAnswer
+         * @description Approve or dismiss the recommendation the progress page shows: the client names the
+         *     one it showed (``recommended_a_h``, m, and ``change``), so a stale page is refused.
+         */
+        RecommendationAnswer: {
+            /**
+             * Change
+             * @enum {string}
+             */
+            change: "widen" | "narrow";
+            /**
+             * Reason
+             * @description optional; saved in the audit trail
+             * @default
+             */
+            reason: string;
+            /**
+             * Recommended A H
+             * @description m, as in the progress answer
+             */
+            recommended_a_h: number;
+        };
+        /**
+         * RecommendationOut
+         * @description The recommendation after the answer, and its dismissal (if dismissed).
+         */
+        RecommendationOut: {
+            dismissed: components["schemas"]["Dismissal"] | null;
+            /** @description the patient after an approval */
+            patient?: components["schemas"]["PatientUpdated"] | null;
+            /** Recommendation */
+            recommendation: {
+                [key: string]: unknown;
+            };
+        };
         /** RegionsOut */
         RegionsOut: {
             /**
@@ -1360,6 +1554,49 @@ export interface components {
                 [key: string]: unknown;
             };
         };
+        /**
+         * RigGeometry
+         * @description The planar arm of a rig in its base frame (m): a path must lie in the annulus
+         *     ``reach_min_m + margin_m ≤ ‖x − base_m‖ ≤ reach_max_m − margin_m``.
+         */
+        RigGeometry: {
+            /**
+             * Base M
+             * @description the shoulder joint (x, y) in the base frame, m
+             */
+            base_m: number[];
+            /**
+             * L1 M
+             * @description shoulder-to-elbow link length, m
+             */
+            l1_m: number;
+            /**
+             * L2 M
+             * @description elbow-to-handle link length, m
+             */
+            l2_m: number;
+            /**
+             * Margin M
+             * @description clearance a path keeps from both edges, m
+             */
+            margin_m: number;
+            /**
+             * Reach Max M
+             * @description outer radius of the reachable annulus, l1 + l2
+             */
+            reach_max_m: number;
+            /**
+             * Reach Min M
+             * @description inner radius of the reachable annulus, |l1 − l2|
+             */
+            reach_min_m: number;
+            /**
+             * Source
+             * @description 'rig': reported by the rig; 'nominal': the product's nominal arm, used while the rig's status does not carry its links
+             * @enum {string}
+             */
+            source: "rig" | "nominal";
+        };
         /** RigOut */
         RigOut: {
             /**
@@ -1367,6 +1604,7 @@ export interface components {
              * Format: date-time
              */
             first_seen: string;
+            geometry: components["schemas"]["RigGeometry"];
             /** Health */
             health: {
                 [key: string]: unknown;
@@ -2381,6 +2619,98 @@ export interface operations {
             };
         };
     };
+    approve_recommendation_api_patients__patient_id__recommendation_approve_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["RecommendationAnswer"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RecommendationOut"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    dismiss_recommendation_api_patients__patient_id__recommendation_dismiss_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["RecommendationAnswer"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RecommendationOut"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
     patient_stops_api_patients__patient_id__stops_get: {
         parameters: {
             query?: never;
@@ -3074,6 +3404,53 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["NoteOut"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    session_overview_api_sessions__session_id__overview_get: {
+        parameters: {
+            query?: {
+                /** @description chart width, px */
+                width?: number;
+                trace_points?: number;
+            };
+            header?: never;
+            path: {
+                /** @description the session's id (UUID) */
+                session_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["OverviewOut"];
                 };
             };
             /** @description the request was refused (problem details) */

@@ -22,9 +22,8 @@ export function NewSession({ patientId }: { patientId: number }) {
   const free = online.filter((r) => r.state !== "running" && !r.session_id);
   const chosen = rigId || free[0]?.id || "";
   const set = (patch: Partial<ExerciseForm>) => setEx({ ...ex, ...patch });
-  const arm = (online.find((r) => r.id === chosen)?.health as Record<string, unknown> | undefined)?.arm as { l1?: number; l2?: number } | undefined;
-  const reach = arm?.l1 && arm?.l2 ? arm.l1 + arm.l2 : 0.8;
-  const inner = arm?.l1 && arm?.l2 ? Math.abs(arm.l1 - arm.l2) : 0;
+  // The chosen rig's arm from /api/rigs (the nominal arm when the rig does not report its own).
+  const geometry = online.find((r) => r.id === chosen)?.geometry ?? rigs[0]?.geometry;
 
   const exercise = () => ({
     kind: ex.kind,
@@ -72,6 +71,9 @@ export function NewSession({ patientId }: { patientId: number }) {
   if (patient.error) return <main><ErrorBox error={patient.error} /></main>;
   const p = patient.value;
   if (!p) return <main><Loading what="the patient" /></main>;
+  const reach = geometry?.reach_max_m ?? 0.8;
+  const inner = geometry?.reach_min_m ?? 0;
+  const clearance = (geometry?.margin_m ?? 0.02) + p.effective.radii.a_t;
   const num = (v: string, fallback: number) => (Number.isFinite(Number(v)) && v !== "" ? Number(v) : fallback);
 
   return (
@@ -161,8 +163,20 @@ export function NewSession({ patientId }: { patientId: number }) {
         </section>
         <section class="card">
           <h2>Drawn to scale</h2>
-          <Workspace exercise={{ ...ex, size: ex.kind === "circle" ? [ex.size[0], ex.size[0]] : ex.size }} reach={reach} inner={inner} testId="exercise-drawing" />
-          <p class="muted">The grey disc is what the arm can reach ({(reach * 100).toFixed(0)} cm from the base); grid lines every 10 cm.</p>
+          <Workspace
+            exercise={{ ...ex, size: ex.kind === "circle" ? [ex.size[0], ex.size[0]] : ex.size }}
+            reach={reach}
+            inner={inner}
+            base={(geometry?.base_m as [number, number] | undefined) ?? [0, 0]}
+            clearance={clearance}
+            testId="exercise-drawing"
+          />
+          <p class="muted" data-testid="workspace-legend">
+            Grey: what the arm reaches{geometry ? ` (links ${cm(geometry.l1_m, 0)} + ${cm(geometry.l2_m, 0)})` : ""}, up to {cm(reach, 0)} from the base. Green: where
+            the path must stay for this patient ({cm(inner + clearance, 0)} to {cm(reach - clearance, 0)}: {cm(geometry?.margin_m ?? 0.02, 0)} from the edges plus the
+            safety band a_t {cm(p.effective.radii.a_t)}). Grid lines every 10 cm.
+            {(!geometry || geometry.source === "nominal") && " The rig does not report its arm yet: this is the product's nominal arm."}
+          </p>
         </section>
       </div>
       <ErrorBox error={error} />

@@ -11,7 +11,8 @@ import { PatientForm } from "./patients";
 
 type Recommendation = { recommended_a_h: number; change: string; reason: string; based_on: unknown[] };
 const BEYOND_A_T = "rgba(143,29,34,0.22)";
-type ProgressOut = { recommendation: Recommendation; current_a_h: number };
+type Dismissed = { at: string; username: string; reason: string };
+type ProgressOut = { recommendation: Recommendation; current_a_h: number; dismissed: Dismissed | null };
 
 function useRegions(params: Record<string, unknown>, a_h: number) {
   const [regions, setRegions] = useState<Regions | null>(null);
@@ -214,7 +215,7 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
 
 function History({ patientId, version }: { patientId: number; version: number }) {
   const audit = useLoad(async () => data(await api.GET("/api/audit", { params: { query: { entity: "patient", entity_id: String(patientId), limit: 200 } } })), [patientId, version]);
-  const changes = (audit.value ?? []).filter((a) => a.action === "parameter_changed" || a.action === "patient_created" || a.action.includes("archiv"));
+  const changes = (audit.value ?? []).filter((a) => a.action === "parameter_changed" || a.action === "recommendation_dismissed" || a.action === "patient_created" || a.action.includes("archiv"));
   const show = (v: Record<string, unknown> | null | undefined) =>
     v
       ? Object.entries(v)
@@ -245,7 +246,11 @@ function History({ patientId, version }: { patientId: number; version: number })
                   <td>{fmtDate(a.at)}</td>
                   <td>{a.username || "system"}</td>
                   <td>
-                    {a.action === "parameter_changed" ? `${show(a.old)} → ${show(a.new)}` : a.action.replace("_", " ")}
+                    {a.action === "parameter_changed"
+                      ? `${show(a.old)} → ${show(a.new)}`
+                      : a.action === "recommendation_dismissed"
+                        ? `recommendation dismissed (${String(a.new?.change ?? "")} a_h to ${cm(Number(a.new?.recommended_a_h))}); a_h unchanged`
+                        : a.action.replace("_", " ")}
                   </td>
                   <td>{a.reason || <span class="muted">—</span>}</td>
                 </tr>
@@ -274,27 +279,45 @@ function shortDate(iso: string): string {
 }
 
 function RecommendationCard({ patient, version, onApplied }: { patient: Patient; version: number; onApplied: (p: Patient, note: string) => void }) {
-  const prog = useLoad(() => getJson<ProgressOut>(`/api/patients/${patient.id}/progress`), [patient.id, version]);
+  const [answered, setAnswered] = useState(0);
+  const prog = useLoad(() => getJson<ProgressOut>(`/api/patients/${patient.id}/progress`), [patient.id, version, answered]);
   const sessions = useLoad(async () => data(await api.GET("/api/sessions", { params: { query: { patient_id: patient.id, limit: 200 } } })), [patient.id, version]);
   const when = new Map((sessions.value ?? []).map((s) => [s.id, shortDate(s.started_at ?? s.created_at)]));
-  const key = `rehab.dismissed.${patient.id}`;
-  const [dismissed, setDismissed] = useState(() => localStorage.getItem(key) ?? "");
+  const [dismissing, setDismissing] = useState(false);
+  const [why, setWhy] = useState("");
+  const [busy, setBusy] = useState(false);
   const [error, setError] = useState<unknown>(null);
   const rec = prog.value?.recommendation;
   if (prog.error) return <ErrorBox error={prog.error} />;
   if (!rec) return null;
-  const id = `${rec.recommended_a_h}:${rec.reason}`;
+  const dismissed = prog.value?.dismissed ?? null;
+  const answer = { recommended_a_h: rec.recommended_a_h, change: rec.change as "widen" | "narrow", reason: "" };
   const approve = async () => {
+    setBusy(true);
+    setError(null);
     try {
-      const r = data(
-        await api.PATCH("/api/patients/{patient_id}", {
-          params: { path: { patient_id: patient.id } },
-          body: { a_h: rec.recommended_a_h, reason: `recommendation approved: ${rec.reason}`.slice(0, 500) },
-        }),
-      );
-      onApplied(r, `Recommendation approved: a_h is now ${cm(rec.recommended_a_h)}.`);
+      const r = data(await api.POST("/api/patients/{patient_id}/recommendation/approve", { params: { path: { patient_id: patient.id } }, body: answer }));
+      onApplied(r.patient as unknown as Patient, `Recommendation approved: a_h is now ${cm(rec.recommended_a_h)}.`);
     } catch (e) {
       setError(e);
+    } finally {
+      setBusy(false);
+    }
+  };
+  const dismiss = async (e: Event) => {
+    e.preventDefault();
+    setBusy(true);
+    setError(null);
+    try {
+      data(await api.POST("/api/patients/{patient_id}/recommendation/dismiss", { params: { path: { patient_id: patient.id } }, body: { ...answer, reason: why.trim() } }));
+      setDismissing(false);
+      setWhy("");
+      setAnswered((n) => n + 1);
+      onApplied(patient, `Recommendation dismissed: a_h stays ${cm(prog.value?.current_a_h)}.`);
+    } catch (err) {
+      setError(err);
+    } finally {
+      setBusy(false);
     }
   };
   return (
@@ -303,32 +326,35 @@ function RecommendationCard({ patient, version, onApplied }: { patient: Patient;
       <p>
         <strong>{cm(rec.recommended_a_h)}</strong> ({rec.change}). <span class="muted" data-testid="recommendation-reason">{plainReason(rec.reason, when)}</span>
       </p>
-      {dismissed === id ? (
-        <p class="muted">
-          Dismissed.{" "}
-          <button
-            class="link"
-            onClick={() => {
-              localStorage.removeItem(key);
-              setDismissed("");
-            }}
-          >
-            show again
-          </button>
+      {dismissed ? (
+        <p class="muted" data-testid="recommendation-dismissed">
+          Dismissed by {dismissed.username} on {fmtDate(dismissed.at)}
+          {dismissed.reason ? ` (${dismissed.reason})` : ""}. It comes back when a new session changes the recommendation.
         </p>
       ) : rec.change !== "keep" ? (
-        <div class="row">
-          <button onClick={approve}>Approve: set a_h to {cm(rec.recommended_a_h)}</button>
-          <button
-            class="secondary"
-            onClick={() => {
-              localStorage.setItem(key, id);
-              setDismissed(id);
-            }}
-          >
-            Dismiss
-          </button>
-        </div>
+        dismissing ? (
+          <form class="row" onSubmit={dismiss}>
+            <label class="grow">
+              Why not (optional, kept in the audit trail)
+              <input value={why} maxLength={500} onInput={(e) => setWhy(e.currentTarget.value)} data-testid="dismiss-reason" />
+            </label>
+            <button type="submit" disabled={busy} data-testid="dismiss-confirm">
+              Dismiss the recommendation
+            </button>
+            <button type="button" class="secondary" onClick={() => setDismissing(false)}>
+              Keep it
+            </button>
+          </form>
+        ) : (
+          <div class="row">
+            <button onClick={approve} disabled={busy} data-testid="approve">
+              Approve: set a_h to {cm(rec.recommended_a_h)}
+            </button>
+            <button class="secondary" onClick={() => setDismissing(true)} data-testid="dismiss">
+              Dismiss
+            </button>
+          </div>
+        )
       ) : null}
       <ErrorBox error={error} />
     </section>

@@ -2,7 +2,8 @@
 // charts over time with every live parameter change marked; metrics with their meaning;
 // safety stops; therapist notes; CSV export; the 3D replay.
 import { useMemo, useState } from "preact/hooks";
-import { ApiError, api, data, getJson, type SessionDetail } from "../api";
+import type { AlignedData } from "uplot";
+import { ApiError, api, data, type Schemas, type SessionDetail } from "../api";
 import { Chart, type Mark } from "../chart";
 import { REGION_BANDS, REGION_COLOURS, REGION_NAMES, cm, regionColour } from "../regions";
 import { ErrorBox, Loading, fmtDate, fmtDuration, useLoad } from "../ui";
@@ -10,17 +11,15 @@ import { Workspace, type ExerciseForm } from "../workspace";
 import { ReportLink, StopRecords, WhatIfCard } from "./insight";
 import { ViewerFrame } from "./live";
 
-export type Series = {
-  t: number[];
-  x: [number, number][];
-  x_des: [number, number][];
-  error_m: number[];
-  f_h_N: number[];
-  f_allowed_N: number[];
-  region: number[];
-  k_p: number[];
-  radii: { a_h: number; a_i: number; a_r: number; a_t: number };
-};
+export type Overview = Schemas["OverviewOut"];
+
+/** Chart width to ask the server for: one min/max bucket per CSS pixel of the page's
+ * column, rounded up to 200 px so that nearby widths share the server's cache. */
+function chartWidth(): number {
+  const main = document.querySelector("main") ?? document.body;
+  const w = Math.min(main.clientWidth || window.innerWidth, 2000);
+  return Math.max(200, Math.ceil(w / 200) * 200);
+}
 
 type Note = { id?: number; at?: string; created_at?: string; username?: string; author?: string; text: string };
 
@@ -135,7 +134,8 @@ function ahSummary(s: SessionDetail): string {
 
 export function SessionReview({ sessionId }: { sessionId: string }) {
   const session = useLoad(async () => data(await api.GET("/api/sessions/{session_id}", { params: { path: { session_id: sessionId } } })) as SessionDetail, [sessionId]);
-  const series = useLoad(() => getJson<Series>(`/api/sessions/${sessionId}/series?max_points=2000`), [sessionId]);
+  // One request for everything drawn, sent at the same time as the session's own.
+  const series = useLoad(async () => data(await api.GET("/api/sessions/{session_id}/overview", { params: { path: { session_id: sessionId }, query: { width: chartWidth() } } })), [sessionId]);
   const s = session.value;
   const d = series.value;
 
@@ -155,16 +155,21 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
   }, [s]);
 
   const stops = (s?.events ?? []).filter((e) => ["safety_stop", "emergency_stop", "fault"].includes(e.kind));
-  const t0 = d?.t[0] ?? 0;
+  const t0 = d?.t0 ?? 0;
   const shifted = (m: Mark[]) => m.map((x) => ({ ...x, at: x.at - t0 }));
+  const trace = useMemo(() => (d ? { points: d.trace.x as [number, number][], colours: d.trace.region.map(regionColour) } : undefined), [d]);
+  const charts = useMemo(() => {
+    if (!d) return null;
+    const c = d.charts;
+    return { distance: [c.t, c.error_cm] as AlignedData, force: [c.t, c.force_n, c.allowed_n] as AlignedData, kp: [c.t, c.k_p] as AlignedData };
+  }, [d]);
 
   if (session.error) return <main><ErrorBox error={session.error} /></main>;
   if (!s) return <main><Loading what="the session" /></main>;
   const ex = s.exercise as unknown as ExerciseForm;
-  const radii = d?.radii;
-  const t = d ? d.t.map((x) => x - t0) : [];
-  const trace = d ? { points: d.x, colours: d.region.map(regionColour) } : undefined;
-  const mid = d && d.x_des.length ? d.x_des[Math.floor(d.x_des.length / 2)] : ex.center;
+  const radii = d?.radii as { a_h: number; a_i: number; a_r: number; a_t: number } | undefined;
+  const desired = d?.trace.x_des as [number, number][] | undefined;
+  const mid = desired && desired.length ? desired[Math.floor(desired.length / 2)] : ex.center;
   const circles: [number, number, number, string][] | undefined = radii
     ? [
         [mid[0], mid[1], radii.a_h, REGION_COLOURS[0]],
@@ -204,7 +209,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
       <div class="two-col">
         <section class="card">
           <h2>The path and the hand's trace</h2>
-          <Workspace exercise={ex} desired={d?.x_des} trace={trace} regionRadii={circles} testId="review-path" fit />
+          <Workspace exercise={ex} desired={desired} trace={trace} regionRadii={circles} testId="review-path" fit />
           <p class="muted">Dashed: the path the rig asked for. The trace is coloured by band (green free, amber restoring, red safety stop); the circles show a_h, a_r and a_t around one point of the path. Bar: 5 cm.</p>
         </section>
         <section class="card">
@@ -212,13 +217,13 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
           {s.metrics ? <Metrics m={s.metrics as Record<string, unknown>} /> : <p class="muted">The metrics are computed when the session ends.</p>}
         </section>
       </div>
-      {d ? (
+      {charts ? (
         <div class="charts">
-          <Chart title="Distance to the path (cm), with the bands and the parameter changes" testId="review-distance" data={[t, d.error_m.map((v) => v * 100)]} series={[{ label: "distance (cm)", stroke: "#1f2937", width: 1.5 }]} xLabel="time (s)" yLabel="cm" yBands={bands} marks={shifted(marks)} />
+          <Chart title="Distance to the path (cm), with the bands and the parameter changes" testId="review-distance" data={charts.distance} series={[{ label: "distance (cm)", stroke: "#1f2937", width: 1.5 }]} xLabel="time (s)" yLabel="cm" yBands={bands} marks={shifted(marks)} />
           <Chart
             title="Patient's force and the force allowed (N)"
             testId="review-force"
-            data={[t, d.f_h_N, d.f_allowed_N]}
+            data={charts.force}
             series={[
               { label: "patient's force (N)", stroke: "#1f3a93", width: 1.5 },
               { label: "allowed force (N)", stroke: "#e0a100", width: 1.5, dash: [6, 4] },
@@ -227,7 +232,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
             yLabel="N"
             marks={shifted(marks)}
           />
-          <Chart title="Restoring stiffness applied (N/m)" testId="review-kp" data={[t, d.k_p]} series={[{ label: "k_p (N/m)", stroke: "#6b21a8", width: 1.5 }]} xLabel="time (s)" yLabel="N/m" marks={shifted(marks)} height={180} />
+          <Chart title="Restoring stiffness applied (N/m)" testId="review-kp" data={charts.kp} series={[{ label: "k_p (N/m)", stroke: "#6b21a8", width: 1.5 }]} xLabel="time (s)" yLabel="N/m" marks={shifted(marks)} height={180} />
         </div>
       ) : (
         <Loading what="the charts" />
