@@ -42,6 +42,9 @@ class Settings(BaseSettings):
     pki_dir: str = ""
     #: A rig whose liveliness is gone this long has its running session aborted, s.
     rig_lost_grace_s: float = Field(default=15.0, gt=0.0)
+    #: How long the server keeps asking an absent rig for a session's missing samples
+    #: before it finalises the session with what is stored (and audits the loss), s.
+    rig_journal_wait_s: float = Field(default=600.0, gt=0.0, le=7 * 86400.0)
     web_dir: str = ""
 
     # --- input --------------------------------------------------------------------------

@@ -6,8 +6,8 @@ database writes, so the order of frames and events is kept. Replays run on short
 threads (one at a time per session) and feed their frames back through the same queue.
 Nothing the rig still holds is given up: what is missing is asked for again, with backoff,
 until it is stored, the rig answers completely that it no longer holds it, or the rig has
-been away for longer than ``JOURNAL_WAIT_S``; a session finalised with samples missing is
-audited (``session_incomplete``).
+been away for longer than ``Settings.rig_journal_wait_s``; a session finalised with samples
+missing is audited (``session_incomplete``).
 
 Storage is lossless: samples are acknowledged to the rig (:class:`StoredAck`) only once
 committed; a failed write leaves them pending in memory (and on the rig) and is retried with
@@ -83,10 +83,6 @@ REPLAY_PIECE = 100_000  # most samples per replay query (a session starts at 20 
 REPLAY_PIECE_MIN = 1_000  # fewest samples per replay query (a slow rig: halved on timeouts)
 REPLAY_TIMEOUT_S = 10.0  # s a replay query waits for the rig's answer
 RETRY_MIN_S, RETRY_MAX_S = 1.0, 30.0  # delays after a replay without a complete answer
-#: s a rig may stay away (no liveliness) before an ended session of it is finalised with
-#: what is still missing; while the rig is there, the server asks until it has everything
-#: or the rig answers it no longer holds it.
-JOURNAL_WAIT_S = 600.0
 #: Stop reasons of the rig's safety stops (the patient's movement): the session is
 #: ``stopped`` and counts for progress; any other stop (fault, emergency) is ``aborted``.
 SAFETY_STOPS = ("entered SS-SR", "force limit", "speed limit")
@@ -740,7 +736,7 @@ class Bridge:
                 return
             self._fill_gaps(track, now)
         self._storage_recovered()
-        wait = float(getattr(self.settings, "rig_journal_wait_s", JOURNAL_WAIT_S))
+        wait = self.settings.rig_journal_wait_s
         for track in list(self.tracks.values()):
             resolved = track.ended and track.last_seq is not None and track.last_seq >= 0
             if not resolved:
@@ -748,7 +744,7 @@ class Bridge:
             if track.resolved_since is None:
                 track.resolved_since = now
             # Complete, or what is still missing is gone: the rig answered that it no
-            # longer holds it, or the rig has been away for longer than JOURNAL_WAIT_S. It is
+            # longer holds it, or the rig has been away for longer than rig_journal_wait_s. It is
             # counted as missing (from what is actually stored) and audited.
             given_up = (
                 track.inflight == 0
