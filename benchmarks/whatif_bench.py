@@ -3,9 +3,11 @@
 
 - **timing**: a stored session of ``--minutes`` at 1 kHz (made by the simulator with the
   edge-riding patient and stored as the bridge stores it, SQLite) replayed through the
-  server's own worker pool: a cold worker (process start, imports, compiled code loaded),
-  the first what-if (load, fit, replay, metrics) and a second one with another ``a_h``
-  (cached fit: replay and metrics only). Wall and CPU seconds of the worker.
+  server's own worker pool: the worker's start and warm-up (what the server does in the
+  background at startup: process start, imports, a tiny fit and replay that loads the
+  compiled code), then the first what-if on the warm worker (load, fit, replay, metrics)
+  and a second one with another ``a_h`` (cached fit: replay and metrics only). Wall and
+  CPU seconds of the worker; the request wall time is what a therapist waits.
 - **quality**: for several simulated patients (``--quality-seconds`` each, a_h = 2 cm):
   the replay with the recording's own ``a_h`` against the recording (time in H-DR, RMS
   error), and the prediction at a_h = 3 cm against the same patient simulated there.
@@ -47,8 +49,12 @@ def timing(minutes: float) -> dict[str, Any]:
         db.engine.dispose()
         pool = worker.ReplayPool(cpu_s=120.0, wall_s=300.0)
         try:
+            # What the server does at startup, in the background: start the worker, warm it.
             t0 = time.perf_counter()
-            warm = pool.run("bench", worker.warm)
+            starting = pool.prestart(url)
+            if starting is not None:
+                starting.join()
+            warm = pool.warmed(timeout=300.0) or {"wall_s": float("nan"), "cpu_s": float("nan")}
             cold = time.perf_counter() - t0
             runs = []
             for a_h in (0.02, 0.03):
@@ -72,7 +78,8 @@ def timing(minutes: float) -> dict[str, Any]:
         "samples": samples,
         "store_s": made,
         "cold_worker_s": cold,
-        "warm_sim_s": warm["wall_s"],
+        "warm_up_wall_s": warm["wall_s"],
+        "warm_up_cpu_s": warm["cpu_s"],
         "runs": runs,
     }
 
@@ -160,7 +167,9 @@ def main() -> None:
         if not args.json:
             t = out["timing"]
             print(f"\n{t['minutes']:g}-minute session ({t['samples']} samples), stored in "
-                  f"{t['store_s']:.1f} s; cold worker {t['cold_worker_s']:.1f} s")  # fmt: skip
+                  f"{t['store_s']:.1f} s; worker start and warm-up (at server startup, in the "
+                  f"background) {t['cold_worker_s']:.1f} s (warm-up in the worker: "
+                  f"{t['warm_up_wall_s']:.1f} s wall, {t['warm_up_cpu_s']:.2f} s CPU)")  # fmt: skip
             for r in t["runs"]:
                 fit = "cached" if r["fit_cached"] else f"{r['fit_wall_s']:.2f} s"
                 print(

@@ -8,9 +8,11 @@ cannot be replayed or a parameter out of bounds); a replay that overruns its bud
 from __future__ import annotations
 
 import threading
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request, Response
+from fastapi import APIRouter, FastAPI, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
@@ -24,7 +26,20 @@ from server.patients.models import Patient
 from server.sessions.models import SessionState, TherapySession
 from server.stages.models import Stage
 
-router = APIRouter(prefix="/api", tags=["insight"])
+
+@asynccontextmanager
+async def _warm_replays(app: FastAPI) -> AsyncIterator[None]:
+    """At the app's startup, start the what-if worker and warm it in the background (it
+    does not delay startup or readiness; see :mod:`server.insight.worker`). The worker
+    belongs to the process, not to one app: it stays for the next app of the process."""
+    from server.insight import worker
+
+    settings = getattr(app.state, "settings", None)
+    worker.pool().prestart(getattr(settings, "database_url", None))
+    yield
+
+
+router = APIRouter(prefix="/api", tags=["insight"], lifespan=_warm_replays)
 
 #: Sessions in these states can be replayed, reported and exported.
 ENDED = (SessionState.COMPLETED.value, SessionState.STOPPED.value, SessionState.ABORTED.value)

@@ -67,6 +67,8 @@ DRIFT_KNOTS = 40
 DRIFT_MIN_S = 8.0
 #: Points of the path polyline the phase tracker searches.
 PATH_POINTS = 4096
+#: Phases per turn of the tangent table of a replay's open-loop force.
+FRAME_POINTS = 8192
 #: A desired point farther than this from the path (m) is off it (the approach move).
 ON_PATH_M = 0.005
 #: Target length of a fitting block (s) and the most blocks a fit uses.
@@ -239,6 +241,28 @@ class FittedPatient(pt.PatientModel):
                     force[inside, j] += np.interp(t[inside], self.event_t, self.event_f[:, j])
         return force
 
+    def open_loop_fast(self, t: FloatArray, phi: FloatArray) -> FloatArray:
+        """:meth:`open_loop` in one compiled pass (what a replay's million steps use): the
+        path's tangent from a table of ``FRAME_POINTS`` phases, interpolated; the rest as
+        :meth:`open_loop`. ``t`` increasing (s), ``phi`` (rad)."""
+        grid = np.linspace(0.0, 2.0 * math.pi, FRAME_POINTS + 1)
+        tangent, _ = _frame(self.trajectory, grid)
+        f, ax, bx, ay, by = self.tremor if self.tremor is not None else (0.0,) * 5
+        out = np.empty((t.size, 2))
+        _open_loop_kernel(
+            np.ascontiguousarray(t, dtype=np.float64),
+            np.ascontiguousarray(phi, dtype=np.float64),
+            np.ascontiguousarray(tangent),
+            np.ascontiguousarray(self.push, dtype=np.float64),
+            np.ascontiguousarray(self.drift_t, dtype=np.float64),
+            np.ascontiguousarray(self.drift, dtype=np.float64).reshape(-1, 2),
+            np.array([f, ax, bx, ay, by, self.time_shift]),
+            np.ascontiguousarray(self.event_t, dtype=np.float64),
+            np.ascontiguousarray(self.event_f, dtype=np.float64).reshape(-1, 2),
+            out,
+        )
+        return out
+
     def _drive(
         self, t: FloatArray, desired: TrajectorySample, rng: np.random.Generator
     ) -> pt.PatientDrive:
@@ -249,7 +273,7 @@ class FittedPatient(pt.PatientModel):
             xd_int=desired.xd,
             k_int=np.full(n, self.stiffness),
             d_int=np.full(n, self.damping),
-            f_ext=self.open_loop(t, phi),
+            f_ext=self.open_loop_fast(t, phi),
             spastic_gain=self.spastic_gain,
             spastic_threshold=self.spastic_threshold,
         )
@@ -271,6 +295,88 @@ class FittedPatient(pt.PatientModel):
             else float(math.hypot(*self.tremor[1:3]) + math.hypot(*self.tremor[3:5])) / 2.0,
             "events": int(_count_runs(self.event_t)),
         }
+
+
+@numba.njit(cache=True)
+def _interp_at(x: float, xp: FloatArray, fp: FloatArray, j: int) -> tuple[float, float, int]:
+    """``np.interp`` of the two columns of ``fp`` (K, 2) at ``x`` (constant beyond the ends),
+    searching forward from index ``j`` (``x`` increases from call to call); returns the
+    two values and the index to start from next time."""
+    k = xp.shape[0]
+    if x <= xp[0]:
+        return fp[0, 0], fp[0, 1], 0
+    if x >= xp[k - 1]:
+        return fp[k - 1, 0], fp[k - 1, 1], j
+    while j + 1 < k - 1 and xp[j + 1] <= x:
+        j += 1
+    span = xp[j + 1] - xp[j]
+    u = (x - xp[j]) / span if span > 0.0 else 0.0
+    return (
+        fp[j, 0] + u * (fp[j + 1, 0] - fp[j, 0]),
+        fp[j, 1] + u * (fp[j + 1, 1] - fp[j, 1]),
+        j,
+    )
+
+
+@numba.njit(cache=True)
+def _open_loop_kernel(
+    t: FloatArray,
+    phi: FloatArray,
+    tangent: FloatArray,
+    push: FloatArray,
+    drift_t: FloatArray,
+    drift: FloatArray,
+    tremor: FloatArray,
+    event_t: FloatArray,
+    event_f: FloatArray,
+    out: FloatArray,
+) -> None:
+    """The open-loop force of :meth:`FittedPatient.open_loop` into ``out`` (n, 2), N.
+
+    ``tangent`` (M + 1, 2) the path's unit tangent at ``M + 1`` equal phases over one turn
+    (linear interpolation, normalised); ``tremor`` ``(f Hz, A_x, B_x, A_y, B_y, time
+    shift s)`` with ``f = 0`` for none; ``t`` increasing (s)."""
+    two_pi = 2.0 * math.pi
+    bins = push.shape[0]
+    m = tangent.shape[0] - 1
+    jd = 0
+    je = 0
+    for i in range(t.shape[0]):
+        p = phi[i] % two_pi
+        pos = p / two_pi * m
+        k = min(int(pos), m - 1)  # pos >= 0
+        u = pos - k
+        tx = tangent[k, 0] + u * (tangent[k + 1, 0] - tangent[k, 0])
+        ty = tangent[k, 1] + u * (tangent[k + 1, 1] - tangent[k, 1])
+        norm = math.sqrt(tx * tx + ty * ty)
+        if norm > 1e-12:
+            tx /= norm
+            ty /= norm
+        pos = p / two_pi * bins
+        floor = math.floor(pos)
+        lo = int(floor) % bins
+        hi = (lo + 1) % bins
+        u = pos - floor
+        along = push[lo, 0] * (1.0 - u) + push[hi, 0] * u
+        across = push[lo, 1] * (1.0 - u) + push[hi, 1] * u
+        if drift_t.shape[0] > 0:
+            da, dc, jd = _interp_at(t[i], drift_t, drift, jd)
+            along += da
+            across += dc
+        fx = along * tx - across * ty
+        fy = along * ty + across * tx
+        if tremor[0] > 0.0:
+            arg = two_pi * tremor[0] * (t[i] + tremor[5])
+            s = math.sin(arg)
+            c = math.cos(arg)
+            fx += tremor[1] * s + tremor[2] * c
+            fy += tremor[3] * s + tremor[4] * c
+        if event_t.shape[0] > 0 and event_t[0] <= t[i] <= event_t[-1]:
+            ex, ey, je = _interp_at(t[i], event_t, event_f, je)
+            fx += ex
+            fy += ey
+        out[i, 0] = fx
+        out[i, 1] = fy
 
 
 def _count_runs(event_t: FloatArray) -> int:
@@ -423,62 +529,75 @@ def fit_patient(samples: NDArray[np.void], exercise: Exercise) -> Fit:
     drift_hats = _time_hats(t, knots)
     n_drift = knots.size
 
-    designs: dict[float | None, FloatArray] = {}
+    d0 = 2 * BINS + 3
+    base = np.zeros((2 * n, d0 + 2 * n_drift))
+    for j, rows in enumerate((slice(0, None, 2), slice(1, None, 2))):
+        base[rows, :BINS] = hats * tangent[:, j : j + 1]
+        base[rows, BINS : 2 * BINS] = hats * normal[:, j : j + 1]
+        base[rows, 2 * BINS] = -e[:, j]
+        base[rows, 2 * BINS + 1] = -ev[:, j]
+        base[rows, d0 : d0 + n_drift] = drift_hats * tangent[:, j : j + 1]
+        base[rows, d0 + n_drift : d0 + 2 * n_drift] = drift_hats * normal[:, j : j + 1]
+    # ``base``: the design matrix without the tremor, rows x, y alternating per block; its
+    # spastic column stays 0 (the column of each threshold is handled on its own).
+    del hats, drift_hats
 
-    def design(tremor_hz: float | None) -> FloatArray:
-        """The design matrix, rows x, y alternating per block (made once per tremor
-        frequency); the spastic column is filled in per threshold by :func:`with_threshold`."""
-        if tremor_hz in designs:
-            return designs[tremor_hz]
-        cols = 2 * BINS + 3 + 2 * n_drift + (4 if tremor_hz is not None else 0)
-        out = np.zeros((2 * n, cols))
-        d0 = 2 * BINS + 3
-        for j, rows in enumerate((slice(0, None, 2), slice(1, None, 2))):
-            out[rows, :BINS] = hats * tangent[:, j : j + 1]
-            out[rows, BINS : 2 * BINS] = hats * normal[:, j : j + 1]
-            out[rows, 2 * BINS] = -e[:, j]
-            out[rows, 2 * BINS + 1] = -ev[:, j]
-            out[rows, d0 : d0 + n_drift] = drift_hats * tangent[:, j : j + 1]
-            out[rows, d0 + n_drift : d0 + 2 * n_drift] = drift_hats * normal[:, j : j + 1]
-        if tremor_hz is not None:
-            arg = 2.0 * math.pi * tremor_hz * (t + rec.t_start)
-            k = d0 + 2 * n_drift
-            out[0::2, k], out[0::2, k + 1] = np.sin(arg), np.cos(arg)
-            out[1::2, k + 2], out[1::2, k + 3] = np.sin(arg), np.cos(arg)
-        designs.clear()  # keep one matrix in memory
-        designs[tremor_hz] = out
+    def tremor_block(tremor_hz: float) -> FloatArray:
+        """The tremor's four columns (sin, cos on x; sin, cos on y)."""
+        arg = 2.0 * math.pi * tremor_hz * (t + rec.t_start)
+        out = np.zeros((2 * n, 4))
+        out[0::2, 0], out[0::2, 1] = np.sin(arg), np.cos(arg)
+        out[1::2, 2], out[1::2, 3] = np.sin(arg), np.cos(arg)
         return out
 
     spastic = {thr: -_spastic_column(v, thr).reshape(-1) for thr in SPASTIC_THRESHOLDS}
-
-    def with_threshold(matrix: FloatArray, threshold: float) -> FloatArray:
-        matrix[:, spastic_col] = spastic[threshold]
-        return matrix
-
     target_all = b["f_h"].reshape(-1)
     nonneg = [2 * BINS, 2 * BINS + 1, spastic_col]
+    # One product over every usable block (the costly step); a fit without some of them
+    # (the events) takes their rows' share back out.
+    usable = base[np.repeat(ok, 2)]
+    gram_ok = usable.T @ usable
+    del usable
 
     def fit_once(
         use: NDArray[np.bool_], tremor_hz: float | None
     ) -> tuple[FloatArray, FloatArray, float]:
-        """Coefficients, residual (n, 2) and spastic threshold of the best threshold."""
-        rows = np.repeat(use, 2)
-        matrix = design(tremor_hz)
-        a, y = matrix[rows], target_all[rows]
-        gram, rhs, yy = a.T @ a, a.T @ y, float(y @ y)
+        """Coefficients, residual (n, 2) and spastic threshold of the best threshold, over
+        the blocks ``use`` (a subset of ``ok``)."""
+        w = np.repeat(use, 2).astype(np.float64)
+        yw = target_all * w
+        gram = gram_ok.copy()
+        dropped = np.repeat(ok & ~use, 2)
+        if np.any(dropped):
+            part = base[dropped]
+            gram -= part.T @ part
+        rhs = base.T @ yw
+        yy = float(yw @ target_all)
+        trem = None if tremor_hz is None else tremor_block(tremor_hz)
+        if trem is not None:
+            tw = trem * w[:, None]
+            cross = base.T @ tw
+            gram = np.block([[gram, cross], [cross.T, trem.T @ tw]])
+            rhs = np.concatenate([rhs, trem.T @ yw])
         best: tuple[FloatArray, float, float] | None = None
         for threshold in SPASTIC_THRESHOLDS:
-            col = spastic[threshold][rows]
-            cross = a.T @ col
-            gram[:, spastic_col] = gram[spastic_col, :] = cross
-            gram[spastic_col, spastic_col] = col @ col
-            rhs[spastic_col] = col @ y
+            col = spastic[threshold]
+            cw = col * w
+            across = base.T @ cw
+            if trem is not None:
+                across = np.concatenate([across, trem.T @ cw])
+            gram[:, spastic_col] = gram[spastic_col, :] = across
+            gram[spastic_col, spastic_col] = col @ cw
+            rhs[spastic_col] = col @ yw
             coef, sse = _solve(gram, rhs, yy, nonneg, BINS, 2 * n_drift)
             if best is None or sse < best[1] * (1.0 - 1e-3):
                 best = (coef, sse, threshold)
         assert best is not None
         coef, _, threshold = best
-        residual = (target_all - with_threshold(matrix, threshold) @ coef).reshape(n, 2)
+        model = base @ coef[: base.shape[1]] + spastic[threshold] * coef[spastic_col]
+        if trem is not None:
+            model += trem @ coef[base.shape[1] :]
+        residual = (target_all - model).reshape(n, 2)
         return coef, residual, threshold
 
     use = ok.copy()

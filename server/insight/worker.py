@@ -9,11 +9,20 @@ sends ids and parameters and receives a small JSON-ready dict.
 Bounds: at most one replay at a time on this server (:class:`BusyError` otherwise), one per user
 (:class:`UserBusyError`); each job may use ``cpu_s`` seconds of CPU (``RLIMIT_CPU`` in the
 worker: beyond it the kernel ends the process) and ``wall_s`` of wall time (the worker is
-killed). Either loss is :class:`OverrunError`; the next job starts a new worker.
+killed). Either loss is :class:`OverrunError`.
+
+Warm worker: a fresh process spends seconds of CPU on imports and on loading the compiled
+simulator before its first replay (tens of seconds on a loaded machine).
+:meth:`ReplayPool.prestart` starts the worker in the background and runs :func:`warm` in it
+(imports, and a 3 s fit and replay through every compiled function a job uses); the server
+calls it at startup (``server.insight.router``), and the pool calls it again after it had to
+end an overrunning worker. A job that arrives during the warm-up waits for it, and its wall
+time budget starts after it.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 from collections import OrderedDict
@@ -25,11 +34,15 @@ from contextlib import contextmanager
 from multiprocessing import get_context
 from typing import Any
 
-__all__ = ["BusyError", "OverrunError", "ReplayPool", "UserBusyError", "job", "pool"]
+__all__ = ["BusyError", "OverrunError", "ReplayPool", "UserBusyError", "job", "pool", "warm"]
+
+log = logging.getLogger("rehab.insight")
 
 #: Defaults: seconds of CPU and of wall time one replay may take.
 CPU_S = 60.0
 WALL_S = 90.0
+#: Seconds of CPU the warm-up may take at least (it has its own bound, not a job's).
+WARM_CPU_S = 60.0
 
 
 class BusyError(Exception):
@@ -42,6 +55,10 @@ class UserBusyError(Exception):
 
 class OverrunError(Exception):
     """The replay went over its time or CPU budget (or its worker died)."""
+
+
+class _AlreadyStartedError(Exception):
+    """The worker runs already (no warm-up needed)."""
 
 
 @contextmanager
@@ -70,16 +87,105 @@ class ReplayPool:
         self._lock = threading.Lock()
         self._users: set[str] = set()
         self._users_lock = threading.Lock()
+        self._executor_lock = threading.Lock()
         self._executor: ProcessPoolExecutor | None = None
+        self._warming: Future[dict[str, Any]] | None = None
+        self._starting: threading.Event | None = None
+        self._keep_warm = False
+        self._database_url: str | None = None
 
-    def _pool(self) -> ProcessPoolExecutor:
-        if self._executor is None:
-            self._executor = ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn"))
-        return self._executor
+    def _submit(
+        self, fn: Callable[..., dict[str, Any]], *args: Any, warming: bool = False
+    ) -> Future[dict[str, Any]]:
+        """``_bounded(cpu_s, fn, *args)`` in the worker (started here when there is none,
+        with one BLAS thread in its environment: the process starts at its first submit).
+        ``warming``: the warm-up, which only a worker of its own gets."""
+        with self._executor_lock, _single_threaded_blas():
+            if self._executor is None:
+                self._executor = ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn"))
+            elif warming:
+                raise _AlreadyStartedError()
+            cpu_s = max(self.cpu_s, WARM_CPU_S) if warming else self.cpu_s
+            future = self._executor.submit(_bounded, cpu_s, fn, *args)
+            if warming:
+                self._warming = future
+            return future
+
+    def prestart(self, database_url: str | None = None) -> threading.Thread | None:
+        """Start the worker and warm it (:func:`warm`) in the background, unless it runs
+        already; returns at once (the thread that starts it, or ``None``). ``database_url``:
+        the database the replays will read (its driver is imported too). From then on the
+        pool warms a new worker again after it had to end one."""
+        if database_url is not None:
+            self._database_url = database_url
+        with self._executor_lock:
+            self._keep_warm = True
+            if self._executor is not None or self._starting is not None:
+                return None
+            starting = self._starting = threading.Event()
+        thread = threading.Thread(
+            target=self._warm, args=(starting,), name="what-if warm-up", daemon=True
+        )
+        thread.start()
+        return thread
+
+    def _warm(self, starting: threading.Event) -> None:
+        try:
+            self._submit(warm, self._database_url, warming=True)
+        except _AlreadyStartedError:
+            pass
+        except Exception:  # the next job starts a worker (cold) and says what is wrong
+            log.warning("could not start the what-if worker", exc_info=True)
+        finally:
+            with self._executor_lock:
+                if self._starting is starting:
+                    self._starting = None
+            starting.set()
+
+    def warmed(self, timeout: float | None = None) -> dict[str, Any] | None:
+        """Wait for a running warm-up (at most ``timeout`` s); its result (``wall_s``,
+        ``cpu_s`` in the worker), or ``None`` when there is none or it failed or is late."""
+        future = self._warming
+        if future is None:
+            return None
+        try:
+            return future.result(timeout=timeout)
+        except FutureTimeout:
+            return None
+        except Exception:  # a warm-up that failed leaves a cold worker (or a broken pool)
+            return None
+
+    def _after_warm_up(self) -> None:
+        """Wait (at most ``wall_s``) for a warm-up still running, so that a job's wall time
+        budget does not include it; a warm-up that killed its worker takes the pool with it."""
+        starting = self._starting
+        if starting is not None:  # a warm-up about to be submitted: wait for it
+            starting.wait(timeout=self.wall_s)
+        warming = self._warming
+        if warming is None:
+            return
+        try:
+            warming.result(timeout=self.wall_s)
+        except FutureTimeout:
+            pass  # the job queues behind it
+        except BrokenProcessPool:
+            self._discard()
+        except Exception:  # a warm-up that failed in Python leaves a cold worker
+            pass
+        with self._executor_lock:
+            if self._warming is warming:
+                self._warming = None
+
+    def _rewarm(self) -> None:
+        """After ending a worker: start and warm the next one if the pool keeps one warm."""
+        if self._keep_warm:
+            self.prestart()
 
     def _discard(self) -> None:
         """Kill the worker (a job overran) and forget the pool."""
-        executor, self._executor = self._executor, None
+        with self._executor_lock:
+            executor, self._executor = self._executor, None
+            self._warming = None
         if executor is None:
             return
         for process in list(getattr(executor, "_processes", {}).values()):
@@ -97,17 +203,17 @@ class ReplayPool:
             if not self._lock.acquire(blocking=False):
                 raise BusyError()
             try:
-                with _single_threaded_blas():
-                    future: Future[dict[str, Any]] = self._pool().submit(
-                        _bounded, self.cpu_s, fn, *args
-                    )
+                self._after_warm_up()
+                future = self._submit(fn, *args)
                 try:
                     return future.result(timeout=self.wall_s)
                 except FutureTimeout as exc:
                     self._discard()
+                    self._rewarm()
                     raise OverrunError(f"the replay took longer than {self.wall_s:g} s") from exc
                 except BrokenProcessPool as exc:
                     self._discard()
+                    self._rewarm()
                     raise OverrunError(
                         f"the replay went over its {self.cpu_s:g} s of CPU (or its worker died)"
                     ) from exc
@@ -242,15 +348,36 @@ def summaries(db: Any, session_id: str) -> Any:
     return data
 
 
-def warm() -> dict[str, Any]:
-    """Import and run the simulator once (loads the compiled code); for a cold worker."""
+def warm(database_url: str | None = None) -> dict[str, Any]:
+    """Make this worker warm (runs in it): import what a job imports (and the driver of
+    ``database_url``, without connecting) and fit and replay a 3 s simulated session, which
+    loads every compiled function a job runs (phase tracker, law, plant loop, open-loop
+    force). Returns ``wall_s`` and ``cpu_s`` it took."""
+    import resource
     import time
 
-    from controller.law.presets import SIM_DEFAULT
+    wall0 = time.perf_counter()
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+    from controller.law.presets import STAGE_PRESETS
+    from controller.protocol.messages import Exercise
     from controller.sim import patients as pt
     from controller.sim.scenarios import simulate
-    from controller.sim.trajectories import Circle
+    from server.db import Database
+    from server.insight.simdata import law_params, samples_from_sim
+    from server.insight.whatif import compare, fit_patient
+    from server.sessions.models import TelemetryChunk, TherapySession
+    from server.sessions.store import read_summary, summarise
 
-    t0 = time.perf_counter()
-    simulate(SIM_DEFAULT.replace(a_h=0.02), Circle(), pt.Passive(), duration=0.05, log_every=5)
-    return {"wall_s": time.perf_counter() - t0}
+    del TelemetryChunk, TherapySession  # imported for their mappers
+    if database_url:
+        Database(database_url).engine.dispose()
+    exercise = Exercise(duration=3.0)
+    law = law_params(STAGE_PRESETS[2].params.to_dict())
+    recorded = samples_from_sim(simulate(law, exercise.path(), pt.IntentFollowing(), duration=3.0))
+    read_summary(summarise(recorded[:1000]))
+    compare(fit_patient(recorded, exercise), law.replace(a_h=1.5 * law.a_h))
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    return {
+        "wall_s": time.perf_counter() - wall0,
+        "cpu_s": (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime),
+    }

@@ -20,3 +20,10 @@ def spin_job(seconds: float) -> dict[str, Any]:
     while time.process_time() < end:
         x += 1
     return {"spun": x}
+
+
+def loaded_job(names: list[str]) -> dict[str, Any]:
+    """Which of the modules ``names`` the worker has imported already."""
+    import sys
+
+    return {name: name in sys.modules for name in names}

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 
+import numpy as np
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
@@ -17,7 +19,7 @@ from server.insight import worker
 from server.insight.simdata import samples_from_sim
 from server.insight.whatif import compare, fit_patient
 from server.sessions.metrics import session_metrics
-from tests.server.insight_jobs import slow_job, spin_job
+from tests.server.insight_jobs import loaded_job, slow_job, spin_job
 from tests.server.insight_sessions import EDGE_RIDER, add_patient, store_session
 
 #: Tolerance of the replay with the session's own a_h: time in H-DR within 5 points and
@@ -156,3 +158,39 @@ def test_a_job_over_its_cpu_or_wall_budget_is_ended_and_the_next_one_runs() -> N
             pool.run("tina", slow_job, 10.0)
     finally:
         pool.shutdown()
+
+
+def test_a_prestarted_worker_is_warm_before_its_first_job() -> None:
+    pool = worker.ReplayPool(cpu_s=120.0, wall_s=300.0)
+    try:
+        starting = pool.prestart()
+        assert starting is not None
+        assert pool.prestart() is None  # one worker
+        starting.join(timeout=300.0)
+        warmed = pool.warmed(timeout=300.0)
+        assert warmed is not None and warmed["cpu_s"] > 0.0, "the warm-up did not finish"
+        names = ["server.insight.whatif", "controller.sim.loop", "server.db", "sqlalchemy"]
+        assert pool.run("tina", loaded_job, names) == dict.fromkeys(names, True)
+    finally:
+        pool.shutdown()
+
+
+def test_the_open_loop_force_of_a_replay_is_the_fitted_models() -> None:
+    """The compiled open-loop force (tangent table, drift, tremor, events) equals the
+    model's vectorised one."""
+    ex = Exercise(duration=20.0)
+    fit = fit_patient(
+        samples_from_sim(simulate(STAGE_PRESETS[2].params, ex.path(), EDGE_RIDER, duration=20.0)),
+        ex,
+    )
+    rng = np.random.default_rng(3)
+    events_t = np.sort(rng.uniform(2.0, 18.0, 12))
+    model = replace(
+        fit.model,
+        tremor=(5.5, 1.2, -0.4, 0.3, 0.9),
+        event_t=np.concatenate([[1.0], events_t, events_t[-1:]]),  # a repeated time too
+        event_f=rng.normal(0.0, 5.0, (14, 2)),
+    )
+    t = np.arange(0.0, 20.0, 1e-3)
+    phi, _, _ = ex.path().phase(t)
+    np.testing.assert_allclose(model.open_loop_fast(t, phi), model.open_loop(t, phi), atol=1e-6)
