@@ -7,15 +7,19 @@ desired point against ``a_t`` in force), ``speed`` (hand speed against the speed
 ``force`` (measured human force against the force limit, 5 samples in a row), ``watchdog``
 (``which``: ``stale sensor data``, ``loop`` — the loop stopped ticking —, ``overrun``,
 ``server link``, ``non-finite``, ``law``, ``internal``, ``stop escalation``) and
-``emergency stop`` (the operator). Limits the server does not store come from the rig
-runtime's defaults (:class:`controller.runtime.core.RuntimeLimits`). Pure functions over
-samples and event dicts, plus :func:`session_stops` that reads them from the database.
+``emergency stop`` (the operator). The rig's own limits (speed, force, watchdogs:
+:class:`RigLimits`) are read from what the rig reported with the session (a ``limits``
+mapping in the snapshot of the stop's event or of the session's ``session_started``), and
+otherwise are the rig runtime's documented defaults (``docs/deploy.md``; a test holds them
+equal to the runtime's). The server never imports the runtime. Pure functions over samples
+and event dicts, plus :func:`session_stops` that reads them from the database.
 """
 
 from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -23,7 +27,6 @@ from numpy.typing import NDArray
 from sqlalchemy.orm import Session
 
 from controller.law import ParameterError, radii
-from controller.runtime.core import RuntimeLimits
 from server.insight.simdata import law_params
 from server.sessions import service
 from server.sessions.metrics import REGION_NAMES
@@ -33,6 +36,7 @@ __all__ = [
     "AFTER_S",
     "BEFORE_S",
     "STOP_KINDS",
+    "RigLimits",
     "classify",
     "explain",
     "session_stops",
@@ -48,8 +52,44 @@ AFTER_S = 1.0
 #: The hand counts as held still below this speed (m/s).
 STILL_M_S = 0.02
 
-_LIMITS = RuntimeLimits()
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RigLimits:
+    """The limits a rig enforces on its own, whatever the law or the server says (the
+    defaults are the rig runtime's): ``speed`` of the hand (m/s); measured human ``force``
+    (N) held for ``force_samples`` control periods; ``stale_s`` (s) without a new sensor
+    stamp; ``watchdog_s`` (s) without a tick of the loop; ``link_grace_s`` (s) without the
+    server's liveliness. ``source``: ``"rig"`` when the rig reported them, else
+    ``"rig defaults"``."""
+
+    speed: float = 2.0
+    force: float = 80.0
+    force_samples: int = 5
+    stale_s: float = 0.005
+    watchdog_s: float = 0.25
+    link_grace_s: float = 10.0
+    source: str = "rig defaults"
+
+    @classmethod
+    def reported(cls, *snapshots: Mapping[str, Any] | None) -> RigLimits:
+        """The defaults with what the first snapshot holding a ``limits`` mapping says
+        (positive finite numbers of the fields above; anything else is ignored)."""
+        for snapshot in snapshots:
+            given = (snapshot or {}).get("limits")
+            if not isinstance(given, Mapping):
+                continue
+            values: dict[str, Any] = {}
+            for f in fields(cls):
+                value = given.get(f.name)
+                if f.name == "source" or isinstance(value, bool):
+                    continue
+                if isinstance(value, int | float) and 0.0 < float(value) < float("inf"):
+                    values[f.name] = int(value) if f.name == "force_samples" else float(value)
+            if values:
+                return replace(cls(), source="rig", **values)
+        return cls()
 
 
 def classify(kind: str, detail: str) -> tuple[str, str]:
@@ -105,18 +145,21 @@ def stop_record(
     params: Mapping[str, Any],
     *,
     step: int = 1,
+    limits: RigLimits | None = None,
 ) -> dict[str, Any]:
     """The record of one event (``kind``, ``detail``, ``seq``, ``t``) from the samples around
-    it and the parameters then in force; ``step`` > 1 thins the window (plots)."""
+    it, the parameters then in force and the rig's ``limits`` (default: its defaults);
+    ``step`` > 1 thins the window (plots)."""
+    lim = limits or RigLimits()
     kind, detail = str(event.get("kind", "")), str(event.get("detail", ""))
     seq, t_event = int(event.get("seq", 0)), float(event.get("t", 0.0))
     cause, which = classify(kind, detail)
     try:
         law = law_params(params)
         band = radii(law).as_dict()
-        speed_limit = min(float(law.speed_limit), _LIMITS.speed)
+        speed_limit = min(float(law.speed_limit), lim.speed)
     except (ParameterError, TypeError, ValueError):
-        band, speed_limit = {}, _LIMITS.speed
+        band, speed_limit = {}, lim.speed
     t = np.asarray(samples["t"], dtype=np.float64)
     x = np.asarray(samples["x"], dtype=np.float64)
     x_des = np.asarray(samples["x_des"], dtype=np.float64)
@@ -140,14 +183,14 @@ def stop_record(
         lo = max(0, at - 5)
         value, limit, unit = float(np.max(speed[lo : at + 1])), speed_limit, "m/s"
     elif cause == "force" and have:
-        lo = max(0, at - _LIMITS.force_samples)
-        value, limit, unit = float(np.min(force[lo : at + 1])), _LIMITS.force, "N"
+        lo = max(0, at - lim.force_samples)
+        value, limit, unit = float(np.min(force[lo : at + 1])), lim.force, "N"
     elif cause == "watchdog" and which == "stale sensor data":
-        limit, unit = _LIMITS.stale_s, "s"
+        limit, unit = lim.stale_s, "s"
     elif cause == "watchdog" and which == "loop":
-        limit, unit = _LIMITS.watchdog_s, "s"
+        limit, unit = lim.watchdog_s, "s"
     elif cause == "watchdog" and which == "server link":
-        limit, unit = _LIMITS.link_grace_s, "s"
+        limit, unit = lim.link_grace_s, "s"
     before = t_event - BEFORE_S
     after = t_event + AFTER_S
     inside = (t >= before - 1e-9) & (t <= after + 1e-9)
@@ -175,6 +218,7 @@ def stop_record(
         "limit": limit,
         "unit": unit,
         "radii": band,
+        "limits_from": lim.source,
         "at_stop": state,
         "window": {
             "t0": before,
@@ -247,9 +291,11 @@ def explain(record: Mapping[str, Any]) -> str:
 
 def session_stops(db: Session, row: TherapySession, *, step: int = 1) -> list[dict[str, Any]]:
     """Every stop and fault of a stored session, with its window of samples."""
-    events = [e for e in service.events_of(db, row.id) if e.kind in STOP_KINDS]
+    all_events = service.events_of(db, row.id)
+    events = [e for e in all_events if e.kind in STOP_KINDS]
     if not events:
         return []
+    started = next((e.snapshot for e in all_events if e.kind == "session_started"), None)
     changes = service.param_changes_of(db, row.id)
     out: list[dict[str, Any]] = []
     for e in events:
@@ -258,7 +304,8 @@ def session_stops(db: Session, row: TherapySession, *, step: int = 1) -> list[di
         samples = service.load_samples(db, row.id, lo, hi)
         params = params_at(row.params or {}, changes, e.seq)
         event = {"kind": e.kind, "detail": e.detail, "seq": e.seq, "t": e.t}
-        out.append(stop_record(event, samples, params, step=step))
+        limits = RigLimits.reported(e.snapshot, started)
+        out.append(stop_record(event, samples, params, step=step, limits=limits))
     return out
 
 

@@ -38,7 +38,7 @@ def test_a_spike_session_has_one_region_stop_with_its_window(
     assert stop["explanation"].startswith("Pushed ") and "off the path" in stop["explanation"]
     assert f"{100 * stop['at_stop']['distance_m']:.0f} cm" in stop["explanation"]
     thin = therapist.get(f"/api/sessions/{sid}/stops?step=10").json()["stops"][0]["window"]
-    assert len(thin["t"]) == 300
+    assert len(thin["t"]) == -(-window["samples"] // 10)  # every 10th sample
     assert engineer.get(f"/api/sessions/{sid}/stops").status_code == 200  # faults: engineers too
 
 
