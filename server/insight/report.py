@@ -72,6 +72,40 @@ METRIC_MEANINGS: tuple[tuple[str, str, str], ...] = (
 )  # fmt: skip
 
 
+#: Law parameters the report lists: key, words, unit, factor from SI to that unit.
+PARAMETERS: tuple[tuple[str, str, str, float], ...] = (
+    ("a_h", "free band a_h: the patient moves on their own within it", "cm", 100.0),
+    ("a", "steepness a of the robot's restoring stiffness", "1/m²", 1.0),
+    ("k1", "restoring stiffness scale k1 (peak 4·k1/27)", "N/m", 1.0),
+    ("p", "end of the restoring band p (stiffness fraction)", "", 1.0),
+    ("h_t", "width h_t of the slowing zone before the stop", "cm", 100.0),
+    ("force_limit", "largest force the robot commands", "N", 1.0),
+    ("speed_limit", "hand speed that stops the robot", "m/s", 1.0),
+)
+#: The region radii in words.
+RADII = {
+    "a_h": "free band ends (a_h)",
+    "a_i": "the exercise starts to slow (a_i)",
+    "a_r": "restoring band ends (a_r)",
+    "a_t": "the robot stops (a_t)",
+}
+#: A stop's cause in words.
+CAUSES = {
+    "region": "the hand left the safe zone",
+    "speed": "the hand moved too fast",
+    "force": "the patient pushed too hard",
+    "watchdog": "a controller safeguard",
+    "emergency stop": "emergency stop",
+    "other": "stop",
+}
+
+
+def _param(value: Any, unit: str, scale: float) -> str:
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return f"{scale * float(value):.4g} {unit}".strip()
+    return "n/a" if value is None else str(value)
+
+
 def _get(metrics: dict[str, Any], key: str) -> Any:
     node: Any = metrics
     for part in key.split("."):
@@ -146,23 +180,58 @@ def _path_figure(row: TherapySession, data: dict[str, Any], band: dict[str, floa
     ax.set_ylabel("y (cm)")
     ax.legend(fontsize=6, loc="upper right", markerscale=4)
     ax.set_title("Path, bands and the hand's trace by region", fontsize=9)
-    return _png(fig, 13.0)
+    return _png(fig, 10.5)
 
 
-def _time_figure(data: dict[str, Any], band: dict[str, float], changes: Sequence[Any]) -> Image:
+def _band_steps(
+    row_params: dict[str, Any],
+    start: dict[str, float],
+    changes: Sequence[Any],
+    t0: float,
+    t_end: float,
+) -> dict[str, tuple[list[float], list[float]]]:
+    """Each radius (cm) over time (s from ``t0``) as steps: the values at the start, then
+    after each live change (the radii of the parameters in force from it on)."""
+    times = [0.0]
+    values = [start]
+    for c in changes:
+        try:
+            after = radii(law_params(forensics.params_at(row_params, changes, c.seq))).as_dict()
+        except (ParameterError, TypeError, ValueError):
+            continue
+        times.append(max(0.0, float(c.t) - t0))
+        values.append(after)
+    times.append(max(t_end, times[-1]))
+    values.append(values[-1])
+    return {
+        key: (times, [100.0 * float(v.get(key, math.nan)) for v in values])
+        for key in ("a_h", "a_r", "a_t")
+        if start.get(key)
+    }
+
+
+def _time_figure(
+    data: dict[str, Any],
+    row_params: dict[str, Any],
+    start: dict[str, float],
+    changes: Sequence[Any],
+) -> Image:
     fig, ax = plt.subplots(figsize=(7.0, 2.6))
-    t = np.asarray(data["t"], dtype=float)
-    t = t - t[0] if t.size else t
+    t_rig = np.asarray(data["t"], dtype=float)
+    t0 = float(t_rig[0]) if t_rig.size else 0.0
+    t = t_rig - t0
     error = np.asarray(data["error_m"], dtype=float) * 100
     ax.plot(t, error, color="#1565c0", lw=0.7, label="distance to the path")
-    for key, colour in (("a_h", REGION_COLOURS[0]), ("a_r", REGION_COLOURS[1]),
-                        ("a_t", REGION_COLOURS[3])):  # fmt: skip
-        if band.get(key):
-            ax.axhline(100 * band[key], color=colour, lw=0.8, ls="--", label=key)
-    t0 = float(np.asarray(data["t"], dtype=float)[0]) if len(data["t"]) else 0.0
+    words = {"a_h": "free band ends (a_h)", "a_r": "restoring band ends (a_r)",
+             "a_t": "the robot stops (a_t)"}  # fmt: skip
+    colours = {"a_h": REGION_COLOURS[0], "a_r": REGION_COLOURS[1], "a_t": REGION_COLOURS[3]}
+    end = float(t[-1]) if t.size else 0.0
+    for key, (times, values) in _band_steps(row_params, start, changes, t0, end).items():
+        ax.step(times, values, where="post", color=colours[key], lw=0.8, ls="--",
+                label=words[key])  # fmt: skip
     for c in changes:
         ax.axvline(c.t - t0, color="#6a1b9a", lw=0.8)
-        ax.text(c.t - t0, ax.get_ylim()[1] * 0.95, f"a_h {100 * (c.a_h or 0):.1f}",
+        ax.text(c.t - t0, ax.get_ylim()[1] * 0.95, f" a_h {100 * (c.a_h or 0):.1f} cm",
                 fontsize=6, color="#6a1b9a", rotation=90, va="top")  # fmt: skip
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cm")
@@ -268,15 +337,22 @@ def session_report(db: Session, row: TherapySession) -> bytes:
     story.append(_table([[Paragraph(k, small), Paragraph(str(v), small)] for k, v in facts],
                         (4, 13), header=False))  # fmt: skip
     story.append(Paragraph("Parameters and live changes", h2))
-    shown = ("a_h", "a", "k1", "p", "h_t", "speed_limit")
     prow = [["parameter", "at the start", "at the end"]]
-    for key in shown:
+    for key, label, unit, scale in PARAMETERS:
         if key in (row.params or {}):
-            prow.append([key, str(params.get(key)), str((row.params or {}).get(key))])
-    story.append(_table(prow, (4, 6, 6)))
+            prow.append(
+                [
+                    Paragraph(label, small),
+                    _param(params.get(key), unit, scale),
+                    _param((row.params or {}).get(key), unit, scale),
+                ]
+            )
+    story.append(_table(prow, (7, 5, 5)))
     if band:
-        text = ", ".join(f"{k} = {100 * v:.1f} cm" for k, v in band.items())
-        story.append(Paragraph(f"Region radii at the end: {text}", small))
+        text = "; ".join(
+            f"{RADII.get(k, k)} {100 * v:.1f} cm" for k, v in band.items() if k in RADII
+        )
+        story.append(Paragraph(f"Distances from the path at the end: {text}.", small))
     if changes:
         crow = [["time (s)", "a_h after", "by", "reason"]]
         for c in changes:
@@ -289,7 +365,11 @@ def session_report(db: Session, row: TherapySession) -> bytes:
     data = service.series(db, row.id, 4000)
     if data["t"]:
         story.append(KeepTogether([Paragraph("The path", h2), _path_figure(row, data, band)]))
-        story.append(_time_figure(data, band, changes))
+        try:
+            first = radii(law_params(params)).as_dict()
+        except (ParameterError, TypeError, ValueError):
+            first = band
+        story.append(_time_figure(data, row.params or {}, first, changes))
     story.append(Paragraph("Metrics", h2))
     mrows = [["metric", "value", "what it means"]]
     for key, label, meaning in METRIC_MEANINGS:
@@ -310,7 +390,8 @@ def session_report(db: Session, row: TherapySession) -> bytes:
             vs = f" — {scale * value:.3g} {unit} against the limit {scale * limit:.3g} {unit}"
         block: list[Flowable] = [
             Paragraph(
-                f"<b>Stop {i}</b> at {stop['t'] - t0:.1f} s: {stop['cause']}"
+                f"<b>Stop {i}</b> at {stop['t'] - t0:.1f} s: "
+                f"{CAUSES.get(str(stop['cause']), str(stop['cause']))}"
                 f" ({stop['which']}){vs}. {stop['explanation']}",
                 small,
             ),
@@ -339,7 +420,7 @@ def session_report(db: Session, row: TherapySession) -> bytes:
         m = r.metrics or {}
         mark = " (this)" if r.id == row.id else ""
         hrows.append([
-            _when(r.started_at or r.created_at)[:10] + mark,
+            _when(r.started_at or r.created_at)[:16] + mark,
             _fmt("rms_error_m", (r.params or {}).get("a_h")),
             _fmt("time_fraction.H-DR", _get(m, "time_fraction.H-DR")),
             _fmt("rms_error_m", m.get("rms_error_m")),

@@ -72,7 +72,9 @@ def test_the_report_has_every_section_the_stop_and_the_notes(
         "Time in the free band (H-DR)",
         "moving on their own",
         "Safety stops",
-        "region (SS-SR)",
+        "the hand left the safe zone (SS-SR)",
+        "free band a_h",  # the parameters in words, with their units
+        "2.5 cm",
         "Pushed",
         "off the path",
         "Therapist's notes",
