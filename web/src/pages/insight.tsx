@@ -4,12 +4,13 @@
 import { useState } from "preact/hooks";
 import { api, data } from "../api";
 import { Chart } from "../chart";
-import { cm } from "../regions";
+import { cm, parseAhCm } from "../regions";
 import { ErrorBox, Loading, useLoad } from "../ui";
 
 type Metrics = {
   time_fraction?: Record<string, number>;
   rms_error_m?: number | null;
+  max_error_m?: number | null;
   smoothness_sparc?: number | null;
   work_patient_J?: number | null;
   safety_stop?: boolean;
@@ -37,6 +38,25 @@ type Stop = {
 
 const pct = (v: number | undefined) => (v == null ? "—" : `${(v * 100).toFixed(0)}%`);
 
+/** A stop's cause in words (the server's `cause`). */
+const CAUSE_WORDS: Record<string, string> = {
+  region: "the hand left the safe zone",
+  speed: "the hand moved too fast",
+  force: "the patient pushed too hard",
+  watchdog: "a controller safeguard",
+  "emergency stop": "emergency stop",
+  other: "stop",
+};
+
+/** A value of a stop in its unit (metres shown in cm). */
+const measure = (v: number, unit: string) => (unit === "m" ? cm(v) : `${v.toFixed(unit === "N" ? 0 : 2)} ${unit}`);
+
+/** Time in the two safety-stop zones (TS-SR + SS-SR). */
+const stopZone = (m: Metrics) => {
+  const f = m.time_fraction;
+  return f == null ? undefined : (f["TS-SR"] ?? 0) + (f["SS-SR"] ?? 0);
+};
+
 function row(label: string, rec: string, pred: string) {
   return (
     <tr key={label}>
@@ -52,11 +72,12 @@ export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number })
   const [tries, setTries] = useState<WhatIf[]>([]);
   const [busy, setBusy] = useState(false);
   const [error, setError] = useState<unknown>(null);
-  const [adopted, setAdopted] = useState("");
+  const [adopted, setAdopted] = useState<{ a_h: number; text: string } | null>(null);
+  const parsed = parseAhCm(value);
   const run = async (e: Event) => {
     e.preventDefault();
-    const a_h = Number(value) / 100;
-    if (!Number.isFinite(a_h)) return setError(new Error("Enter a_h in centimetres."));
+    if (parsed.value == null) return;
+    const a_h = parsed.value / 100;
     setBusy(true);
     setError(null);
     try {
@@ -71,8 +92,11 @@ export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number })
   const adopt = async (w: WhatIf) => {
     setError(null);
     try {
-      const out = data(await api.POST("/api/sessions/{session_id}/what-if/adopt", { params: { path: { session_id: sessionId } }, body: { a_h: w.params.a_h, reason: "" } })) as unknown as { reason: string };
-      setAdopted(`The patient's a_h is now ${cm(w.params.a_h)} (${out.reason}).`);
+      const out = data(await api.POST("/api/sessions/{session_id}/what-if/adopt", { params: { path: { session_id: sessionId } }, body: { a_h: w.params.a_h, reason: "" } })) as unknown as { reason: string; changed: boolean };
+      setAdopted({
+        a_h: w.params.a_h,
+        text: out.changed ? `The patient's a_h is now ${cm(w.params.a_h)}; the change is in the audit trail with the reason "${out.reason}".` : `${cm(w.params.a_h)} is already the patient's a_h; nothing changed.`,
+      });
     } catch (err) {
       setError(err);
     }
@@ -80,42 +104,55 @@ export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number })
   return (
     <section class="card" data-testid="what-if">
       <h2>What if? Replay this session with another free band</h2>
-      <p class="muted">A model of this patient, fitted to this recording, re-runs the exercise in the simulator. Session a_h: {cm(aH)}.</p>
+      <p class="muted">
+        A model of this patient, fitted to this recording, re-runs the exercise in the simulator with the a_h you choose. Session a_h: {cm(aH)}. Read a prediction as a direction and a size, not a promise: a patient may move differently when the band changes.
+      </p>
       <form onSubmit={run} class="row">
         <label>
           a_h (cm)
-          <input type="number" step="0.1" min="0" max="30" value={value} onInput={(e) => setValue(e.currentTarget.value)} data-testid="what-if-a-h" />
+          <input type="text" inputMode="decimal" value={value} onInput={(e) => setValue(e.currentTarget.value)} aria-invalid={parsed.error ? "true" : undefined} aria-describedby="what-if-a-h-error" data-testid="what-if-a-h" />
         </label>
-        <button type="submit" disabled={busy} data-testid="what-if-run">
+        <button type="submit" disabled={busy || parsed.value == null} data-testid="what-if-run">
           {busy ? "Replaying…" : "Replay"}
         </button>
       </form>
+      {parsed.error && (
+        <p class="error" role="alert" id="what-if-a-h-error" data-testid="what-if-a-h-error">
+          {parsed.error}
+        </p>
+      )}
       {busy && <Loading what="the replay (a few seconds)" />}
       <ErrorBox error={error} />
-      {adopted && <p data-testid="what-if-adopted">{adopted}</p>}
+      {adopted && <p data-testid="what-if-adopted">{adopted.text}</p>}
       {tries.map((w) => (
         <div key={w.params.a_h} class="what-if-result">
           <table class="plain" data-testid="what-if-table">
             <caption>
-              a_h {cm(w.params.a_h)} — fit explains {(w.fit.force_r2 * 100).toFixed(0)}% of the force; {w.timing.wall_s.toFixed(1)} s
+              a_h {cm(w.params.a_h)} — the model explains {(w.fit.force_r2 * 100).toFixed(0)}% of the patient's recorded force; replayed in {w.timing.wall_s.toFixed(1)} s
             </caption>
             <thead>
               <tr>
                 <th />
                 <th scope="col">recorded (a_h {cm(w.original.a_h)})</th>
-                <th scope="col">predicted</th>
+                <th scope="col">predicted (a_h {cm(w.params.a_h)})</th>
               </tr>
             </thead>
             <tbody>
-              {row("time in the free band (H-DR)", pct(w.recorded.time_fraction?.["H-DR"]), pct(w.predicted.time_fraction?.["H-DR"]))}
-              {row("time in the restoring band (R-DR)", pct(w.recorded.time_fraction?.["R-DR"]), pct(w.predicted.time_fraction?.["R-DR"]))}
-              {row("typical distance from the path", cm(w.recorded.rms_error_m, 2), cm(w.predicted.rms_error_m, 2))}
+              {row("time in the free band: moving on their own", pct(w.recorded.time_fraction?.["H-DR"]), pct(w.predicted.time_fraction?.["H-DR"]))}
+              {row("time in the restoring band: the robot brings the hand back", pct(w.recorded.time_fraction?.["R-DR"]), pct(w.predicted.time_fraction?.["R-DR"]))}
+              {row("time in the safety-stop zones", pct(stopZone(w.recorded)), pct(stopZone(w.predicted)))}
+              {row("typical distance from the path (RMS)", cm(w.recorded.rms_error_m, 2), cm(w.predicted.rms_error_m, 2))}
+              {row("largest distance from the path", cm(w.recorded.max_error_m, 1), cm(w.predicted.max_error_m, 1))}
               {row("safety stop", w.recorded.safety_stop ? "yes" : "no", w.predicted.safety_stop ? "yes" : "no")}
             </tbody>
           </table>
-          <button type="button" class="secondary" onClick={() => adopt(w)} data-testid="what-if-adopt">
-            Adopt a_h {cm(w.params.a_h)} for this patient
-          </button>
+          {adopted?.a_h === w.params.a_h ? (
+            <p class="muted">Adopted.</p>
+          ) : (
+            <button type="button" class="secondary" onClick={() => adopt(w)} data-testid="what-if-adopt">
+              Adopt a_h {cm(w.params.a_h)} for this patient
+            </button>
+          )}
         </div>
       ))}
     </section>
@@ -136,9 +173,9 @@ export function StopRecords({ sessionId, t0 }: { sessionId: string; t0: number }
         <div key={i} class="stop-record">
           <p>
             <strong>
-              at {(s.t - t0).toFixed(1)} s — {s.cause} ({s.which})
+              at {(s.t - t0).toFixed(1)} s — {CAUSE_WORDS[s.cause] ?? s.cause} ({s.which})
             </strong>
-            {s.value != null && s.limit != null ? ` ${s.unit === "m" ? cm(s.value) : s.value.toFixed(2) + " " + s.unit} against the limit ${s.unit === "m" ? cm(s.limit) : s.limit.toFixed(2) + " " + s.unit}. ` : ". "}
+            {s.value != null && s.limit != null ? `: ${measure(s.value, s.unit)} against the limit ${measure(s.limit, s.unit)}. ` : ". "}
             <span data-testid="stop-explanation">{s.explanation}</span>
           </p>
           <div class="row">
