@@ -112,6 +112,8 @@ export function RigPage({ rigId }: { rigId: string }) {
             </button>
             <button
               class="secondary"
+              disabled={!(r.state === "estop" || r.state === "stopped")}
+              title="Only a rig latched in an emergency or safety stop can be reset"
               onClick={async () => {
                 try {
                   const x = data(await api.POST("/api/rigs/{rig_id}/reset", { params: { path: { rig_id: rigId } } }));

@@ -11,20 +11,22 @@ type ProgressOut = {
   current_a_h: number;
 };
 
+type Axis = "zero" | "percent" | "sparc";
+
 /** Each plot: the series key, its title, the legend's words, the axis unit, the value shown
  * (from SI), and whether the axis starts at 0 (so that a small change is not drawn as a
- * big one; SPARC is negative and keeps its own range). */
-const PLOTS: [string, string, string, string, (v: number) => number, "zero" | "percent" | "auto"][] = [
+ * big one; SPARC, negative, spans down to −4 at least: −1.5 is smooth, −3 jerky). */
+const PLOTS: [string, string, string, string, (v: number) => number, Axis][] = [
   ["time_fraction_hdr", "Time in the free band (%)", "time in the free band (%)", "%", (v) => v * 100, "percent"],
   ["rms_error_m", "Typical distance from the path (cm)", "typical distance (cm)", "cm", (v) => v * 100, "zero"],
   ["work_patient_J", "Patient's work (J)", "patient's work (J)", "J", (v) => v, "zero"],
-  ["smoothness_sparc", "Smoothness (SPARC, closer to 0 is smoother)", "SPARC", "SPARC", (v) => v, "auto"],
+  ["smoothness_sparc", "Smoothness (SPARC, closer to 0 is smoother)", "SPARC", "SPARC", (v) => v, "sparc"],
   ["safety_stops", "Safety stops", "safety stops", "count", (v) => v, "zero"],
 ];
 
-function yRange(values: (number | null)[], kind: "zero" | "percent" | "auto"): [number, number] | undefined {
+function yRange(values: (number | null)[], kind: Axis): [number, number] {
   if (kind === "percent") return [0, 100];
-  if (kind === "auto") return undefined;
+  if (kind === "sparc") return [Math.min(-4, ...values.map((v) => (v ?? 0) - 0.2)), 0];
   const top = Math.max(0, ...values.map((v) => v ?? 0));
   return [0, top > 0 ? top * 1.2 : 1];
 }
