@@ -86,6 +86,9 @@ class View:
         self.viewers = 0
         self.idle_since: float | None = time.monotonic()
         self._halt = threading.Event()
+        #: For benchmarks: the relay appends (Unix s, frame) once it handed a frame to the
+        #: browser's connection; None (nothing kept) unless asked for.
+        self.tap: deque[tuple[float, bytes | str]] | None = None
 
     def threads(self) -> list[threading.Thread]:
         """The threads this view runs (viser's server thread and the view's own)."""
@@ -125,6 +128,8 @@ class LiveView(View):
         )
         _aim(self.server, (0.0, 0.45))
         self.probe = self.server.gui.add_markdown("probe", visible=probe) if probe else None
+        if probe:
+            self.tap = deque(maxlen=20_000)
         self.latest: LiveState | None = None
         self.received = 0
         self.malformed = 0

@@ -11,6 +11,7 @@ import contextlib
 import gzip
 import logging
 import socket
+import time
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -175,11 +176,14 @@ async def _relay(ws: WebSocket, view: View) -> None:
         await ws.accept(subprotocol=upstream.subprotocol)
 
         async def down() -> None:
+            tap = view.tap
             async for message in upstream:
                 if isinstance(message, bytes):
                     await ws.send_bytes(message)
                 else:
                     await ws.send_text(message)
+                if tap is not None:  # benchmarks: when each frame was handed to the browser
+                    tap.append((time.time(), message))
 
         async def up() -> None:
             while True:
