@@ -3,13 +3,20 @@
 This process is the server only (uvicorn, the Zenoh bridge writing to SQLite, the viewer
 relay and its viser servers). Beside it, in their own processes: five simulated rigs
 (``rig-0`` … ``rig-4``, 1 kHz loops publishing frames and the 50 Hz latest state), the
-ingest publisher of :mod:`server.ingest_bench` (20 more rigs × 1 kHz of recorded telemetry
-into running sessions) and headless Chromium. Phases: no browser, one and three browsers on
-``rig-0``, one browser on each of the five rigs. Per phase: the server's CPU (process time
-over wall time, 100 % = one core), the stored samples per second against the 20 000 offered,
-the worst ingest lag, and the scene updates per second.
+ingest publisher of :mod:`server.ingest_bench` (``seed_sessions``, ``publish``: 20 more rigs
+× 1 kHz of recorded telemetry into running sessions, for the whole run) and one headless
+Chromium that opens and closes a browser context per viewer as each phase asks. Phases: no
+browser, one and three browsers on ``rig-0``, one browser on each of the five rigs. Per
+phase: the server's CPU (process time over wall time, 100 % = one core), the stored samples
+per second against the 20 000 offered, the worst ingest lag, the viewers connected and the
+scene updates per second.
 
-    .venv/bin/python benchmarks/viewer_cpu.py --seconds 10
+Every wait is bounded: the pages of a phase are opened one at a time, all within ``--setup-s``;
+a phase whose browsers are not all watching by then is measured with those that are and says
+so (``viewers`` n of m, and how long the connecting took), and the run goes on. On a quiet
+machine a page connects in seconds; on a loaded 2-core one it can take minutes.
+
+    nice -n 10 .venv/bin/python benchmarks/viewer_cpu.py --seconds 10
 """
 
 from __future__ import annotations
@@ -18,11 +25,10 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import signal
 import sys
 import tempfile
-import threading
 import time
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +36,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 RIGS = [f"rig-{i}" for i in range(5)]
 INGEST_RIGS = 20
+PHASES: list[tuple[str, list[str]]] = [
+    ("no browser", []),
+    ("1 browser, 1 rig", RIGS[:1]),
+    ("3 browsers, 1 rig", RIGS[:1] * 3),
+    ("1 browser on each of 5 rigs", RIGS),
+]
 
 
 def _rigs(endpoint: str, journal: str, stop: Any, ready: Any) -> None:
@@ -42,7 +54,7 @@ def _rigs(endpoint: str, journal: str, stop: Any, ready: Any) -> None:
             rig,
             simulated_rig("tremor", seed=k),
             params=SIM_DEFAULT.replace(a_h=0.03),
-            limits=RuntimeLimits(overrun_streak=1_000_000),
+            limits=RuntimeLimits(overrun_streak=1_000_000, watchdog_s=5.0),  # not real-time
             connect=[endpoint],
             journal_dir=Path(journal) / rig,
         ).start()
@@ -54,68 +66,62 @@ def _rigs(endpoint: str, journal: str, stop: Any, ready: Any) -> None:
         node.stop()
 
 
-def _browsers(url: str, password: str, rigs: list[str], stop: Any, ready: Any) -> None:
-    from playwright.sync_api import sync_playwright
+def _browser(url: str, password: str, conn: Any) -> None:
+    """One Chromium for the whole run; ``("watch", rigs)`` opens a signed-in context per rig
+    (a separate, foreground page each), ``("close", None)`` closes them, ``("quit", None)``."""
+    from tests.browser import chromium
 
-    from tests.web.conftest import CHROMIUM_ARGS, require_chromium
-
-    with sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=require_chromium(), headless=True, args=CHROMIUM_ARGS
-        )
-        pages = []
-        for rig in rigs:  # one context (a separate, foreground browser) per viewer
-            context = browser.new_context(base_url=url, viewport={"width": 800, "height": 560})
-            context.request.post("/api/auth/login", data={"username": "tina", "password": password})
-            page = context.new_page()
-            page.goto(f"/viewer/{rig}/")
-            pages.append(page)
-        ready.set()
-        stop.wait()
-        browser.close()
-
-
-def _seed_ingest_sessions(app: Any) -> list[tuple[str, str]]:
-    from server.patients.models import Patient
-    from server.rigs.models import Rig
-    from server.sessions.models import TherapySession
-    from server.stages.models import Stage
-
-    sessions = [(f"bench-{i:02d}", str(uuid.uuid4())) for i in range(INGEST_RIGS)]
-    with app.state.db.sessions() as db:
-        stage = db.query(Stage).first()
-        patient = Patient(code="BENCH", name="bench", stage_id=stage.id if stage else None)
-        db.add(patient)
-        db.flush()
-        for rig, sid in sessions:
-            db.add(Rig(id=rig))
-            db.add(
-                TherapySession(
-                    id=sid,
-                    patient_id=patient.id,
-                    rig_id=rig,
-                    exercise={},
-                    params={},
-                    state="running",
-                    first_seq=0,
-                )
-            )
-        db.commit()
-    return sessions
+    with chromium() as browser:
+        contexts: list[Any] = []
+        conn.send(("up", 0))
+        while True:
+            command, rigs = conn.recv()
+            try:
+                if command == "watch":
+                    for rig in rigs:
+                        context = browser.new_context(
+                            base_url=url, viewport={"width": 800, "height": 560}
+                        )
+                        contexts.append(context)
+                        context.request.post(
+                            "/api/auth/login", data={"username": "tina", "password": password}
+                        )
+                        context.new_page().goto(
+                            f"/viewer/{rig}/", wait_until="commit", timeout=60_000
+                        )
+                elif command == "close":
+                    for context in contexts:
+                        context.close()
+                    contexts = []
+                else:
+                    return
+                conn.send(("ok", len(contexts)))
+            except Exception as exc:  # report it; the run goes on without this viewer
+                conn.send(("error", f"{type(exc).__name__}: {exc}"[:300]))
 
 
-def run(seconds: float = 10.0, warmup: float = 4.0) -> dict[str, Any]:
-    import uvicorn
+def _ask(conn: Any, command: str, rigs: list[str], timeout: float) -> str:
+    """Send a command to the browser process; its answer, or ``"timeout"`` (a late answer
+    to an earlier command is dropped first)."""
+    while conn.poll():
+        conn.recv()
+    conn.send((command, rigs))
+    if not conn.poll(timeout):
+        return "timeout"
+    status, detail = conn.recv()
+    return str(status if status == "ok" else f"{status}: {detail}")
+
+
+def run(seconds: float = 10.0, warmup: float = 4.0, setup_s: float = 180.0) -> dict[str, Any]:
     from pydantic import SecretStr
 
     from server.app import create_app
-    from server.ingest_bench import _publisher
+    from server.ingest_bench import publish, seed_sessions
     from server.settings import Settings
-    from server.viewer.hub import LiveView
     from server.viewer.router import hub_of
     from tests.runtime.conftest import free_port
     from tests.server.conftest import PASSWORD, SECRET
-    from tests.viewer.stack import prepare_database, wait_for
+    from tests.viewer.stack import poll, prepare_database, serve
 
     ctx = mp.get_context("spawn")
     tmp = Path(tempfile.mkdtemp(prefix="rehab-viewer-cpu-"))
@@ -124,88 +130,142 @@ def run(seconds: float = 10.0, warmup: float = 4.0) -> dict[str, Any]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     settings = Settings(database_url=url, secret_key=SecretStr(SECRET), zenoh_listen=[endpoint])
     app = create_app(settings, bridge=True)
-    port = free_port()
-    server = uvicorn.Server(
-        uvicorn.Config(
-            app, host="127.0.0.1", port=port, log_level="warning", ws="websockets-sansio"
-        )
-    )
-    threading.Thread(target=server.run, daemon=True).start()
-    wait_for(lambda: server.started, 30.0)
-    hub_of(app).linger_s = 1.0
-    base = f"http://127.0.0.1:{port}"
-    sessions = _seed_ingest_sessions(app)
+    server, serving, base = serve(app)
+    hub = hub_of(app)
+    hub.linger_s = 1.0
+    sessions = seed_sessions(app.state.db, INGEST_RIGS)
     bridge = app.state.bridge
 
+    ours, theirs = ctx.Pipe()
+    browser = ctx.Process(target=_browser, args=(base, PASSWORD, theirs))
+    browser.start()  # starts beside the rigs (both are slow to start on a loaded machine)
     stop_rigs, rigs_ready = ctx.Event(), ctx.Event()
     rigs = ctx.Process(target=_rigs, args=(endpoint, str(tmp / "journal"), stop_rigs, rigs_ready))
     rigs.start()
-    rigs_ready.wait(120)
-    wait_for(lambda: all(r in bridge.live and bridge.live[r].online for r in RIGS), 60.0, 0.2)
-    phases = [("no browser", []), ("1 browser, 1 rig", RIGS[:1])]
-    phases += [("3 browsers, 1 rig", RIGS[:1] * 3), ("1 browser on each of 5 rigs", RIGS)]
-    total = len(phases) * (seconds + warmup + 30.0) + 30.0
     ingest_ready = ctx.Event()
-    ingest = ctx.Process(target=_publisher, args=(endpoint, sessions, total, ingest_ready))
-    ingest.start()
-    ingest_ready.wait(120)
-    time.sleep(2.0)
-    results: dict[str, Any] = {"cores": os.cpu_count(), "load_average_1min": os.getloadavg()[0]}
+    # The publisher runs for the whole run: at most its bound (then it ends by itself).
+    bound = 3 * setup_s + len(PHASES) * (2 * setup_s + warmup + seconds + 30.0)
+    ingest = ctx.Process(target=publish, args=(endpoint, sessions, bound, ingest_ready))
+    results: dict[str, Any] = {
+        "cores": os.cpu_count(),
+        "load_average_1min_at_start": round(os.getloadavg()[0], 1),
+    }
     try:
-        for name, watched in phases:
-            stop, ready = ctx.Event(), ctx.Event()
-            browsers = None
-            if watched:
-                browsers = ctx.Process(
-                    target=_browsers, args=(base, PASSWORD, watched, stop, ready)
-                )
-                browsers.start()
-                ready.wait(180)
+        rigs_ready.wait(setup_s)
+        online = poll(
+            lambda: all(r in bridge.live and bridge.live[r].online for r in RIGS), setup_s
+        )
+        results["rigs_online"] = online
+        ingest.start()
+        ingest_ready.wait(setup_s)
+        time.sleep(2.0)
+        poll(lambda: ours.poll() or not browser.is_alive(), setup_s)
+        browser_up = ours.poll() and ours.recv()[0] == "up"
+        results["browser"] = "up" if browser_up else "did not start"
+        for name, watched in PHASES:
+            notes = set()
+            t0 = time.monotonic()
+            for k, rig in enumerate(watched, 1):  # one page at a time, all within setup_s
+                left = setup_s - (time.monotonic() - t0)
+                if left <= 0 or not browser_up:
+                    notes.add("no browser" if not browser_up else f"setup took over {setup_s} s")
+                    break
+                notes.add(_ask(ours, "watch", [rig], left))
 
-                def watching(n: int = len(watched)) -> bool:
-                    return sum(v.viewers for v in hub_of(app).views.values()) >= n
+                def watching(n: int = k) -> bool:
+                    return sum(v.viewers for v in list(hub.views.values())) >= n
 
-                wait_for(watching, 240.0, 0.2)
+                poll(watching, max(0.0, setup_s - (time.monotonic() - t0)), 0.2)
+            setup = time.monotonic() - t0
             time.sleep(warmup)
-            views = list(hub_of(app).views.values())
-            shown0 = sum(v.scene.samples_shown for v in views if isinstance(v, LiveView))
-            stored0 = bridge.counters.samples_stored
-            cpu0, wall0 = time.process_time(), time.monotonic()
-            worst = 0.0
-            while time.monotonic() - wall0 < seconds:
-                time.sleep(0.2)
-                worst = max(worst, bridge.ingest_lag())
-            wall = time.monotonic() - wall0
-            cpu = time.process_time() - cpu0
-            shown = sum(v.scene.samples_shown for v in views if isinstance(v, LiveView)) - shown0
-            results[name] = {
-                "server_cpu_percent": round(100.0 * cpu / wall, 1),
-                "stored_samples_per_s": round((bridge.counters.samples_stored - stored0) / wall),
-                "offered_samples_per_s": INGEST_RIGS * 1000,
-                "worst_ingest_lag_s": round(worst, 3),
-                "viewer_servers": len(views),
-                "scene_updates_per_s": round(shown / wall, 1),
-                "load_average_1min": round(os.getloadavg()[0], 1),
-            }
-            print(name, json.dumps(results[name]), flush=True)
-            if browsers is not None:
-                stop.set()
-                browsers.join(30)
-                wait_for(lambda: not hub_of(app).views, 30.0, 0.2)
+            results[name] = measure = _measure(bridge, hub, seconds)
+            measure["viewers"] = f"{measure.pop('viewers_connected')} of {len(watched)}"
+            measure["viewers_connected_in_s"] = round(setup, 1)
+            if notes - {"ok"}:
+                measure["note"] = "; ".join(sorted(notes - {"ok"}))
+            print(name, json.dumps(measure), flush=True)
+            if watched and browser_up:
+                _ask(ours, "close", [], setup_s)
+                poll(lambda: not hub.views, 30.0)  # linger 1 s, then the views stop
     finally:
-        ingest.terminate()
+        if browser.is_alive():
+            ours.send(("quit", []))
+            browser.join(30)
+        for proc in (browser, ingest):
+            if proc.is_alive():
+                proc.terminate()
         stop_rigs.set()
         rigs.join(30)
-        hub_of(app).stop_all()
-        server.should_exit = True
+        server.should_exit = True  # the app's shutdown stops the viewers and the bridge
+        serving.join(30)
     return results
 
 
+def _measure(bridge: Any, hub: Any, seconds: float) -> dict[str, Any]:
+    """One phase: server CPU, stored samples per second, worst ingest lag, scene updates."""
+    from server.viewer.hub import LiveView
+
+    views = list(hub.views.values())
+    shown0 = sum(v.scene.samples_shown for v in views if isinstance(v, LiveView))
+    stored0 = bridge.counters.samples_stored
+    cpu0, wall0 = time.process_time(), time.monotonic()
+    worst = 0.0
+    while time.monotonic() - wall0 < seconds:
+        time.sleep(0.2)
+        worst = max(worst, bridge.ingest_lag())
+    wall = time.monotonic() - wall0
+    cpu = time.process_time() - cpu0
+    shown = sum(v.scene.samples_shown for v in views if isinstance(v, LiveView)) - shown0
+    return {
+        "server_cpu_percent": round(100.0 * cpu / wall, 1),
+        "stored_samples_per_s": round((bridge.counters.samples_stored - stored0) / wall),
+        "offered_samples_per_s": INGEST_RIGS * 1000,
+        "worst_ingest_lag_s": round(worst, 3),
+        "viewer_servers": len(views),
+        "viewers_connected": sum(v.viewers for v in views),
+        "scene_updates_per_s": round(shown / wall, 1),
+        "load_average_1min": round(os.getloadavg()[0], 1),
+    }
+
+
+def table(results: dict[str, Any]) -> str:
+    """The phases as a Markdown table."""
+    head = (
+        "| phase | viewers (connected in s) | viser servers | server CPU % "
+        "| stored / offered samples/s | worst ingest lag s | scene updates/s | load (1 min) |"
+    )
+    rows = [head, "|" + "---|" * 8]
+    for name, _ in PHASES:
+        m = results.get(name)
+        if m is None:
+            rows.append(f"| {name} | not reached |" + " |" * 6)
+            continue
+        rows.append(
+            f"| {name} | {m['viewers']} ({m['viewers_connected_in_s']}) | {m['viewer_servers']} "
+            f"| {m['server_cpu_percent']} "
+            f"| {m['stored_samples_per_s']} / {m['offered_samples_per_s']} "
+            f"| {m['worst_ingest_lag_s']} | {m['scene_updates_per_s']} "
+            f"| {m['load_average_1min']} |"
+        )
+    return "\n".join(rows)
+
+
+def _terminated(signum: int, frame: Any) -> None:
+    raise SystemExit(f"terminated by signal {signum}")  # the processes beside it are stopped
+
+
 def main() -> None:
+    signal.signal(signal.SIGTERM, _terminated)
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=10.0, help="measured per phase")
+    parser.add_argument("--warmup", type=float, default=4.0, help="before each measurement")
+    parser.add_argument(
+        "--setup-s", type=float, default=180.0, help="bound on each phase's connecting (s)"
+    )
     args = parser.parse_args()
-    print(json.dumps(run(args.seconds), indent=2))
+    results = run(args.seconds, args.warmup, args.setup_s)
+    print(json.dumps(results, indent=2))
+    print(table(results))
 
 
 if __name__ == "__main__":
