@@ -538,8 +538,12 @@ def run(
             threading.Thread(target=_report_seeder, args=(seeder, base, began), daemon=True).start()
         print("  Ctrl-C stops the demo\n", flush=True)
         if duration is not None:
-            if seeder is not None and seeder.wait(timeout=600.0) != 0:
-                raise RuntimeError("simulating the demo history failed (see above)")
+            if seeder is not None:
+                try:
+                    if seeder.wait(timeout=600.0) != 0:
+                        raise RuntimeError("simulating the demo history failed (see above)")
+                except subprocess.TimeoutExpired:
+                    raise RuntimeError("simulating the demo history took over 600 s") from None
             body = drive_session(base, DEMO_RIG, duration)
             m = body["metrics"]
             tf = "  ".join(f"{k} {v * 100:.1f}%" for k, v in m["time_fraction"].items())

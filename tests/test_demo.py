@@ -17,7 +17,9 @@ pytestmark = pytest.mark.slow
 def _demo(folder: Path) -> subprocess.CompletedProcess[str]:
     command = [sys.executable, "-m", "server.cli", "demo", "--duration", "3",
                "--port", str(free_port()), "--rig-port", str(free_port())]  # fmt: skip
-    return subprocess.run(command, cwd=folder, capture_output=True, text=True, timeout=300)
+    # bounded, with room for a shared machine: the first start simulates the demo history
+    # (17 sessions) before it drives its session
+    return subprocess.run(command, cwd=folder, capture_output=True, text=True, timeout=600)
 
 
 def test_demo_runs_a_session_end_to_end_and_again_on_its_own_data(tmp_path: Path) -> None:
