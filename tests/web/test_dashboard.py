@@ -1,14 +1,23 @@
 """The therapist's day without a rig: sign in, create a patient, move a_h and see the radii
 and the stiffness curve follow, save with a reason and find it in the history, sign out and
 the old cookie no longer works; anonymous access goes to sign-in; an engineer cannot open
-patient pages; no request leaves the server's origin."""
+patient pages; no request leaves the server's origin; the recommended a_h dismissed on the
+server (audited, in the history); the exercise drawn in the rig's workspace; a stored session's
+review page at desktop and tablet widths."""
 
 from __future__ import annotations
 
-import httpx
-from playwright.sync_api import Page, expect
+import contextlib
+from collections.abc import Iterator
 
+import httpx
+from playwright.sync_api import Page, ViewportSize, expect
+
+from tests.server.test_dashboard_api import GOOD, add_finished_sessions
 from tests.web.conftest import Stack, shot, sign_in, watch_origin
+
+DESKTOP: ViewportSize = {"width": 1280, "height": 900}
+TABLET: ViewportSize = {"width": 768, "height": 1024}
 
 
 def _radius(page: Page, name: str) -> float:
@@ -168,3 +177,156 @@ def _password() -> str:
     from tests.server.conftest import PASSWORD
 
     return PASSWORD
+
+
+@contextlib.contextmanager
+def _api(stack: Stack) -> Iterator[httpx.Client]:
+    """An API client signed in as the therapist."""
+    with httpx.Client(base_url=stack.base) as client:
+        r = client.post("/api/auth/login", json={"username": "tina", "password": _password()})
+        client.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+        yield client
+
+
+def _new_patient(client: httpx.Client, code: str, a_h: float = 0.03) -> int:
+    stage = client.get("/api/stages").json()[0]["id"]
+    r = client.post(
+        "/api/patients", json={"code": code, "name": "Ada Lovelace", "stage_id": stage, "a_h": a_h}
+    )
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def test_dismissing_the_recommendation_is_kept_on_the_server(stack: Stack, tab: Page) -> None:
+    offsite = watch_origin(tab, stack.base)
+    with _api(stack) as client:
+        pid = _new_patient(client, "D-1")
+    add_finished_sessions(stack.app, pid, [GOOD, GOOD, GOOD])
+    sign_in(tab, stack.base, path=f"/patients/{pid}")
+    card = tab.get_by_test_id("recommendation")
+    expect(card).to_contain_text("3.5 cm")
+    for size, name in (
+        (DESKTOP, "12-patient-recommendation-1280"),
+        (TABLET, "12-patient-recommendation-768"),
+    ):
+        tab.set_viewport_size(size)
+        shot(tab, name)
+    card.get_by_test_id("dismiss").click()
+    card.get_by_test_id("dismiss-reason").fill("shoulder pain today")
+    card.get_by_test_id("dismiss-confirm").click()
+    expect(card.get_by_test_id("recommendation-dismissed")).to_contain_text("Dismissed by tina")
+    history = tab.get_by_test_id("history")
+    expect(history).to_contain_text("recommendation dismissed")
+    expect(history).to_contain_text("shoulder pain today")
+    shot(tab, "13-patient-recommendation-dismissed")
+    # Another browser (no local state) sees it dismissed too: the server keeps it.
+    other = tab.context.browser.new_context(viewport=TABLET)  # type: ignore[union-attr]
+    try:
+        page = other.new_page()
+        sign_in(page, stack.base, path=f"/patients/{pid}")
+        expect(page.get_by_test_id("recommendation-dismissed")).to_contain_text("shoulder pain")
+        expect(page.get_by_test_id("approve")).to_have_count(0)
+    finally:
+        other.close()
+    with _api(stack) as client:
+        rows = client.get(
+            "/api/audit", params={"entity": "patient", "entity_id": str(pid), "limit": 50}
+        ).json()
+    assert [r["username"] for r in rows if r["action"] == "recommendation_dismissed"] == ["tina"]
+    assert offsite == []
+
+
+def test_the_exercise_is_drawn_in_the_rigs_workspace(stack: Stack, tab: Page) -> None:
+    from server.rigs.models import Rig
+
+    offsite = watch_origin(tab, stack.base)
+    with stack.app.state.db.writer() as db:
+        db.add(Rig(id="rig-w", name="ward 2"))
+        db.commit()
+    with _api(stack) as client:
+        pid = _new_patient(client, "W-2")
+        geometry = client.get("/api/rigs").json()[0]["geometry"]
+    sign_in(tab, stack.base, path=f"/sessions/new?patient={pid}")
+    drawing = tab.get_by_test_id("exercise-drawing")
+    reach_cm = (geometry["l1_m"] + geometry["l2_m"]) * 100
+    expect(drawing.locator("svg")).to_have_attribute("data-reach-cm", f"{reach_cm:.1f}")
+    expect(drawing.get_by_test_id("reach-usable")).to_have_count(1)
+    legend = tab.get_by_test_id("workspace-legend")
+    expect(legend).to_contain_text(f"up to {reach_cm:.0f} cm")
+    expect(legend).to_contain_text("nominal arm")  # the status does not carry the links yet
+    expect(drawing.get_by_role("alert")).to_have_count(0)
+    for size, name in ((DESKTOP, "14-new-session-1280"), (TABLET, "14-new-session-768")):
+        tab.set_viewport_size(size)
+        shot(tab, name)
+    # A path that reaches past the usable ring is shown as refused before starting.
+    tab.get_by_label("Centre y (cm, away from the base)").fill("75")
+    expect(drawing.get_by_role("alert")).to_contain_text("outside the green ring")
+    shot(tab, "15-new-session-out-of-reach")
+    assert offsite == []
+
+
+def _stored_session(stack: Stack, pid: int, seconds: float) -> str:
+    """A completed session with ``seconds`` of simulated telemetry, stored and finalised."""
+    import uuid
+
+    from controller.protocol import Exercise
+    from server.db import utcnow
+    from server.demo import simulated_samples
+    from server.rigs.models import Rig
+    from server.sessions.models import SessionState, TelemetryChunk, TherapySession
+    from server.sessions.service import finalise_session
+    from server.sessions.store import CODEC, encode_chunk, summarise
+
+    samples = simulated_samples("tremor", 0.03, seconds, seed=3)
+    sid = str(uuid.uuid4())
+    with stack.app.state.db.writer() as db:
+        if db.get(Rig, "rig-r") is None:
+            db.add(Rig(id="rig-r"))
+        now = utcnow()
+        db.add(
+            TherapySession(
+                id=sid, patient_id=pid, rig_id="rig-r", exercise=Exercise().model_dump(),
+                params={"a_h": 0.03}, state=SessionState.COMPLETED.value, reason="test",
+                created_at=now, started_at=now, ended_at=now, first_seq=0,
+                last_seq=int(samples["seq"][-1]), created_by="tina",
+            )
+        )  # fmt: skip
+        db.flush()
+        for a in range(0, samples.size, 1000):
+            chunk = samples[a : a + 1000]
+            data, t0, t1 = encode_chunk(chunk)
+            db.add(
+                TelemetryChunk(
+                    session_id=sid, first_seq=int(chunk["seq"][0]),
+                    last_seq=int(chunk["seq"][-1]), n=int(chunk.size), t0=t0, t1=t1,
+                    codec=CODEC, data=data, summary=summarise(chunk),
+                )
+            )  # fmt: skip
+        db.flush()
+        finalise_session(db, sid)
+        db.commit()
+    return sid
+
+
+def test_a_stored_sessions_review_at_desktop_and_tablet_widths(stack: Stack, tab: Page) -> None:
+    offsite = watch_origin(tab, stack.base)
+    with _api(stack) as client:
+        pid = _new_patient(client, "V-1")
+    sid = _stored_session(stack, pid, 40.0)
+    sign_in(tab, stack.base)
+    for size, name in ((DESKTOP, "16-review-1280"), (TABLET, "16-review-768")):
+        tab.set_viewport_size(size)
+        tab.goto(stack.url(f"/sessions/{sid}"))
+        expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+        for chart in ("review-distance", "review-force", "review-kp"):
+            expect(tab.get_by_test_id(chart).locator("canvas")).to_have_count(1)
+        expect(tab.get_by_test_id("review-path").locator(".trace").first).to_be_attached()
+        expect(tab.get_by_test_id("metrics")).to_contain_text("Typical distance from the path")
+        shot(tab, name)
+    # The page asked for the overview sized to its column, not a fixed number of points.
+    widths = tab.evaluate(
+        "performance.getEntriesByType('resource').map((e) => e.name)"
+        ".filter((n) => n.includes('/overview?width='))"
+    )
+    assert widths and all(int(w.split("width=")[1].split("&")[0]) <= 1400 for w in widths)
+    assert offsite == []

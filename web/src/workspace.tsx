@@ -138,15 +138,18 @@ export function Workspace({
         {(fit ? [] : gridY).map((v) => (
           <line key={`y${v}`} y1={ty(v)} y2={ty(v)} x1={0} x2={w} stroke="#eef0f3" stroke-width={0.002} />
         ))}
-        <circle cx={tx(bx)} cy={ty(by)} r={reach} fill="#eef2f7" stroke="#9aa5b1" stroke-width={0.003} data-testid="reach-outer" />
-        {!fit && clearance > 0 && hi > lo && (
-          <circle cx={tx(bx)} cy={ty(by)} r={(hi + lo) / 2} fill="none" stroke="#dcefe3" stroke-width={hi - lo} data-testid="reach-usable" />
+        {!fit && (
+          // The whole workspace (not when zoomed to a session's path: an arc of it only confuses).
+          <g>
+            <circle cx={tx(bx)} cy={ty(by)} r={reach} fill="#eef2f7" stroke="#9aa5b1" stroke-width={0.003} data-testid="reach-outer" />
+            {clearance > 0 && hi > lo && <circle cx={tx(bx)} cy={ty(by)} r={(hi + lo) / 2} fill="none" stroke="#dcefe3" stroke-width={hi - lo} data-testid="reach-usable" />}
+            {inner > 0 && <circle cx={tx(bx)} cy={ty(by)} r={inner} fill="#fff" stroke="#9aa5b1" stroke-width={0.003} />}
+            <rect x={tx(bx - 0.03)} y={ty(by) - 0.015} width={0.06} height={0.03} fill="#4b5563" />
+            <text x={tx(bx) + 0.04} y={ty(by) + 0.015} font-size={0.045} fill="#4b5563">
+              rig base
+            </text>
+          </g>
         )}
-        {inner > 0 && <circle cx={tx(bx)} cy={ty(by)} r={inner} fill="#fff" stroke="#9aa5b1" stroke-width={0.003} />}
-        <rect x={tx(bx - 0.03)} y={ty(by) - 0.015} width={0.06} height={0.03} fill="#4b5563" />
-        <text x={tx(bx) + 0.04} y={ty(by) + 0.015} font-size={0.045} fill="#4b5563">
-          rig base
-        </text>
         {regionRadii?.map(([x, y, r, c], i) => (
           <circle key={i} cx={tx(x)} cy={ty(y)} r={r} fill="none" stroke={c} stroke-width={0.003 * sw} />
         ))}

@@ -88,6 +88,7 @@ export function NewSession({ patientId }: { patientId: number }) {
         <section class="card">
           <h2>Rig</h2>
           {!online.length && <p class="error">No rig is online. Switch a rig on (or start the simulator) and wait a few seconds.</p>}
+          {online.length > 0 && (
           <fieldset class="rigs" data-testid="rig-picker">
             <legend>Online rigs</legend>
             {online.map((r) => {
@@ -100,6 +101,7 @@ export function NewSession({ patientId }: { patientId: number }) {
               );
             })}
           </fieldset>
+          )}
           <h2>Exercise</h2>
           <div class="form-grid">
             <label>
