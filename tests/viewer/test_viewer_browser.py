@@ -72,18 +72,7 @@ def _settled(page: Any, path: Path, timeout: float = 90.0) -> bytes:
 
 def _start_session(s: Stack, code: str, name: str) -> str:
     with s.sign_in("tina") as client:
-        stages = client.get("/api/stages").json()
-        r = client.post(
-            "/api/patients",
-            json={"code": code, "name": name, "stage_id": stages[3]["id"], "affected_side": "left"},
-        )
-        assert r.status_code == 201, r.text
-        r = client.post(
-            "/api/sessions",
-            json={"patient_id": r.json()["id"], "rig_id": "rig-v", "exercise": {"kind": "circle"}},
-        )
-        assert r.status_code == 201, r.text
-        return str(r.json()["id"])
+        return s.start_session(client, code, name)
 
 
 def _stop_session(s: Stack, session: str) -> None:
