@@ -7,6 +7,7 @@ one session through the API as a therapist would, prints its metrics and exits.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import subprocess
@@ -599,6 +600,8 @@ def _seed_main(argv: Sequence[str]) -> int:
     if not argv:
         print("usage: python -m server.demo DATABASE_URL [PATIENT_CODE ...]", file=sys.stderr)
         return 2
+    with contextlib.suppress(OSError):
+        os.nice(10)  # background work: the rig's controller and the server come first
     try:
         seed_history(argv[0], argv[1:] or None, progress=lambda line: print(line, flush=True))
     except KeyboardInterrupt:
