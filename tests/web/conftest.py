@@ -194,6 +194,8 @@ def shot(page: Page, name: str, full: bool = True) -> Path:
     """A screenshot (of the whole page, or the viewport) under tests/web/screenshots/."""
     SCREENSHOTS.mkdir(exist_ok=True)
     path = SCREENSHOTS / f"{name}.png"
+    if full:  # a sticky bar would be drawn at the scroll offset, over the content
+        page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(path), full_page=full, timeout=60_000)
     return path
 
