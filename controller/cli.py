@@ -197,6 +197,17 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _watchdog_seconds(text: str) -> float:
+    """``--watchdog``: a finite number of seconds in [0.01, 5]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not 0.01 <= value <= 5.0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"{text} s is outside 0.01–5 s")
+    return value
+
+
 def _cmd_controller(args: argparse.Namespace) -> int:
     import signal
     import threading
@@ -217,6 +228,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         link_policy=args.link_policy,
         link_grace_s=args.link_grace,
         overrun_streak=args.overrun_streak,
+        watchdog_s=args.watchdog,
         start_needs_config=True,  # a start only for the session the server configured
     )
     listen = [args.listen] if args.listen else []
@@ -350,6 +362,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=10,
         help="consecutive overrun periods that fault the rig",
+    )
+    p.add_argument(
+        "--watchdog",
+        type=_watchdog_seconds,
+        default=0.25,
+        help="seconds without a control tick before the watchdog removes motor power "
+        "(0.01–5 s; a simulated rig on a shared desktop may need more than the default)",
     )
     p.add_argument(
         "--link-grace",

@@ -492,6 +492,8 @@ def run(
             str(var / "journal"),
             "--overrun-streak",  # the demo shares a desktop machine: tolerate hiccups
             "200",
+            "--watchdog",  # a simulated rig: a 2 s stall of a busy desktop is not a fault
+            "2",
             "--pki",
             str(pki_dir),
         ],

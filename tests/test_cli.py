@@ -321,3 +321,24 @@ def test_faults_refuses_what_it_cannot_run(
     assert rehab(["faults", *argv]) == 2  # refused before any process starts
     out, err = capsys.readouterr()
     assert out == "" and message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "5.5", "soon"])
+def test_controller_watchdog_outside_its_range_exits_2(
+    capsys: pytest.CaptureFixture[str], value: str
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["controller", "--rig", "rig-1", "--sim", "--watchdog", value])
+    assert exc.value.code == 2
+    assert "--watchdog" in capsys.readouterr().err
+
+
+def test_controller_watchdog_parses_and_defaults_to_the_runtime_limit() -> None:
+    from controller.cli import build_parser
+    from controller.runtime.core import RuntimeLimits
+
+    args = build_parser().parse_args(["controller", "--rig", "rig-1", "--sim", "--watchdog", "2"])
+    assert args.watchdog == 2.0
+    assert RuntimeLimits(watchdog_s=args.watchdog).watchdog_s == 2.0
+    default = build_parser().parse_args(["controller", "--rig", "rig-1", "--sim"])
+    assert default.watchdog == RuntimeLimits().watchdog_s
