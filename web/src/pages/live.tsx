@@ -21,12 +21,12 @@ const EMPTY2: uPlot.AlignedData = [[0, 20], [null, null]];
 const EMPTY3: uPlot.AlignedData = [[0, 20], [0, 0], [null, null]];
 const EMPTY_BARS: uPlot.AlignedData = [[0, 1, 2, 3], [0, 0, 0, 0]];
 
-/** The 3D view (VIEWER's page, same origin), with a switch for slow tablets. With
- * `startHidden` (the live page, which holds Stop) it always starts hidden: software WebGL on a
- * weak tablet can starve the page. */
+/** The 3D view (VIEWER's page, same origin), with a switch for slow tablets. It starts
+ * hidden unless the user last chose to show it; with `startHidden` (the live page, which holds
+ * Stop) it always starts hidden: software WebGL on a weak tablet can starve the page. */
 export function ViewerFrame({ src, title, startHidden = false }: { src: string; title: string; startHidden?: boolean }) {
   const [available, setAvailable] = useState<boolean | null>(null);
-  const [shown, setShown] = useState(() => !startHidden && localStorage.getItem(VIEWER_PREF) !== "off");
+  const [shown, setShown] = useState(() => !startHidden && localStorage.getItem(VIEWER_PREF) === "on");
   useEffect(() => {
     if (!shown) return;
     fetch(src, { method: "GET", credentials: "same-origin" })

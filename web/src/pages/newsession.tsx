@@ -197,7 +197,7 @@ export function NewSession({ patientId }: { patientId: number }) {
       ) : (
         <div class="row">
           <button disabled={busy || !chosen} onClick={() => create(true)} data-testid="start">
-            {busy ? "Starting…" : `Start on ${chosen || "…"}`}
+            {busy ? "Starting…" : chosen ? `Start on ${chosen}` : "Pick a rig to start"}
           </button>
           <button class="secondary" disabled={busy || !chosen} onClick={() => create(false)}>
             Prepare without starting

@@ -213,14 +213,18 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
   );
 }
 
-function History({ patientId, version }: { patientId: number; version: number }) {
+function History({ patientId, version, stages }: { patientId: number; version: number; stages: { id: number; code: string; name: string }[] }) {
+  const stage = (id: unknown) => {
+    const st = stages.find((x) => x.id === id);
+    return st ? `stage ${st.code} ${st.name}` : `stage #${String(id)}`;
+  };
   const audit = useLoad(async () => data(await api.GET("/api/audit", { params: { query: { entity: "patient", entity_id: String(patientId), limit: 200 } } })), [patientId, version]);
   const changes = (audit.value ?? []).filter((a) => a.action === "parameter_changed" || a.action === "recommendation_dismissed" || a.action === "patient_created" || a.action.includes("archiv"));
   const show = (v: Record<string, unknown> | null | undefined) =>
     v
       ? Object.entries(v)
           .filter(([k]) => ["a_h", "stage_id", "overrides", "archived"].includes(k))
-          .map(([k, x]) => (k === "a_h" ? (typeof x === "number" ? `a_h ${cm(x)} (patient's own)` : "a_h from the stage") : k === "stage_id" ? `stage #${String(x)}` : `${k} ${JSON.stringify(x)}`))
+          .map(([k, x]) => (k === "a_h" ? (typeof x === "number" ? `a_h ${cm(x)} (patient's own)` : "a_h from the stage") : k === "stage_id" ? stage(x) : `${k} ${JSON.stringify(x)}`))
           .join(", ")
       : "";
   return (
@@ -450,7 +454,7 @@ export function PatientPage({ patientId }: { patientId: number }) {
       </section>
       <AhControl key={`${p.id}-${version}`} patient={p} onSaved={saved} />
       <RecommendationCard patient={p} version={version} onApplied={saved} />
-      <History patientId={p.id} version={version} />
+      <History patientId={p.id} version={version} stages={stages.value ?? []} />
       <Sessions patientId={p.id} />
     </main>
   );

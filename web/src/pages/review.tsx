@@ -203,7 +203,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
       </div>
       <p>
         State <strong>{s.state}</strong>
-        {s.reason ? ` (${s.reason})` : ""} on {s.rig_id}; {ahSummary(s)}; {s.samples_stored} samples stored.
+        {s.reason && s.reason !== s.state ? ` (${s.reason})` : ""} on {s.rig_id}; {ahSummary(s)}; {s.samples_stored} samples stored.
       </p>
       <ErrorBox error={series.error} />
       <div class="two-col">
