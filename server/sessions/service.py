@@ -285,6 +285,10 @@ def csv_header() -> str:
 
 
 def _fmt(value: Any) -> str:
+    """A CSV cell: float32 columns (sensors) at their 7 digits; float64 (``t``, s since the
+    rig started, which needs µs over days) as the shortest exact decimal."""
+    if isinstance(value, np.float64):
+        return repr(float(value))
     if isinstance(value, np.floating):
         return f"{float(value):.7g}"
     return str(value)
