@@ -129,6 +129,17 @@ class RuntimeLimits:
     #: (the server configures, then starts, in one exchange); ``rehab controller`` sets it.
     start_needs_config: bool = False
 
+    def report(self) -> dict[str, float]:
+        """The limits a stop is explained against (sent with each session's start)."""
+        return {
+            "speed": self.speed,
+            "force": self.force,
+            "force_samples": self.force_samples,
+            "stale_s": self.stale_s,
+            "watchdog_s": self.watchdog_s,
+            "link_grace_s": self.link_grace_s,
+        }
+
     def __post_init__(self) -> None:
         lo, hi = self.stop_blend_s
         positive = {
@@ -654,7 +665,11 @@ class ControlCore:
         self._event(
             "session_started",
             f"exercise {self.exercise.kind}",
-            {"first_seq": self.seq, "exercise": self.exercise.model_dump()},
+            {
+                "first_seq": self.seq,
+                "exercise": self.exercise.model_dump(),
+                "limits": self.limits.report(),
+            },
         )
 
     def _end_session(self, reason: str) -> None:

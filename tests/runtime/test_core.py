@@ -283,3 +283,18 @@ def test_replay_serves_the_ring_and_the_journal(tmp_path: object) -> None:
     got = core.replay(first, first + 2999, "s-1")
     seq = np.concatenate([f.samples["seq"] for f in got])
     assert np.array_equal(seq, np.arange(first, first + 3000))
+
+
+def test_a_session_start_reports_the_rigs_own_limits() -> None:
+    """The server explains stops against what the rig enforces, not against defaults."""
+    from server.insight.forensics import RigLimits
+
+    core, _ = make_core(force=60.0, watchdog_s=2.0)
+    start(core)
+    started = [m for m in outbox(core) if isinstance(m, Event) and m.kind == "session_started"]
+    assert len(started) == 1
+    reported = started[0].snapshot["limits"]
+    assert reported["force"] == 60.0 and reported["watchdog_s"] == 2.0
+    limits = RigLimits.reported(started[0].snapshot)
+    assert (limits.source, limits.force, limits.watchdog_s) == ("rig", 60.0, 2.0)
+    assert limits.speed == core.limits.speed
