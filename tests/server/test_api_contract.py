@@ -153,7 +153,12 @@ def _plausible_body(document: dict[str, Any], schema: dict[str, Any], n: int) ->
     body: dict[str, Any] = {}
     for name in schema.get("required", []):
         prop = _resolve(document, schema["properties"][name])
-        body[name] = f"Q{n}" if prop.get("type") == "string" else int(_plausible({"schema": prop}))
+        kind = prop.get("type")
+        if kind == "string" and "enum" not in prop:
+            body[name] = f"Q{n}"
+        else:
+            text = _plausible({"schema": prop})
+            body[name] = {"integer": int, "number": float}.get(kind, str)(text)  # type: ignore[arg-type]
     return body
 
 
