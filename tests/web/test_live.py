@@ -5,6 +5,7 @@ stop from the page stops the rig."""
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from collections.abc import Iterator
@@ -225,14 +226,22 @@ def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Pag
             time.sleep(0.0002)
 
     watcher = threading.Thread(target=watch, daemon=True)
-    watcher.start()
     tab.evaluate(
         "document.addEventListener('click', () => { window.__clickAt = Date.now(); }, true)"
     )
-    # Keyboard reachable: focus the button and press Enter.
-    button.focus()
-    tab.keyboard.press("Enter")
-    watcher.join(timeout=12.0)
+    # This test process also holds the server and the rig, and by now the heap of every test
+    # before it: a full collection of that heap can stall all three for ~100 ms. Move what
+    # exists to the permanent generation (the product's processes have small heaps of their own).
+    gc.collect()
+    gc.freeze()
+    try:
+        watcher.start()
+        # Keyboard reachable: focus the button and press Enter.
+        button.focus()
+        tab.keyboard.press("Enter")
+        watcher.join(timeout=12.0)
+    finally:
+        gc.unfreeze()
     clicked = float(tab.evaluate("window.__clickAt"))
     assert stopped_at, "the rig never reached estop"
     latency_ms = stopped_at[0] - clicked
