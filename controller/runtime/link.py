@@ -301,6 +301,7 @@ class Sender(threading.Thread):
             torque_off=core.torque_off,
             params=core.params.to_dict(),
             exercise=core.exercise,
+            arm=(core.rig.arm.l1, core.rig.arm.l2),
             loop=LoopStats(
                 rate_hz=1e9 / stats.period_ns,
                 ticks=stats.ticks,

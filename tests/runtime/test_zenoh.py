@@ -131,6 +131,7 @@ def test_telemetry_frames_are_contiguous_and_decode_with_the_protocol_alone(
     assert {f.session for f in frames} == {""}  # idle rigs stream too
     status = listener.of(Status)[-1]
     assert status.state == "idle" and status.loop.rate_hz == 1000.0
+    assert status.arm is not None and min(status.arm) > 0.0  # the server draws the workspace
 
 
 def test_session_configuration_and_acknowledgements(listener: Listener) -> None:
