@@ -294,7 +294,9 @@ class ControlCore:
         self._cancel_in_stop = False
         self._last_reading: RigReading | None = None
         self._last_r = 0.0
-        self._hold_x: Vec | None = None
+        self._hold_x: tuple[float, float] | None = None  # where a stop holds the hand, m
+        self._links = (float(rig.arm.l1), float(rig.arm.l2))  # m
+        self._theta_nominal = tuple(self.arm.theta()[0:3].tolist())  # the mass terms, kg·m²
 
     @property
     def running(self) -> bool:
@@ -723,15 +725,7 @@ class ControlCore:
         q0, q1 = reading.q.tolist()
         w0, w1 = reading.qd.tolist()
         f0, f1 = reading.f_h.tolist()
-        isfinite = math.isfinite
-        if not (
-            isfinite(q0)
-            and isfinite(q1)
-            and isfinite(w0)
-            and isfinite(w1)
-            and isfinite(f0)
-            and isfinite(f1)
-        ):
+        if not _finite(q0, q1, w0, w1, f0, f1):
             self._stop(State.STOPPED, "non-finite sensor data", "fault")
             return
         if reading.stamp > self._last_stamp:
@@ -810,56 +804,82 @@ class ControlCore:
                     return tau
                 self._end_session("completed")  # idle from this very torque on
             elif math.isfinite(desired[0]) and math.isfinite(desired[1]):
-                self._hold_x = np.array(desired[0:2])
+                self._hold_x = (desired[0], desired[1])
         # Idle, stopped, estop: damping plus model compensation; the human force is cancelled
         # only in a safety stop with healthy sensors (what the law does in S-SR).
-        cancel = self.state is State.STOPPED and self._cancel_in_stop
-        if not np.all(np.isfinite(inp[0:6])):
-            inp[0:6] = np.nan_to_num(inp[0:6])
-            inp[2:6] = 0.0
+        return self._hold(self.state is State.STOPPED and self._cancel_in_stop)
+
+    def _hold(self, cancel: bool) -> Vec:
+        """The torque with no session running (idle, stopped, emergency stop), in plain
+        floats: damping plus model compensation from the compiled law, the hand's position
+        and velocity from the arm's closed-form kinematics, and a stop's extra damping.
+        Non-finite joint readings count as zero (nothing to damp with)."""
+        inp, out = self._inp, self._out
+        q0, q1, w0, w1, f0, f1 = inp[0:6].tolist()
+        if not _finite(q0, q1, w0, w1, f0, f1):
+            q0 = q0 if math.isfinite(q0) else 0.0
+            q1 = q1 if math.isfinite(q1) else 0.0
+            w0 = w1 = f0 = f1 = 0.0
+            inp[0:6] = (q0, q1, 0.0, 0.0, 0.0, 0.0)
             cancel = False
         t0, t1 = damping2(self.packed, inp, self.theta, cancel)
-        x = self.arm.fk(inp[0:2])
-        jac = self.arm.jacobian(inp[0:2])
-        xd = jac @ inp[2:4]
-        target = self._hold_x if self._hold_x is not None else x
-        inp[6:8] = target
-        out[OUT_X : OUT_X + 2] = x
-        out[OUT_XD : OUT_XD + 2] = xd
-        out[OUT_R] = float(np.hypot(*(x - target)))
-        out[OUT_REGION] = (
-            0.0 if self._hold_x is None else float(region_of(out[OUT_R], self.params).code)
-        )
+        l1, l2 = self._links
+        s1, c1 = math.sin(q0), math.cos(q0)
+        s12, c12 = math.sin(q0 + q1), math.cos(q0 + q1)
+        jac = (-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
+        x0, x1 = l1 * c1 + l2 * c12, l1 * s1 + l2 * s12
+        v0 = jac[0] * w0 + jac[1] * w1
+        v1 = jac[2] * w0 + jac[3] * w1
+        hold = self._hold_x
+        h0, h1 = (x0, x1) if hold is None else hold
+        r = math.hypot(x0 - h0, x1 - h1)
+        state = self.state
+        fa0, fa1 = (0.0, 0.0) if cancel else (f0, f1)
+        out[OUT_KAPPA] = out[OUT_TSAT] = out[OUT_FSAT] = 0.0
+        out[OUT_X], out[OUT_X + 1], out[OUT_XD], out[OUT_XD + 1] = x0, x1, v0, v1
+        out[OUT_R] = r
+        out[OUT_REGION] = 0.0 if hold is None else float(region_of(r, self.params).code)
         out[OUT_SECTOR] = 2.0 if cancel else 0.0
-        out[OUT_KAPPA] = 0.0
-        out[OUT_W] = 0.0 if self.state is not State.IDLE else 1.0
-        out[OUT_FALLOWED : OUT_FALLOWED + 2] = 0.0 if cancel else inp[4:6]
-        out[OUT_TSAT] = out[OUT_FSAT] = 0.0
-        tau = np.array([t0, t1])
-        if self.state in (State.STOPPED, State.ESTOP):
-            tau += self._hold_slow(jac, xd)
-        return tau
+        out[OUT_W] = 1.0 if state is State.IDLE else 0.0
+        out[OUT_FALLOWED], out[OUT_FALLOWED + 1] = fa0, fa1
+        inp[6], inp[7] = h0, h1
+        if state is State.STOPPED or state is State.ESTOP:
+            e0, e1 = self._hold_slow(jac, v0, v1, q1, w0, w1)
+            t0, t1 = t0 + e0, t1 + e1
+        return np.array([t0, t1])
 
-    def _hold_slow(self, jac: Vec, xd: Vec) -> Vec:
-        """Extra damping of a stop, ``−Jᵀ b ẋ`` (N·m). While the hand is faster than
-        ``hold_speed``, ``b`` grows as fast as ``stop_torque_rate`` allows (the torque it adds
-        moves by at most ``stop_torque_rate·dt`` per tick) up to ``damping_max``; the
-        actuators' limits clip the total. Below ``hold_speed`` it relaxes at
-        ``damping_rate``. Torque off when, ``stop_grace_s`` after the stop, the hand is still
-        faster than ``speed`` and either the robot is feeding it energy (``τ·q̇ > 0``) or the
-        damping has been at its maximum for ``stop_grace_s``. The emergency stop removes
-        power once the hand is at rest or ``estop_brake_s`` has passed."""
+    def _hold_slow(
+        self,
+        jac: tuple[float, float, float, float],
+        v0: float,
+        v1: float,
+        q1: float,
+        w0: float,
+        w1: float,
+    ) -> tuple[float, float]:
+        """Extra damping of a stop, ``−Jᵀ b ẋ`` (N·m), for the Jacobian ``jac`` (row-major),
+        the hand's velocity ``(v0, v1)`` (m/s), the elbow angle ``q1`` (rad) and the joint
+        rates ``(w0, w1)`` (rad/s). While the hand is faster than ``hold_speed``, ``b`` grows
+        as fast as ``stop_torque_rate`` allows (the torque it adds moves by at most
+        ``stop_torque_rate·dt`` per tick) up to ``damping_max``; the actuators' limits clip
+        the total. Below ``hold_speed`` it relaxes at ``damping_rate``. Torque off when,
+        ``stop_grace_s`` after the stop, the hand is still faster than ``speed`` and either
+        the robot is feeding it energy (``τ·q̇ > 0``) or the damping has been at its maximum
+        for ``stop_grace_s``. The emergency stop removes power once the hand is at rest or
+        ``estop_brake_s`` has passed."""
         lim = self.limits
-        speed = float(np.hypot(*xd))
+        speed = math.hypot(v0, v1)
         if not math.isfinite(speed):
-            return np.zeros(2)
-        per_b = float(np.max(np.abs(jac.T @ xd)))  # N·m per N·s/m of damping
+            return 0.0, 0.0
+        j00, j01, j10, j11 = jac
+        p0, p1 = j00 * v0 + j10 * v1, j01 * v0 + j11 * v1  # Jᵀ ẋ
+        per_b = max(abs(p0), abs(p1))  # N·m per N·s/m of damping
         # The braking time constant, the smallest eigenvalue of (Jᵀ b J)⁻¹ M (the nominal,
         # lighter arm's M: a conservative bound), stays above brake_tau_s, so the braking
         # torque fades over tens of ticks instead of stepping as the hand comes to rest.
-        jj = jac.T @ jac
-        lam = float(
-            np.max(np.real(np.linalg.eigvals(np.linalg.solve(self.arm.mass(self._inp[0:2]), jj))))
+        lam = _largest_generalized_eigenvalue(
+            (j00 * j00 + j10 * j10, j00 * j01 + j10 * j11, j01 * j01 + j11 * j11),
+            self._mass(q1),
         )
         ceiling = (
             lim.damping_max if lam <= 0.0 else min(lim.damping_max, 1.0 / (lim.brake_tau_s * lam))
@@ -874,7 +894,8 @@ class ControlCore:
             self._saturated_since = self.ticks
         since = (self.ticks - self._stop_tick) * self.dt
         if not self._torque_off:
-            feeding = float(self._last_tau @ self._inp[2:4]) > 0.0
+            last0, last1 = self._last_tau.tolist()
+            feeding = last0 * w0 + last1 * w1 > 0.0
             saturated = (self.ticks - self._saturated_since) * self.dt >= lim.stop_grace_s
             if speed > lim.speed and since >= lim.stop_grace_s and (feeding or saturated):
                 self._fault_off(f"hand at {speed:.2f} m/s in the stop, above {lim.speed:g} m/s")
@@ -882,8 +903,15 @@ class ControlCore:
                 self._rest_ticks = self._rest_ticks + 1 if speed < lim.estop_rest_speed else 0
                 if self._rest_ticks * self.dt >= 0.02 or since >= lim.estop_brake_s:
                     self._power_off_after_estop(speed)
-        extra: Vec = -(jac.T @ (self._damping * xd))
-        return extra
+        b = self._damping
+        return -b * p0, -b * p1
+
+    def _mass(self, q1: float) -> tuple[float, float, float]:
+        """The nominal arm's mass matrix at elbow angle ``q1`` (rad): ``(m00, m01, m11)``,
+        kg·m²."""
+        t1, t2, t3 = self._theta_nominal
+        c2 = math.cos(q1)
+        return t1 + 2.0 * t3 * c2, t2 + t3 * c2, t2
 
     def _power_off_after_estop(self, speed: float) -> None:
         self._torque_off = True
@@ -1040,3 +1068,33 @@ class ControlCore:
         if last is None or up_to_seq >= last:
             journal.delete()
             self.journals.pop(session, None)
+
+
+def _largest_generalized_eigenvalue(
+    b: tuple[float, float, float], m: tuple[float, float, float]
+) -> float:
+    """The largest ``λ`` with ``det(B − λM) = 0`` for symmetric 2×2 ``B`` (positive
+    semi-definite) and ``M`` (positive definite), each given as ``(x00, x01, x11)``: the
+    largest eigenvalue of ``M⁻¹B``, in closed form. 0 when ``M`` is singular or not finite."""
+    b00, b01, b11 = b
+    m00, m01, m11 = m
+    a = m00 * m11 - m01 * m01
+    if not (math.isfinite(a) and a > 0.0):
+        return 0.0
+    half_b = 0.5 * (b00 * m11 + b11 * m00 - 2.0 * b01 * m01)
+    c = b00 * b11 - b01 * b01
+    disc = max(0.0, half_b * half_b - a * c)
+    return (half_b + math.sqrt(disc)) / a
+
+
+def _finite(q0: float, q1: float, w0: float, w1: float, f0: float, f1: float) -> bool:
+    """Whether a reading's joint angles, rates and force components are all finite."""
+    isfinite = math.isfinite
+    return (
+        isfinite(q0)
+        and isfinite(q1)
+        and isfinite(w0)
+        and isfinite(w1)
+        and isfinite(f0)
+        and isfinite(f1)
+    )

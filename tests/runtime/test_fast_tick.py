@@ -10,9 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from controller.law.fast2dof import OUT_R, OUT_X, OUT_XD
 from controller.protocol import Exercise
 from controller.protocol import telemetry as tm
-from controller.runtime.core import State
+from controller.runtime.core import State, _largest_generalized_eigenvalue
 from controller.runtime.exercise import ExercisePlan, _minimum_jerk
 from controller.runtime.frames import FrameBuilder
 from controller.runtime.loop import FixedRateLoop, realtime_setup
@@ -195,3 +196,44 @@ def test_the_servers_geometry_does_not_import_the_runtime() -> None:
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    q=st.tuples(st.floats(-math.pi, math.pi), st.floats(0.05, 3.0)),
+    xd=st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)),
+)
+def test_the_stops_braking_bound_equals_numpys_eigenvalue(
+    q: tuple[float, float], xd: tuple[float, float]
+) -> None:
+    """The stop's closed-form largest eigenvalue of ``M⁻¹ JᵀJ`` is numpy's, on the arm's
+    reachable joint angles."""
+    core, _ = make_core()
+    arm = core.arm
+    jac = arm.jacobian(np.array(q))
+    jj = jac.T @ jac
+    expected = float(np.max(np.real(np.linalg.eigvals(np.linalg.solve(arm.mass(np.array(q)), jj)))))
+    got = _largest_generalized_eigenvalue((jj[0, 0], jj[0, 1], jj[1, 1]), core._mass(q[1]))
+    assert got == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_a_stopped_idle_tick_records_the_hand_from_the_closed_form_kinematics() -> None:
+    """After a safety stop, the idle path's recorded hand position and velocity equal the
+    arm model's ``fk`` and ``J q̇`` for the reading, and the region is measured from where
+    the stop holds the hand."""
+    core, _ = make_core()
+    start(core)
+    for _ in range(300):
+        core.tick()
+    core._stop(State.STOPPED, "test", "safety_stop")
+    core._hold_x = (0.1, 0.45)  # where the stop holds the hand (set by the law's last step)
+    for _ in range(5):
+        core.tick()
+    reading = core._last_reading
+    assert reading is not None and core._hold_x is not None
+    out = core._out
+    x = core.arm.fk(reading.q)
+    xd = core.arm.jacobian(reading.q) @ reading.qd
+    np.testing.assert_allclose(out[OUT_X : OUT_X + 2], x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out[OUT_XD : OUT_XD + 2], xd, rtol=0, atol=1e-12)
+    assert out[OUT_R] == pytest.approx(float(np.hypot(*(x - np.array(core._hold_x)))), abs=1e-12)
