@@ -98,7 +98,8 @@ def tick_work(ticks: int = 3000, paced_ticks: int = 1000) -> dict[str, float]:
     (``tick_work_*``), then ``paced_ticks`` more each after a 1 ms sleep, as in the loop but
     with no other thread (``tick_work_paced_*``, thread CPU time): what a tick costs when
     the caches went cold in between (other processes ran on the core), which no interpreter
-    lock explains."""
+    lock explains. ``rig_io_*`` and ``rig_io_paced_*`` time the simulated rig's read and
+    write alone (no controller), the same two ways: the floor the tick stands on."""
     from controller.law.presets import SIM_DEFAULT
     from controller.runtime.core import ControlCore
     from controller.runtime.node import DEFAULT_EXERCISE
@@ -125,8 +126,26 @@ def tick_work(ticks: int = 3000, paced_ticks: int = 1000) -> dict[str, float]:
         core.tick()
         paced[i] = cpu() - t0
         core.handoff.clear()
+    # The floor under the paced tick: the simulated rig's own read and write (its physics,
+    # its patient), with no controller at all, back to back and paced the same way.
+    rig_b2b = np.zeros(paced_ticks, dtype=np.int64)
+    rig_paced = np.zeros(paced_ticks, dtype=np.int64)
+    zero = np.zeros(2)
+    for i in range(paced_ticks):
+        t0 = cpu()
+        rig.read()
+        rig.write(zero)
+        rig_b2b[i] = cpu() - t0
+    for i in range(paced_ticks):
+        time.sleep(1e-3)
+        t0 = cpu()
+        rig.read()
+        rig.write(zero)
+        rig_paced[i] = cpu() - t0
     out = _percentiles("tick_work", work)
     out.update(_percentiles("tick_work_paced", paced))
+    out.update(_percentiles("rig_io", rig_b2b))
+    out.update(_percentiles("rig_io_paced", rig_paced))
     return out
 
 
