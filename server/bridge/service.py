@@ -72,8 +72,9 @@ from server.sessions.store import CODEC, encode_chunk, summarise
 from server.settings import Settings
 
 log = logging.getLogger("rehab.bridge")
-LIVE_STRIDE = 20  # keep every 20th sample (50 Hz) for live views
-LIVE_SAMPLES = 1500  # 30 s of live history per rig
+LIVE_STRIDE = 20  # live views keep the samples whose seq is a multiple of 20 (50 Hz at 1 kHz)
+LIVE_SECONDS = 30.0  # of live history per rig, rig time
+LIVE_FRAMES = 2400  # frames of live history per rig at most (30 s at 4 kHz)
 LOST_GRACE_S = 15.0  # s without a rig's liveliness before its running session is aborted
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.2, 5.0  # retry delays of failed database writes
 MAX_PENDING_SAMPLES = 600_000  # per session in memory (10 min at 1 kHz); the rest by replay
@@ -113,8 +114,8 @@ class LiveRig:
     """What a live view needs of one rig."""
 
     samples: deque[tuple[str, NDArray[np.void]]] = field(
-        default_factory=lambda: deque(maxlen=LIVE_SAMPLES // 50)
-    )
+        default_factory=lambda: deque(maxlen=LIVE_FRAMES)
+    )  # (session, decimated samples) per frame, the last LIVE_SECONDS
     status: Status | None = None
     session_id: str = ""
     last_status_write: float = 0.0
@@ -335,16 +336,19 @@ class Bridge:
     def live_samples(
         self, rig_id: str, after_seq: int = -1, session_id: str | None = None
     ) -> NDArray[np.void]:
-        """Recent decimated samples of a rig (of one session only, when given)."""
+        """Recent decimated samples of a rig (of one session only, when given), oldest
+        first: the last :data:`LIVE_SECONDS`, or those after ``after_seq`` (read from the
+        newest frame back, so a live view's 20 Hz poll costs what is new, not the history)."""
         live = self.live.get(rig_id)
-        parts = (
-            [s for sid, s in list(live.samples) if session_id is None or sid == session_id]
-            if live is not None
-            else []
-        )
+        parts: list[NDArray[np.void]] = []
+        for sid, s in reversed(list(live.samples) if live is not None else []):
+            if after_seq >= 0 and int(s["seq"][-1]) <= after_seq:
+                break
+            if session_id is None or sid == session_id:
+                parts.append(s)
         if not parts:
             return np.zeros(0, dtype=SAMPLE_DTYPE)
-        samples = np.concatenate(parts)
+        samples = np.concatenate(parts[::-1])
         return samples[samples["seq"] > after_seq] if after_seq >= 0 else samples
 
     # ------------------------------------------------------------------ worker
@@ -450,7 +454,15 @@ class Bridge:
         self.counters.frames += 1
         self.counters.samples += len(frame)
         live = self._live(rig)
-        live.samples.append((frame.session, frame.samples[::LIVE_STRIDE].copy()))
+        kept = frame.samples[frame.samples["seq"] % LIVE_STRIDE == 0]  # a copy
+        if kept.size:
+            history = live.samples
+            newest = float(kept["t"][-1])
+            if history and float(history[-1][1]["t"][-1]) > newest:
+                history.clear()  # the rig's clock started again (a restarted controller)
+            history.append((frame.session, kept))
+            while float(history[0][1]["t"][-1]) < newest - LIVE_SECONDS:
+                history.popleft()
         live.session_id = frame.session
         if not frame.session:
             return

@@ -452,6 +452,10 @@ def export_csv(session_id: SessionIdPath, user: Staff, db: DB) -> StreamingRespo
     return StreamingResponse(lines(), media_type="text/csv", headers=headers)
 
 
+#: seconds of a running session's history a live stream starts with (the live page's window)
+LIVE_BACKFILL_S = 20.0
+
+
 @router.get("/sessions/{session_id}/live")
 async def live(
     session_id: SessionIdPath, request: Request, user: Staff, db: DB
@@ -470,13 +474,17 @@ async def live(
 async def _live_events(
     request: Request, bridge: Any, rig_id: str, session_id: str
 ) -> AsyncIterator[str]:
-    """Only this session's samples, from about a second before the request on; the stream
-    ends with an ``end`` event once the rig no longer runs the session."""
+    """Only this session's samples: first its last :data:`LIVE_BACKFILL_S` seconds (a page
+    opened or reloaded mid-session draws its charts at once), then what is new every 50 ms;
+    the stream ends with an ``end`` event once the rig no longer runs the session."""
     if bridge is None:
         yield 'event: error\ndata: {"detail": "bridge not running"}\n\n'
         return
     backlog = bridge.live_samples(rig_id, -1, session_id)
-    last = int(backlog["seq"][-1]) - 1000 if backlog.size else -1
+    last = -1
+    if backlog.size:
+        recent = backlog["seq"][backlog["t"] >= backlog["t"][-1] - LIVE_BACKFILL_S]
+        last = int(recent[0]) - 1
     quiet = 0
     while not await request.is_disconnected():
         samples = bridge.live_samples(rig_id, last, session_id)

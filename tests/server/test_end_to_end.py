@@ -218,7 +218,11 @@ def test_a_live_a_h_change_reaches_the_rig_and_the_live_stream_flows(
         bad = client.patch(f"/api/patients/{patient}", json={"a_h": 0.5})
         assert bad.status_code == 422 and "a_h" in bad.text
         assert rig.core.params.a_h == pytest.approx(0.045)
-        # The live stream: server-sent events with the rig's decimated state.
+        # The live stream: server-sent events with the rig's decimated state. Opened three
+        # seconds into the session, it starts with that history (a reloaded page's charts).
+        first = rig.core.session_first_seq
+        assert first is not None
+        wait_for(lambda: rig.core.seq - first > 3000, timeout=30.0)
         with client.stream("GET", f"/api/sessions/{session['id']}/live") as stream:
             for line in stream.iter_lines():
                 if line.startswith("data: "):
@@ -226,6 +230,9 @@ def test_a_live_a_h_change_reaches_the_rig_and_the_live_stream_flows(
                     break
         assert payload["rig"] == "rig-e2e" and payload["state"] == "running"
         assert len(payload["seq"]) == len(payload["x"]) > 0
+        seq = payload["seq"]
+        assert seq[0] >= first and seq[-1] - seq[0] >= 2500, (first, seq[0], seq[-1])
+        assert all(s % 20 == 0 for s in seq) and all(np.diff(seq) == 20)
         metrics = client.get("/metrics").text
         stored = [ln for ln in metrics.splitlines() if ln.startswith("rehab_ingest_samples_total")]
         assert stored and float(stored[0].split()[1]) > 0

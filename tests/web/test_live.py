@@ -146,6 +146,16 @@ def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
     tab.get_by_test_id("live-ah-number").fill("4.5")
     time.sleep(1.5)
     _page_shot(tab, "11-live-session")
+    # A reload mid-session draws the recent history at once (the stream starts with up to
+    # 20 s of it), on the same session-time axis.
+    before = tab.evaluate("window.__rehabLiveT")
+    tab.reload()
+    expect(tab.get_by_test_id("rig-state")).to_have_text("running")
+    wait_until(lambda: tab.evaluate("window.__rehabLiveT?.[1] ?? 0") > 0)
+    t_first, t_last = tab.evaluate("window.__rehabLiveT")
+    assert t_last - t_first > 3.0 and t_first >= 0.0, (t_first, t_last)
+    assert t_last >= before[1] - 1.0, (before, t_last)
+    _page_shot(tab, "11-live-reloaded")
 
     tab.get_by_test_id("stop").click()
     expect(tab.get_by_test_id("stop-result")).to_contain_text("Stop confirmed")

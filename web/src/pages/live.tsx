@@ -100,9 +100,10 @@ function Live({ session }: { session: SessionDetail }) {
       if (!Array.isArray(p.seq) || !Array.isArray(p.t)) return;
       if (t0.current === null && p.t.length) {
         // Session time: the rig's clock less its value at the session's start (the first
-        // sample, or estimated from the start's wall time when the page opens late).
+        // sample, or, when the page opens late, the newest sample of the back-filled
+        // history less the time since the start's wall time).
         const late = session.started_at ? Math.max(0, (Date.now() - Date.parse(session.started_at)) / 1000) : 0;
-        t0.current = p.t[0] - (Number.isFinite(late) && late > 2 ? late : 0);
+        t0.current = Number.isFinite(late) && late > 2 ? p.t[p.t.length - 1] - late : p.t[0];
       }
       ring.push(p, t0.current ?? 0);
       setRigState(p.state);
