@@ -461,18 +461,26 @@ async def live(
     session_id: SessionIdPath, request: Request, user: Staff, db: DB
 ) -> StreamingResponse:
     """Server-sent events: the session's rig state at 50 Hz while it runs (``data:`` JSON
-    with arrays ``seq, t, x, x_des, region, sector, f_h, f_allowed, k_p``, plus ``state``)."""
+    with arrays ``seq, t, x, x_des, region, sector, f_h, f_allowed, k_p``, plus ``state``).
+    The first event also carries ``so_far``: the session's samples stored until then, at
+    the same 50 Hz, counted per region (``counts``, H-DR … SS-SR) up to ``through_seq``,
+    so that a page opened mid-session shows the whole session's time in each region."""
     row = _session(db, session_id)
     rig_id = row.rig_id
     bridge = request.app.state.bridge
+    stored = service.summary_samples(db, session_id)
+    so_far = {
+        "counts": np.bincount(stored["region"], minlength=4)[:4].tolist(),
+        "through_seq": int(stored["seq"][-1]) if stored.size else -1,
+    }
     db.commit()  # no transaction stays open for the life of the stream
     return StreamingResponse(
-        _live_events(request, bridge, rig_id, session_id), media_type="text/event-stream"
+        _live_events(request, bridge, rig_id, session_id, so_far), media_type="text/event-stream"
     )
 
 
 async def _live_events(
-    request: Request, bridge: Any, rig_id: str, session_id: str
+    request: Request, bridge: Any, rig_id: str, session_id: str, so_far: dict[str, Any]
 ) -> AsyncIterator[str]:
     """Only this session's samples: first its last :data:`LIVE_BACKFILL_S` seconds (a page
     opened or reloaded mid-session draws its charts at once), then what is new every 50 ms;
@@ -508,6 +516,8 @@ async def _live_events(
                 "f_allowed": np.round(samples["f_allowed"], 3).tolist(),
                 "k_p": np.round(samples["k_p"], 2).tolist(),
             }
+            if so_far:
+                payload["so_far"], so_far = so_far, {}
             yield f"data: {json.dumps(payload)}\n\n"
             quiet = 0
         else:

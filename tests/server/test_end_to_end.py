@@ -233,6 +233,10 @@ def test_a_live_a_h_change_reaches_the_rig_and_the_live_stream_flows(
         seq = payload["seq"]
         assert seq[0] >= first and seq[-1] - seq[0] >= 2500, (first, seq[0], seq[-1])
         assert all(s % 20 == 0 for s in seq) and all(np.diff(seq) == 20)
+        # ... and what is stored of the session so far, counted per region at the same rate.
+        so_far = payload["so_far"]
+        assert so_far["through_seq"] >= first and len(so_far["counts"]) == 4
+        assert sum(so_far["counts"]) > 0.8 * (so_far["through_seq"] - first) / 20, so_far
         metrics = client.get("/metrics").text
         stored = [ln for ln in metrics.splitlines() if ln.startswith("rehab_ingest_samples_total")]
         assert stored and float(stored[0].split()[1]) > 0

@@ -148,13 +148,17 @@ def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
     _page_shot(tab, "11-live-session")
     # A reload mid-session draws the recent history at once (the stream starts with up to
     # 20 s of it), on the same session-time axis.
+    # "Time in each region" still counts the whole session, not just that history.
     before = tab.evaluate("window.__rehabLiveT")
+    counted = sum(tab.evaluate("window.__rehabLiveCounts"))
     tab.reload()
     expect(tab.get_by_test_id("rig-state")).to_have_text("running")
     wait_until(lambda: tab.evaluate("window.__rehabLiveT?.[1] ?? 0") > 0)
     t_first, t_last = tab.evaluate("window.__rehabLiveT")
     assert t_last - t_first > 3.0 and t_first >= 0.0, (t_first, t_last)
     assert t_last >= before[1] - 1.0, (before, t_last)
+    recounted = sum(tab.evaluate("window.__rehabLiveCounts"))
+    assert recounted >= 0.9 * counted > 0, (counted, recounted)
     _page_shot(tab, "11-live-reloaded")
 
     tab.get_by_test_id("stop").click()

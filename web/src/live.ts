@@ -13,6 +13,8 @@ export type LivePayload = {
   f_h: [number, number][];
   f_allowed?: ([number, number] | null)[] | null;
   k_p: number[];
+  /** First event only: the session's stored samples (50 Hz) per region, through `through_seq`. */
+  so_far?: { counts: number[]; through_seq: number };
 };
 
 export class Ring {
@@ -26,7 +28,10 @@ export class Ring {
   head = 0;
   size = 0;
   total = 0;
+  /** Samples per region (H-DR … SS-SR) of the whole session: what the server had stored
+   * when the stream opened, plus every streamed sample after it. */
   counts = [0, 0, 0, 0];
+  private countedThrough = -1;
   lastRegion = -1;
   lastErr = NaN;
   lastFh = NaN;
@@ -41,6 +46,10 @@ export class Ring {
   }
   /** Append a batch; `t0` (s, rig clock) is subtracted from its times (session time). */
   push(p: LivePayload, t0 = 0): void {
+    if (p.so_far && this.total === 0 && p.so_far.counts.length === 4) {
+      this.counts = p.so_far.counts.slice();
+      this.countedThrough = p.so_far.through_seq;
+    }
     for (let i = 0; i < p.seq.length; i++) {
       if (!p.x?.[i] || !p.x_des?.[i] || !p.f_h?.[i]) continue;
       const k = this.head;
@@ -54,7 +63,7 @@ export class Ring {
       this.region[k] = p.region[i];
       this.x[k] = p.x[i][0];
       this.y[k] = p.x[i][1];
-      if (p.region[i] < 4) this.counts[p.region[i]]++;
+      if (p.region[i] < 4 && p.seq[i] > this.countedThrough) this.counts[p.region[i]]++;
       this.head = (k + 1) % this.capacity;
       this.size = Math.min(this.capacity, this.size + 1);
       this.total++;

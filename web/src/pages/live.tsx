@@ -143,7 +143,9 @@ function Live({ session }: { session: SessionDetail }) {
         p2?.setData([[0, 1, 2, 3], ring.counts.map((c) => (100 * c) / total)]);
         arrivedAt = now;
         arrivedT = t[n - 1];
-        (window as unknown as { __rehabLiveT?: number[] }).__rehabLiveT = [t[0], t[n - 1]];
+        const probe = window as unknown as { __rehabLiveT?: number[]; __rehabLiveCounts?: number[] };
+        probe.__rehabLiveT = [t[0], t[n - 1]];
+        probe.__rehabLiveCounts = ring.counts.slice();
         setFrame((f) => (f + 1) % 1_000_000);
       }
       // Scroll smoothly between the stream's 20 Hz batches: the window follows the rig's
