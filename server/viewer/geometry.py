@@ -20,7 +20,15 @@ REGION_COLOURS = (H_DR, R_DR, S_SR, S_SR)  # by telemetry region code 0..3
 REGION_NAMES = ("H-DR", "R-DR", "TS-SR", "SS-SR")
 
 
-def path_points(exercise: Exercise, n: int = 160) -> tuple[F64, bool]:
+#: Points along the path (and rings of each tube): 96 keep a 15 cm circle within 0.1 mm
+#: of its chords (``r·(1 - cos(π/96))``) at 40 % of the triangles of the former 160.
+PATH_POINTS = 96
+#: Segments of a tube's half ring: 8 of 22.5° each; the tubes are translucent, so facets
+#: barely show, and every segment costs two triangles per ring in every frame.
+TUBE_SIDES = 8
+
+
+def path_points(exercise: Exercise, n: int = PATH_POINTS) -> tuple[F64, bool]:
     """``(points (n, 2), closed)``: the exercise's path, once around (a line: end to end)."""
     from controller.sim.trajectories import build_trajectory
 
@@ -32,12 +40,14 @@ def path_points(exercise: Exercise, n: int = 160) -> tuple[F64, bool]:
 
 
 def tube(
-    points: F64, radius: float, closed: bool, sides: int = 20
+    points: F64, radius: float, closed: bool, sides: int = TUBE_SIDES
 ) -> tuple[F64, NDArray[np.uint32]]:
     """The lower half of a tube of ``radius`` around a planar polyline ``points`` (n, 2) in
     ``z = 0`` — a trough cut open at the plane of motion, so that nested tubes show through
     one another from above: ``(vertices (n·(sides+1), 3), faces (m, 3))``; each ring is a
-    half circle centred on its path point."""
+    half circle centred on its path point. Faces wind counter-clockwise seen from the axis:
+    their front is the inner face, the only one a view from above the plane sees, so the
+    mesh is drawn single-sided (one pass; a double-sided translucent mesh takes two)."""
     p = np.asarray(points, dtype=np.float64)
     n = p.shape[0]
     tangent = np.roll(p, -1, axis=0) - np.roll(p, 1, axis=0) if closed else np.gradient(p, axis=0)
@@ -63,7 +73,7 @@ def tube(
     return verts.reshape(-1, 3), faces.astype(np.uint32)
 
 
-def tube_radius(vertices: F64, points: F64, sides: int = 20) -> float:
+def tube_radius(vertices: F64, points: F64, sides: int = TUBE_SIDES) -> float:
     """The radius of a tube built by :func:`tube` around ``points``, read back from its
     vertices (mean distance of every vertex to its ring's path point)."""
     v = np.asarray(vertices, dtype=np.float64).reshape(-1, sides + 1, 3)
@@ -72,8 +82,9 @@ def tube_radius(vertices: F64, points: F64, sides: int = 20) -> float:
     return float(np.linalg.norm(v - centre, axis=2).mean())
 
 
-def disc(sides: int = 48) -> tuple[F64, NDArray[np.uint32]]:
-    """A unit disc in ``z = 0`` (triangle fan), to be scaled to a radius."""
+def disc(sides: int = 32) -> tuple[F64, NDArray[np.uint32]]:
+    """A unit disc in ``z = 0`` (triangle fan, counter-clockwise seen from ``+z``), to be
+    scaled to a radius."""
     theta = np.linspace(0.0, 2.0 * math.pi, sides, endpoint=False)
     verts = np.concatenate(
         [[[0.0, 0.0, 0.0]], np.stack([np.cos(theta), np.sin(theta), 0 * theta], 1)]
@@ -84,7 +95,7 @@ def disc(sides: int = 48) -> tuple[F64, NDArray[np.uint32]]:
 
 
 def circle_segments(
-    radius: float, centre: tuple[float, float] = (0.0, 0.0), z: float = 0.0, n: int = 128
+    radius: float, centre: tuple[float, float] = (0.0, 0.0), z: float = 0.0, n: int = 96
 ) -> F64:
     """A circle as ``n`` line segments (n, 2, 3)."""
     theta = np.linspace(0.0, 2.0 * math.pi, n + 1)

@@ -18,6 +18,9 @@ from controller.protocol.messages import Exercise
 from server.viewer import geometry as g
 
 TABLE_Z = -0.12  # m, the table plane below the motion plane
+TABLE_COLOUR = (222, 216, 204)
+ARM_COLOUR = (90, 96, 110)
+LINK_RADIUS = 0.011  # m
 FORCE_SCALE = 0.01  # m of arrow per N (1 cm = 1 N)
 HUMAN_ARROW = (40, 110, 220)
 ALLOWED_ARROW = (110, 60, 160)
@@ -27,8 +30,13 @@ TUBES = (  # name, colour, opacity
     ("R-DR", g.R_DR, 0.65),
     ("S-SR", g.S_SR, 0.7),
 )
-SIDES = 12
-TRAIL_STEP = 0.003  # m, thickness of the trail and least distance between its points
+SIDES = g.TUBE_SIDES
+#: Positions sent rounded to 0.1 mm (and angles to 0.1 mrad): far below a pixel, and a hand
+#: at rest then sends nothing (viser skips a value equal to the one the client has).
+QUANTUM_M = 1e-4
+QUANTUM_RAD = 1e-4
+TRAIL_STEP = 0.003  # m, least distance between the trail's points
+TRAIL_PX = 3.0  # px, the trail's thickness on screen
 
 
 @dataclass(frozen=True)
@@ -91,8 +99,13 @@ def _about_z(angle: float) -> tuple[float, float, float, float]:
     return (math.cos(0.5 * angle), 0.0, 0.0, math.sin(0.5 * angle))
 
 
-def _lift(p: tuple[float, float], z: float = 0.0) -> tuple[float, float, float]:
-    return (p[0], p[1], z)
+def _lift(p: tuple[float, float], z: float = 0.0, scale: float = 1.0) -> tuple[float, float, float]:
+    """``scale · p`` (m) in the motion plane at height ``z``, rounded to ``QUANTUM_M``."""
+    return (_q(scale * p[0]), _q(scale * p[1]), z)
+
+
+def _q(v: float, quantum: float = QUANTUM_M) -> float:
+    return round(v / quantum) * quantum
 
 
 class RigScene:
@@ -122,7 +135,21 @@ class RigScene:
     def _build_static(self) -> None:
         s = self.scene
         s.set_up_direction("+z")
-        s.configure_default_lights(True, cast_shadow=False)  # cheap to render in software
+        # One directional light and a hemisphere light; no environment map and not viser's
+        # default rig (cascaded directional lights). Image-based lighting sampled per pixel
+        # made a frame ~2.7× as slow in software WebGL (SwiftShader, 800×560: 3.7 → 10
+        # frames/s), a cost a weak tablet's GPU pays too; every light adds per-pixel work
+        # on each lit surface. The hemisphere light stands in for the map's ambient part.
+        s.configure_environment_map(hdri=None)
+        s.configure_default_lights(False, cast_shadow=False)
+        s.add_light_directional(
+            "/light/sun", intensity=2.2, position=(0.3, -0.5, 1.0), cast_shadow=False
+        )
+        s.add_light_hemisphere(
+            "/light/sky", sky_color=(255, 255, 255), ground_color=(120, 115, 110), intensity=1.3
+        )
+        # The table is the grid's own opaque plane (one pass over its pixels; a box under a
+        # transparent grid took two), without a shadow pass.
         s.add_grid(
             "/table",
             width=1.6,
@@ -133,14 +160,9 @@ class RigScene:
             section_size=0.25,
             cell_color=(200, 200, 200),
             section_color=(150, 150, 150),
-        )
-        s.add_box(
-            "/table/top",
-            color=(222, 216, 204),
-            dimensions=(1.6, 1.6, 0.004),
-            position=(0.0, 0.0, -0.003),
-            receive_shadow=False,
-            cast_shadow=False,
+            plane_color=TABLE_COLOUR,
+            plane_opacity=1.0,
+            shadow_opacity=0.0,
         )
         self._desired = s.add_frame("/desired", show_axes=False)
         verts, faces = g.disc()
@@ -152,7 +174,7 @@ class RigScene:
                 faces,
                 color=colour,
                 opacity=0.35,
-                side="double",
+                side="front",  # seen from above only (the table hides the underside)
                 position=(0.0, 0.0, 0.0015 * (3 - k)),
                 cast_shadow=False,
                 receive_shadow=False,
@@ -201,22 +223,26 @@ class RigScene:
         outer = g.circle_segments(l1 + l2, z=0.0)
         inner = g.circle_segments(abs(l1 - l2), z=0.0) if abs(l1 - l2) > 1e-3 else None
         rings = outer if inner is None else np.concatenate([outer, inner])
-        self.scene.add_line_segments("/workspace", rings, (120, 120, 130), thickness=0.003)
+        self.scene.add_line_segments(
+            "/workspace", rings, (120, 120, 130), thickness=1.5, thickness_units="screen"
+        )
         self.scene.add_icosphere("/arm/base", radius=0.02, color=(40, 44, 52), cast_shadow=False)
-        grey = (90, 96, 110)
-        self.scene.add_line_segments(
-            "/arm/upper/link",
-            np.array([[[0, 0, 0], [l1, 0, 0]]], np.float32),
-            grey,
-            thickness=0.022,
-        )
+        # Links as opaque cylinders along each link frame's x (12 sides): world-unit fat
+        # lines take a second, blended pass in viser's client.
+        along_x = (math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)  # z → x
+        for name, length in (("/arm/upper/link", l1), ("/arm/upper/fore/link", l2)):
+            self.scene.add_cylinder(
+                name,
+                radius=LINK_RADIUS,
+                height=length,
+                color=ARM_COLOUR,
+                radial_segments=12,
+                position=(0.5 * length, 0.0, 0.0),
+                wxyz=along_x,
+                cast_shadow=False,
+                receive_shadow=False,
+            )
         self._fore.position = (l1, 0.0, 0.0)
-        self.scene.add_line_segments(
-            "/arm/upper/fore/link",
-            np.array([[[0, 0, 0], [l2, 0, 0]]], np.float32),
-            grey,
-            thickness=0.022,
-        )
 
     # ------------------------------------------------------------------ tubes
 
@@ -237,7 +263,8 @@ class RigScene:
                     "/path",
                     g.polyline_segments(self.path, self.closed, 0.0),
                     (30, 30, 30),
-                    thickness=0.002,
+                    thickness=1.5,  # px: one pass (world-unit lines take two)
+                    thickness_units="screen",
                 )
             if self.path is None:
                 self.radii = radii
@@ -262,7 +289,7 @@ class RigScene:
                     faces,
                     color=colour,
                     opacity=opacity,
-                    side="double",
+                    side="front",  # the inner face (see geometry.tube): one pass
                     cast_shadow=False,
                     receive_shadow=False,
                 )
@@ -305,11 +332,11 @@ class RigScene:
                 self._hand.color = g.REGION_COLOURS[sample.region]
             self._add_trail(sample)
             if self.arm is not None:
-                self._upper.wxyz = _about_z(sample.q[0])
-                self._fore.wxyz = _about_z(sample.q[1])
+                self._upper.wxyz = _about_z(_q(sample.q[0], QUANTUM_RAD))
+                self._fore.wxyz = _about_z(_q(sample.q[1], QUANTUM_RAD))
             x = np.array(_lift(sample.x, 0.02))
-            fh = np.array(_lift(sample.f_h)) * FORCE_SCALE
-            fa = np.array(_lift(sample.f_allowed)) * FORCE_SCALE
+            fh = np.array(_lift(sample.f_h, 0.0, FORCE_SCALE))
+            fa = np.array(_lift(sample.f_allowed, 0.0, FORCE_SCALE))
             for handle, f in zip(self._arrows, (fh, fa), strict=True):
                 _point(handle, x, x + f)
             self.samples_shown += 1
@@ -346,7 +373,7 @@ class RigScene:
             # Made only with real points: a line-segments node left with placeholder points
             # veiled the whole canvas in viser 1.1 (seen in headless Chromium).
             self._trail_h = self.scene.add_line_segments(
-                "/trail", seg, colors, thickness=TRAIL_STEP
+                "/trail", seg, colors, thickness=TRAIL_PX, thickness_units="screen"
             )
         else:
             self._trail_h.points = seg
