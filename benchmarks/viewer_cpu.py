@@ -2,14 +2,25 @@
 
 This process is the server only (uvicorn, the Zenoh bridge writing to SQLite, the viewer
 relay and its viser servers). Beside it, in their own processes: five simulated rigs
-(``rig-0`` … ``rig-4``, 1 kHz loops publishing frames and the 50 Hz latest state), the
-ingest publisher of :mod:`server.ingest_bench` (``seed_sessions``, ``publish``: 20 more rigs
-× 1 kHz of recorded telemetry into running sessions, for the whole run) and one headless
-Chromium that opens and closes a browser context per viewer as each phase asks. Phases: no
-browser, one and three browsers on ``rig-0``, one browser on each of the five rigs. Per
-phase: the server's CPU (process time over wall time, 100 % = one core), the stored samples
-per second against the 20 000 offered, the worst ingest lag, the viewers connected and the
-scene updates per second.
+(``rig-0`` … ``rig-4``, 1 kHz loops publishing frames and the 50 Hz latest state, each
+running a session so that the watched hands move as in therapy), the ingest publisher of
+:mod:`server.ingest_bench` (``seed_sessions``, ``publish``: 20 more rigs × 1 kHz of recorded
+telemetry into running sessions, for the whole run) and one headless Chromium that opens and
+closes a browser context per viewer as each phase asks. Phases: no browser, one and three
+browsers on ``rig-0``, one browser on each of the five rigs. Per phase: the server's CPU
+(process time over wall time, 100 % = one core), the stored samples per second against
+those offered (20 000, and 1 000 per session of the five rigs), the worst ingest lag and its
+growth (last minus first reading of the phase), the viewers connected and the scene updates
+per second.
+
+In a clinic the browsers run on the therapists' tablets, not on the server; here they share
+its two cores, drawing WebGL in software (SwiftShader). So Chromium runs at the lowest CPU
+priority (``nice 19``, inherited by all its processes): it gets what the server leaves, as
+a separate machine would take nothing from it. Its CPU, and that of the simulated rigs and
+the ingest publisher (stand-ins for other machines too), is reported apart from the
+server's (``browser_cpu_percent``, ``rigs_cpu_percent``, ``publisher_cpu_percent``: the
+process and all its children, from ``/proc``). Before, at normal priority, five software-
+rendering browsers took the cores from the server and its ingest lag grew to 5 s.
 
 Every wait is bounded: the pages of a phase are opened one at a time, all within ``--setup-s``;
 a phase whose browsers are not all watching by then is measured with those that are and says
@@ -71,6 +82,7 @@ def _browser(url: str, password: str, conn: Any) -> None:
     (a separate, foreground page each), ``("close", None)`` closes them, ``("quit", None)``."""
     from tests.browser import chromium
 
+    os.nice(19)  # a tablet's work, not the server's (see the module's docstring)
     with chromium() as browser:
         contexts: list[Any] = []
         conn.send(("up", 0))
@@ -98,6 +110,23 @@ def _browser(url: str, password: str, conn: Any) -> None:
                 conn.send(("ok", len(contexts)))
             except Exception as exc:  # report it; the run goes on without this viewer
                 conn.send(("error", f"{type(exc).__name__}: {exc}"[:300]))
+
+
+def _start_sessions(app: Any, server: Any, base: str) -> int:
+    """A session on each of ``RIGS`` (a patient each), so that the watched hands move as in
+    therapy (an idle hand at rest sends the browser next to nothing); how many started."""
+    from tests.viewer.stack import Stack
+
+    s = Stack(app=app, url=base, rigs={}, server=server)
+    started = 0
+    with s.sign_in("tina") as client:
+        for k, rig in enumerate(RIGS):
+            try:
+                s.start_session(client, f"P-CPU{k}", f"Cpu Bench {k}", rig=rig)
+                started += 1
+            except AssertionError as exc:  # reported, the run goes on
+                print(f"no session on {rig}: {exc}"[:300], file=sys.stderr)
+    return started
 
 
 def _ask(conn: Any, command: str, rigs: list[str], timeout: float) -> str:
@@ -149,13 +178,16 @@ def run(seconds: float = 10.0, warmup: float = 4.0, setup_s: float = 180.0) -> d
     results: dict[str, Any] = {
         "cores": os.cpu_count(),
         "load_average_1min_at_start": round(os.getloadavg()[0], 1),
+        "browser_priority": "nice 19 (Chromium and all its processes)",
     }
+    others = {"browser": browser, "rigs": rigs, "publisher": ingest}
     try:
         rigs_ready.wait(setup_s)
         online = poll(
             lambda: all(r in bridge.live and bridge.live[r].online for r in RIGS), setup_s
         )
         results["rigs_online"] = online
+        results["sessions_running"] = _start_sessions(app, server, base) if online else 0
         ingest.start()
         ingest_ready.wait(setup_s)
         time.sleep(2.0)
@@ -178,7 +210,8 @@ def run(seconds: float = 10.0, warmup: float = 4.0, setup_s: float = 180.0) -> d
                 poll(watching, max(0.0, setup_s - (time.monotonic() - t0)), 0.2)
             setup = time.monotonic() - t0
             time.sleep(warmup)
-            results[name] = measure = _measure(bridge, hub, seconds)
+            offered = 1000 * (INGEST_RIGS + results["sessions_running"])
+            results[name] = measure = _measure(bridge, hub, seconds, others, offered)
             measure["viewers"] = f"{measure.pop('viewers_connected')} of {len(watched)}"
             measure["viewers_connected_in_s"] = round(setup, 1)
             if notes - {"ok"}:
@@ -201,26 +234,71 @@ def run(seconds: float = 10.0, warmup: float = 4.0, setup_s: float = 180.0) -> d
     return results
 
 
-def _measure(bridge: Any, hub: Any, seconds: float) -> dict[str, Any]:
-    """One phase: server CPU, stored samples per second, worst ingest lag, scene updates."""
+def tree_cpu_s(root: int | None) -> float:
+    """CPU time (s, user + system) of process ``root`` and all its living descendants,
+    read from ``/proc``; 0 without such a process."""
+    if root is None:
+        return 0.0
+    tick = os.sysconf("SC_CLK_TCK")
+    parent: dict[int, int] = {}
+    used: dict[int, float] = {}
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = Path(entry.path, "stat").read_text()
+        except OSError:  # gone meanwhile
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (name) "
+        pid = int(entry.name)
+        parent[pid] = int(fields[1])
+        used[pid] = (int(fields[11]) + int(fields[12])) / tick
+    total, stack = 0.0, [root]
+    children: dict[int, list[int]] = {}
+    for pid, ppid in parent.items():
+        children.setdefault(ppid, []).append(pid)
+    while stack:
+        pid = stack.pop()
+        total += used.get(pid, 0.0)
+        stack.extend(children.get(pid, []))
+    return total
+
+
+def _measure(
+    bridge: Any,
+    hub: Any,
+    seconds: float,
+    others: dict[str, Any] | None = None,
+    offered: int = INGEST_RIGS * 1000,
+) -> dict[str, Any]:
+    """One phase: server CPU (and that of the processes in ``others``, by name), stored
+    samples per second, worst ingest lag and its growth, scene updates."""
     from server.viewer.hub import LiveView
 
+    others = others or {}
     views = list(hub.views.values())
     shown0 = sum(v.scene.samples_shown for v in views if isinstance(v, LiveView))
     stored0 = bridge.counters.samples_stored
+    other0 = {k: tree_cpu_s(p.pid) for k, p in others.items()}
     cpu0, wall0 = time.process_time(), time.monotonic()
-    worst = 0.0
+    lags = [bridge.ingest_lag()]
     while time.monotonic() - wall0 < seconds:
         time.sleep(0.2)
-        worst = max(worst, bridge.ingest_lag())
+        lags.append(bridge.ingest_lag())
     wall = time.monotonic() - wall0
     cpu = time.process_time() - cpu0
+    other = {
+        f"{k}_cpu_percent": round(100.0 * (tree_cpu_s(p.pid) - other0[k]) / wall, 1)
+        for k, p in others.items()
+    }
     shown = sum(v.scene.samples_shown for v in views if isinstance(v, LiveView)) - shown0
     return {
         "server_cpu_percent": round(100.0 * cpu / wall, 1),
+        **other,
         "stored_samples_per_s": round((bridge.counters.samples_stored - stored0) / wall),
-        "offered_samples_per_s": INGEST_RIGS * 1000,
-        "worst_ingest_lag_s": round(worst, 3),
+        "offered_samples_per_s": offered,
+        "worst_ingest_lag_s": round(max(lags), 3),
+        "ingest_lag_growth_s": round(lags[-1] - lags[0], 3),
         "viewer_servers": len(views),
         "viewers_connected": sum(v.viewers for v in views),
         "scene_updates_per_s": round(shown / wall, 1),
@@ -232,19 +310,21 @@ def table(results: dict[str, Any]) -> str:
     """The phases as a Markdown table."""
     head = (
         "| phase | viewers (connected in s) | viser servers | server CPU % "
-        "| stored / offered samples/s | worst ingest lag s | scene updates/s | load (1 min) |"
+        "| browsers CPU % (nice 19) | stored / offered samples/s | worst ingest lag s "
+        "| lag growth s | scene updates/s | load (1 min) |"
     )
-    rows = [head, "|" + "---|" * 8]
+    rows = [head, "|" + "---|" * 10]
     for name, _ in PHASES:
         m = results.get(name)
         if m is None:
-            rows.append(f"| {name} | not reached |" + " |" * 6)
+            rows.append(f"| {name} | not reached |" + " |" * 8)
             continue
         rows.append(
             f"| {name} | {m['viewers']} ({m['viewers_connected_in_s']}) | {m['viewer_servers']} "
-            f"| {m['server_cpu_percent']} "
+            f"| {m['server_cpu_percent']} | {m.get('browser_cpu_percent', '')} "
             f"| {m['stored_samples_per_s']} / {m['offered_samples_per_s']} "
-            f"| {m['worst_ingest_lag_s']} | {m['scene_updates_per_s']} "
+            f"| {m['worst_ingest_lag_s']} | {m['ingest_lag_growth_s']} "
+            f"| {m['scene_updates_per_s']} "
             f"| {m['load_average_1min']} |"
         )
     return "\n".join(rows)

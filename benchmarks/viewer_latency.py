@@ -1,20 +1,42 @@
-"""End-to-end latency of the live 3D view: control tick → browser.
+"""End-to-end latency of the live 3D view: control tick → browser → screen.
 
-A simulated rig streams over real Zenoh on loopback; the server (bridge, API, viewer relay)
-runs under uvicorn; headless Chromium opens ``/viewer/{rig}/`` signed in. The view is
-started with a probe: a panel line carrying the Unix time at which the rig's sender took the
-sample (``LiveState.wall``, at most one control period after the tick). In the page, a
-MutationObserver records, for every change of that line, the browser's clock minus that
-time — the age of the sample when the browser had it on screen (same machine, same clock):
-tick → on screen, which includes the software rendering of headless Chromium (SwiftShader
-WebGL; a few frames per second on a loaded 2-core machine).
+A simulated rig streams over real Zenoh on loopback with a session running (the hand moves
+as a patient's would); the server (bridge, API, viewer relay) runs under uvicorn; headless
+Chromium opens ``/viewer/{rig}/`` signed in, in a 720×480 viewport at device pixel ratio 1
+(the dashboard embeds the view in a frame 480 px high, ``iframe.viewer``; a 768-px tablet
+leaves it about 720 px of width). The view runs with a probe: a panel line carrying the
+Unix time at which the rig's sender took the sample (``LiveState.wall``, ≤ 1 ms after its
+tick), sent in the same viser frame as that sample's scene updates.
+
+A script installed before viser's page (``INSTRUMENT``) time-stamps, on the page's own
+clock (same machine, same clock as the rig):
+
+- **received**: viser's client reads its WebSocket in a worker, which decodes each frame and
+  posts it to the page; the script wraps that hand-over and records every probe in it as it
+  reaches the page's main thread (where the scene is updated);
+- **drawn**: viser applies what arrived in the next animation frame and draws it there; the
+  script wraps ``requestAnimationFrame`` and WebGL's draw calls, and records each frame that
+  drew (its start, end, draw calls, triangles). A probe is drawn at the end of the first
+  drawing frame that started after it arrived (its draw calls issued);
+- **on screen**: Chromium starts the next frame once the previous one was taken by its
+  compositor, so the start of the following drawing frame bounds the moment it was shown
+  (an upper bound; *drawn* is the lower one). This is the figure compared with the target.
+
+Every probe that reached the page counts (one that a newer state replaced before the frame
+counts until the frame that showed the newer one): the age of what the user sees, not only
+of the freshest value. An earlier version timed when the probe's text changed in the DOM,
+which counted only the newest probe of each frame and timed React's commit, before the
+frame was shown: on the former scene (800×560, no session) it read p50 32 / p95 126 ms where
+this instrument, a minute later, read p50 254 / p95 386 ms.
+
+WebGL here is software (SwiftShader: no GPU on this machine), run on the same two cores as
+the server, the rig and the relay: ``browser_frames_per_s`` and the triangles per frame say
+how much of the latency is drawing; a tablet's GPU draws this scene at its display rate.
 Beside it, tick → handover: the relay time-stamps every frame as it hands it to the
 browser's connection (``View.tap``, kept only for benchmarks); afterwards each frame is
-decoded (viser's frame: zstd msgpack) and matched with the newest probe it carries — the
-server's whole path, slowed by the browser only when it reads slowly (flow control). viser's
-client reads its WebSocket in a worker, out of reach of a script in the page.
+decoded (viser's frame: zstd msgpack) and matched with the newest probe it carries.
 
-    .venv/bin/python benchmarks/viewer_latency.py --seconds 20
+    nice -n 10 .venv/bin/python benchmarks/viewer_latency.py --seconds 20
 """
 
 from __future__ import annotations
@@ -33,30 +55,50 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-OBSERVER = """
-() => {
-  window.__lat = [];
-  window.__frames = 0;
-  window.__t0 = performance.now();
-  const tick = () => { window.__frames += 1; requestAnimationFrame(tick); };
-  requestAnimationFrame(tick);
-  const seen = new Set();
-  const scan = () => {
-    const now = performance.timeOrigin + performance.now();
-    for (const el of document.querySelectorAll("p, div, span")) {
-      if (el.childElementCount) continue;
-      const m = /^probe (\\d+\\.\\d+)$/.exec(el.textContent.trim());
-      if (m && !seen.has(m[1])) {
-        seen.add(m[1]);
-        window.__lat.push(now - 1000 * parseFloat(m[1]));
-      }
+#: Installed with ``BrowserContext.add_init_script``: runs before viser's page. Unix ms.
+INSTRUMENT = """
+(() => {
+  const now = () => performance.timeOrigin + performance.now();
+  const S = (window.__viewer = {recv: [], frames: [], draws: 0, tris: 0});
+  const NativeWorker = window.Worker;
+  window.Worker = class extends NativeWorker {
+    set onmessage(handler) {
+      super.onmessage = (event) => {
+        const data = event.data;
+        if (data && data.type === "message_batch") {
+          const t = now();
+          for (const m of data.messages) {
+            const c = m && m.type === "GuiUpdateMessage" && m.updates && m.updates._markdown;
+            if (typeof c === "string" && c.startsWith("probe ")) {
+              S.recv.push([1000 * parseFloat(c.slice(6)), t]);
+            }
+          }
+        }
+        handler.call(this, event);
+      };
     }
   };
-  new MutationObserver(scan).observe(document.body,
-    {subtree: true, childList: true, characterData: true});
-}
+  const triangles = (mode, n) => (mode === 4 ? n / 3 : 0);  // gl.TRIANGLES
+  for (const proto of [window.WebGL2RenderingContext, window.WebGLRenderingContext]) {
+    if (!proto) continue;
+    const p = proto.prototype;
+    const wrap = (name, tris) => {
+      const f = p[name];
+      p[name] = function (...a) { S.draws += 1; S.tris += tris(a); return f.apply(this, a); };
+    };
+    wrap("drawElements", (a) => triangles(a[0], a[1]));
+    wrap("drawArrays", (a) => triangles(a[0], a[2]));
+    wrap("drawElementsInstanced", (a) => triangles(a[0], a[1]) * a[4]);
+    wrap("drawArraysInstanced", (a) => triangles(a[0], a[2]) * a[3]);
+  }
+  const raf = window.requestAnimationFrame.bind(window);
+  window.requestAnimationFrame = (cb) => raf((ts) => {
+    const d0 = S.draws, t0 = S.tris, start = now();
+    cb(ts);
+    if (S.draws > d0) S.frames.push([start, now(), S.draws - d0, S.tris - t0]);
+  });
+})();
 """
-
 
 PROBE = re.compile(rb"probe (\d+\.\d+)")
 
@@ -80,19 +122,38 @@ def handover_latencies(frames: list[tuple[float, bytes | str]]) -> np.ndarray:
     return np.array(out, dtype=float)
 
 
+def page_latencies(recv: np.ndarray, frames: np.ndarray) -> dict[str, np.ndarray]:
+    """ms from each probe's sample time (``recv[:, 0]``, Unix ms) to its arrival on the page
+    (``recv[:, 1]``), to the end of the first drawing frame that started after it (drawn)
+    and to the start of the frame after that (on screen, an upper bound); ``frames`` rows
+    are ``(start, end, draws, triangles)`` in Unix ms."""
+    if recv.size == 0 or frames.shape[0] < 2:
+        return {"received": np.array([]), "drawn": np.array([]), "screen": np.array([])}
+    starts, ends = frames[:, 0], frames[:, 1]
+    i = np.searchsorted(starts, recv[:, 1])
+    ok = i < len(starts) - 1
+    return {
+        "received": recv[:, 1] - recv[:, 0],
+        "drawn": ends[i[ok]] - recv[ok, 0],
+        "screen": starts[i[ok] + 1] - recv[ok, 0],
+    }
+
+
 def _percentiles(name: str, values: np.ndarray) -> dict[str, float]:
     if values.size == 0:
         return {}
     p50, p95, p99 = np.percentile(values, [50, 95, 99])
     return {
-        f"{name}_p50_ms": round(float(p50), 2),
-        f"{name}_p95_ms": round(float(p95), 2),
-        f"{name}_p99_ms": round(float(p99), 2),
-        f"{name}_max_ms": round(float(values.max()), 2),
+        f"{name}_p50_ms": round(float(p50), 1),
+        f"{name}_p95_ms": round(float(p95), 1),
+        f"{name}_p99_ms": round(float(p99), 1),
+        f"{name}_max_ms": round(float(values.max()), 1),
     }
 
 
-def run(seconds: float = 20.0, warmup: float = 5.0) -> dict[str, Any]:
+def run(
+    seconds: float = 20.0, warmup: float = 5.0, width: int = 720, height: int = 480
+) -> dict[str, Any]:
     from server.viewer.router import hub_of, live_view
     from tests.browser import chromium
     from tests.server.conftest import PASSWORD
@@ -100,14 +161,19 @@ def run(seconds: float = 20.0, warmup: float = 5.0) -> dict[str, Any]:
 
     with tempfile.TemporaryDirectory() as tmp, stack(Path(tmp)) as s, chromium() as browser:
         hub_of(s.app).probe = True
-        context = browser.new_context(base_url=s.url, viewport={"width": 800, "height": 560})
+        with s.sign_in("tina") as client:
+            s.start_session(client, "P-LAT", "Latency Bench")
+        context = browser.new_context(
+            base_url=s.url, viewport={"width": width, "height": height}, device_scale_factor=1
+        )
+        context.add_init_script(INSTRUMENT)
         context.request.post("/api/auth/login", data={"username": "tina", "password": PASSWORD})
         page = context.new_page()
         page.goto("/viewer/rig-v/")
         view = wait_for(lambda: live_view(s.app, "rig-v"), 180.0)
-        page.wait_for_function("() => document.body.innerText.includes('probe ')", timeout=180_000)
+        page.wait_for_function("() => window.__viewer.recv.length > 0", timeout=180_000)
         time.sleep(warmup)
-        page.evaluate(OBSERVER)
+        page.evaluate("() => { window.__viewer.recv = []; window.__viewer.frames = []; }")
         shown0 = view.scene.samples_shown
         assert view.tap is not None
         view.tap.clear()
@@ -116,43 +182,50 @@ def run(seconds: float = 20.0, warmup: float = 5.0) -> dict[str, Any]:
         shown = view.scene.samples_shown - shown0
         handed = list(view.tap)
         elapsed = time.monotonic() - t0  # the page's calls below may take long under load
-        seen = page.evaluate(
-            "() => ({lat: window.__lat, frames: window.__frames,"
-            " span: (performance.now() - window.__t0) / 1000})"
-        )
-        latencies = np.array(seen["lat"], dtype=float)
-        frames, span = int(seen["frames"]), float(seen["span"])
-        workers = [w.url[:60] for w in page.workers]
+        seen = page.evaluate("() => window.__viewer")
         server_ages = 1000.0 * np.array(view.ages, dtype=float)
         context.close()
-    if latencies.size == 0:
-        raise SystemExit("no probe update reached the browser")
+    recv = np.array(seen["recv"], dtype=float).reshape(-1, 2)
+    frames = np.array(seen["frames"], dtype=float).reshape(-1, 4)
+    if recv.size == 0 or frames.shape[0] < 2:
+        raise SystemExit("no probe update reached the browser, or it drew nothing")
+    span = (frames[-1, 0] - frames[0, 0]) / 1000.0
+    lat = page_latencies(recv, frames)
     handovers = handover_latencies(handed)
     return {
-        "viewer_latency_samples": int(latencies.size),
-        "viewer_updates_per_s_browser": latencies.size / span,
-        "viewer_updates_per_s_server": shown / elapsed,
-        "browser_frames_per_s": frames / span,
-        **_percentiles("viewer_latency", latencies),
+        "viewport": f"{width}x{height} at device pixel ratio 1",
+        "probes_received": int(recv.shape[0]),
+        "viewer_updates_per_s_server": round(shown / elapsed, 1),
+        "browser_frames_per_s": round((frames.shape[0] - 1) / max(span, 1e-9), 1),
+        "frame_interval_p50_ms": round(float(np.median(np.diff(frames[:, 0]))), 1),
+        "frame_script_p50_ms": round(float(np.median(frames[:, 1] - frames[:, 0])), 1),
+        "draw_calls_per_frame": int(np.median(frames[:, 2])),
+        "triangles_per_frame": int(np.median(frames[:, 3])),
+        **_percentiles("tick_to_screen", lat["screen"]),
+        **_percentiles("tick_to_drawn", lat["drawn"]),
+        **_percentiles("tick_to_page", lat["received"]),
         "handover_samples": int(handovers.size),
-        "handover_frames_per_s": len(handed) / elapsed,
-        **_percentiles("handover_latency", handovers),
+        "handover_frames_per_s": round(len(handed) / elapsed, 1),
+        **_percentiles("tick_to_handover", handovers),
         "rig_to_server_p50_ms": round(float(np.percentile(server_ages, 50)), 2),
         "rig_to_server_p95_ms": round(float(np.percentile(server_ages, 95)), 2),
-        "page_workers": workers,
         "load_average_1min": round(os.getloadavg()[0], 1),
-        "note": "viewer_latency: tick→DOM of the probe (includes software rendering); "
-        "handover_latency: tick→the relay handing the frame with it to the browser's "
-        "connection (the server's whole path, slowed when the browser reads slowly); "
-        "the sample is taken ≤ 1 ms after its tick",
+        "rendering": "software WebGL (SwiftShader), on the server's own cores",
+        "note": "tick_to_screen: to the start of the frame after the one that drew the "
+        "sample (upper bound of when it was shown); tick_to_drawn: to the end of that "
+        "frame (its draw calls issued, lower bound); tick_to_page: to the page's main "
+        "thread (after viser's worker); tick_to_handover: to the relay handing it to the "
+        "browser's connection; the sample is taken ≤ 1 ms after its tick",
     }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--width", type=int, default=720, help="viewport (CSS px)")
+    parser.add_argument("--height", type=int, default=480, help="viewport (CSS px)")
     args = parser.parse_args()
-    print(json.dumps(run(args.seconds), indent=2))
+    print(json.dumps(run(args.seconds, width=args.width, height=args.height), indent=2))
 
 
 if __name__ == "__main__":
