@@ -6,14 +6,19 @@ Chromium opens ``/viewer/{rig}/`` signed in, in a 720×480 viewport at device pi
 (the dashboard embeds the view in a frame 480 px high, ``iframe.viewer``; a 768-px tablet
 leaves it about 720 px of width). The view runs with a probe: a panel line carrying the
 Unix time at which the rig's sender took the sample (``LiveState.wall``, ≤ 1 ms after its
-tick), sent in the same viser frame as that sample's scene updates.
+tick), sent in the same viser frame as that sample's scene updates. The probe is the
+position of a hidden scene node (``LiveView.probe``): an earlier probe, a panel line of
+text, made the page re-render markdown 50 times a second, which the real panel (5 Hz)
+does not, and held back the page's main thread.
 
 A script installed before viser's page (``INSTRUMENT``) time-stamps, on the page's own
 clock (same machine, same clock as the rig):
 
-- **received**: viser's client reads its WebSocket in a worker, which decodes each frame and
-  posts it to the page; the script wraps that hand-over and records every probe in it as it
-  reaches the page's main thread (where the scene is updated);
+- **worker**: viser's client reads its WebSocket in a worker (an inline blob); the script
+  prepends a few lines to it that note when each WebSocket message arrives there;
+- **received**: the worker decodes each frame (and paces frames to the server's spacing)
+  and posts it to the page; the script wraps that hand-over and records every probe in it
+  as it reaches the page's main thread (where the scene is updated);
 - **drawn**: viser applies what arrived in the next animation frame and draws it there; the
   script wraps ``requestAnimationFrame`` and WebGL's draw calls, and records each frame that
   drew (its start, end, draw calls, triangles). A probe is drawn at the end of the first
@@ -44,7 +49,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import sys
 import tempfile
 import time
@@ -59,18 +63,52 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 INSTRUMENT = """
 (() => {
   const now = () => performance.timeOrigin + performance.now();
-  const S = (window.__viewer = {recv: [], frames: [], draws: 0, tris: 0});
+  const S = (window.__viewer = {recv: [], frames: [], draws: 0, tris: 0, busy: 0});
+  // Main-thread tasks over 50 ms (their whole length), which hold back what arrives.
+  new PerformanceObserver((list) => {
+    for (const e of list.getEntries()) S.busy += e.duration;
+  }).observe({type: "longtask", buffered: false});
+  // Prepended to viser's worker (an inline blob): the time each WebSocket message reached
+  // the worker, attached to the batch the worker posts for it (in order: viser keeps it).
+  const PRELUDE = `(() => {
+    const now = () => performance.timeOrigin + performance.now();
+    const arrivals = [];
+    const NativeSocket = self.WebSocket;
+    self.WebSocket = class extends NativeSocket {
+      set onmessage(h) {
+        super.onmessage = (e) => { arrivals.push(now()); return h.call(this, e); };
+      }
+    };
+    const post = self.postMessage.bind(self);
+    self.postMessage = (data, transfer) => {
+      if (data && data.type === "message_batch") data.socketAt = arrivals.shift();
+      return post(data, transfer);
+    };
+  })();\n`;
   const NativeWorker = window.Worker;
   window.Worker = class extends NativeWorker {
+    constructor(url, options) {
+      let source = url;
+      if (String(url).startsWith("blob:")) {
+        const xhr = new XMLHttpRequest();
+        xhr.open("GET", String(url), false);  // a blob of this page: at once
+        xhr.send();
+        source = URL.createObjectURL(new Blob([PRELUDE, xhr.responseText],
+                                              {type: "text/javascript"}));
+      }
+      super(source, options);
+    }
     set onmessage(handler) {
       super.onmessage = (event) => {
         const data = event.data;
         if (data && data.type === "message_batch") {
           const t = now();
           for (const m of data.messages) {
-            const c = m && m.type === "GuiUpdateMessage" && m.updates && m.updates._markdown;
-            if (typeof c === "string" && c.startsWith("probe ")) {
-              S.recv.push([1000 * parseFloat(c.slice(6)), t]);
+            if (m && m.type === "SetPositionMessage" && m.name === "/probe") {
+              // position[0]: the sample's Unix time modulo 1000 s (PROBE_PERIOD_S)
+              let wall = Math.floor(t / 1e6) * 1e6 + 1000 * m.position[0];
+              if (wall > t + 5e5) wall -= 1e6;
+              S.recv.push([wall, t, data.socketAt ?? NaN]);
             }
           }
         }
@@ -100,13 +138,21 @@ INSTRUMENT = """
 })();
 """
 
-PROBE = re.compile(rb"probe (\d+\.\d+)")
+
+def probe_wall(mod: float, near: float) -> float:
+    """The Unix time (s) whose remainder modulo ``PROBE_PERIOD_S`` is ``mod``, nearest to
+    ``near`` (s, just after it)."""
+    from server.viewer.hub import PROBE_PERIOD_S
+
+    wall = near - near % PROBE_PERIOD_S + mod
+    return wall - PROBE_PERIOD_S if wall > near + PROBE_PERIOD_S / 2 else wall
 
 
 def handover_latencies(frames: list[tuple[float, bytes | str]]) -> np.ndarray:
     """ms from the newest probe's sample time to the frame's handover to the browser's
     connection, per frame with a probe (viser's frame: two 8-byte sizes, then the
-    zstd-compressed msgpack of its messages)."""
+    zstd-compressed msgpack of its messages; the probe: a ``SetPositionMessage``)."""
+    import msgspec
     import zstandard
 
     unpack = zstandard.ZstdDecompressor()
@@ -115,24 +161,33 @@ def handover_latencies(frames: list[tuple[float, bytes | str]]) -> np.ndarray:
         if not isinstance(raw, bytes):
             continue
         size, packed = int.from_bytes(raw[:8], "little"), int.from_bytes(raw[8:16], "little")
-        inner = unpack.decompress(raw[16 : 16 + packed], max_output_size=size)
-        walls = [float(m) for m in PROBE.findall(inner)]
+        inner = msgspec.msgpack.decode(
+            unpack.decompress(raw[16 : 16 + packed], max_output_size=size)
+        )
+        walls = [
+            probe_wall(float(m["position"][0]), t)
+            for m in inner.get("messages", ())
+            if m.get("type") == "SetPositionMessage" and m.get("name") == "/probe"
+        ]
         if walls:
             out.append(1000.0 * (t - max(walls)))
     return np.array(out, dtype=float)
 
 
 def page_latencies(recv: np.ndarray, frames: np.ndarray) -> dict[str, np.ndarray]:
-    """ms from each probe's sample time (``recv[:, 0]``, Unix ms) to its arrival on the page
-    (``recv[:, 1]``), to the end of the first drawing frame that started after it (drawn)
-    and to the start of the frame after that (on screen, an upper bound); ``frames`` rows
-    are ``(start, end, draws, triangles)`` in Unix ms."""
+    """ms from each probe's sample time (``recv[:, 0]``, Unix ms) to its arrival in viser's
+    worker (``recv[:, 2]``), on the page (``recv[:, 1]``), to the end of the first drawing
+    frame that started after it (drawn) and to the start of the frame after that (on
+    screen, an upper bound); ``frames`` rows are ``(start, end, draws, triangles)``, Unix ms."""
     if recv.size == 0 or frames.shape[0] < 2:
-        return {"received": np.array([]), "drawn": np.array([]), "screen": np.array([])}
+        empty = np.array([])
+        return {"worker": empty, "received": empty, "drawn": empty, "screen": empty}
     starts, ends = frames[:, 0], frames[:, 1]
     i = np.searchsorted(starts, recv[:, 1])
     ok = i < len(starts) - 1
+    worker = recv[:, 2] - recv[:, 0]
     return {
+        "worker": worker[np.isfinite(worker)],
         "received": recv[:, 1] - recv[:, 0],
         "drawn": ends[i[ok]] - recv[ok, 0],
         "screen": starts[i[ok] + 1] - recv[ok, 0],
@@ -173,7 +228,9 @@ def run(
         view = wait_for(lambda: live_view(s.app, "rig-v"), 180.0)
         page.wait_for_function("() => window.__viewer.recv.length > 0", timeout=180_000)
         time.sleep(warmup)
-        page.evaluate("() => { window.__viewer.recv = []; window.__viewer.frames = []; }")
+        page.evaluate(
+            "() => { const S = window.__viewer; S.recv = []; S.frames = []; S.busy = 0; }"
+        )
         shown0 = view.scene.samples_shown
         assert view.tap is not None
         view.tap.clear()
@@ -185,10 +242,13 @@ def run(
         seen = page.evaluate("() => window.__viewer")
         server_ages = 1000.0 * np.array(view.ages, dtype=float)
         context.close()
-    recv = np.array(seen["recv"], dtype=float).reshape(-1, 2)
+    recv = np.array(seen["recv"], dtype=float).reshape(-1, 3)
     frames = np.array(seen["frames"], dtype=float).reshape(-1, 4)
     if recv.size == 0 or frames.shape[0] < 2:
-        raise SystemExit("no probe update reached the browser, or it drew nothing")
+        raise SystemExit(
+            f"no probe update reached the browser ({recv.shape[0]}), or it drew no frames "
+            f"({frames.shape[0]})"
+        )
     span = (frames[-1, 0] - frames[0, 0]) / 1000.0
     lat = page_latencies(recv, frames)
     handovers = handover_latencies(handed)
@@ -199,11 +259,13 @@ def run(
         "browser_frames_per_s": round((frames.shape[0] - 1) / max(span, 1e-9), 1),
         "frame_interval_p50_ms": round(float(np.median(np.diff(frames[:, 0]))), 1),
         "frame_script_p50_ms": round(float(np.median(frames[:, 1] - frames[:, 0])), 1),
+        "main_thread_long_tasks_ms_per_s": round(float(seen["busy"]) / max(span, 1e-9), 1),
         "draw_calls_per_frame": int(np.median(frames[:, 2])),
         "triangles_per_frame": int(np.median(frames[:, 3])),
         **_percentiles("tick_to_screen", lat["screen"]),
         **_percentiles("tick_to_drawn", lat["drawn"]),
         **_percentiles("tick_to_page", lat["received"]),
+        **_percentiles("tick_to_worker", lat["worker"]),
         "handover_samples": int(handovers.size),
         "handover_frames_per_s": round(len(handed) / elapsed, 1),
         **_percentiles("tick_to_handover", handovers),
@@ -214,7 +276,8 @@ def run(
         "note": "tick_to_screen: to the start of the frame after the one that drew the "
         "sample (upper bound of when it was shown); tick_to_drawn: to the end of that "
         "frame (its draw calls issued, lower bound); tick_to_page: to the page's main "
-        "thread (after viser's worker); tick_to_handover: to the relay handing it to the "
+        "thread (after viser's worker); tick_to_worker: to the WebSocket message reaching "
+        "viser's worker; tick_to_handover: to the relay handing it to the "
         "browser's connection; the sample is taken ≤ 1 ms after its tick",
     }
 

@@ -28,6 +28,7 @@ from server.viewer.scene import RigScene, ViewSample, panel_text, sample_of
 log = logging.getLogger("rehab.viewer")
 DEFAULT_ARM = (0.4, 0.4)  # m, used until the rig says otherwise
 REPLAY_HZ = 30.0
+PROBE_PERIOD_S = 1000.0  # s, the probe's position carries the sample time modulo this
 
 
 def law_params(values: dict[str, Any] | None) -> LawParams:
@@ -45,7 +46,34 @@ def radii_of(values: dict[str, Any] | None) -> tuple[float, float, float]:
     return (r.a_h, r.a_r, r.a_t)
 
 
+class _SameTimestamp:
+    """Stands in for the ``time`` module in viser's frame producer, whose only use of it is
+    each frame's ``timestampSec`` (``time.perf_counter()``): every frame then carries the
+    same one. viser's client paces the frames it receives to the spacing of those
+    timestamps (a jitter buffer for smooth playback: a frame that comes early after a late
+    one waits, until it is 100 ms behind). A live monitor wants the newest state on screen
+    instead, and with equal timestamps the client applies each frame as it arrives
+    (``WebsocketClientWorker.ts``: no delta to reproduce). Measured with the pacing on a
+    loaded 2-core machine: tick → viser's worker p50 6 ms, → the page p50 66 ms."""
+
+    @staticmethod
+    def perf_counter() -> float:
+        return 0.0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(time, name)
+
+
+def _unpaced() -> None:
+    """Install :class:`_SameTimestamp` in viser's frame producer (once)."""
+    from viser.infra import _infra
+
+    if getattr(_infra, "time", None) is time:
+        setattr(_infra, "time", _SameTimestamp())  # noqa: B010 (viser does not export it)
+
+
 def _viser_server(label: str) -> viser.ViserServer:
+    _unpaced()
     with contextlib.redirect_stdout(io.StringIO()):  # viser's banner is not for the log
         server = viser.ViserServer(host="127.0.0.1", port=0, label=label, verbose=False)
     server.gui.configure_theme(
@@ -127,7 +155,12 @@ class LiveView(View):
             self.server.scene, self.server.gui, title=f"rig {rig}", flush=self.server.flush
         )
         _aim(self.server, (0.0, 0.45))
-        self.probe = self.server.gui.add_markdown("probe", visible=probe) if probe else None
+        # For benchmarks: a hidden scene node whose position carries each drawn state's
+        # sample time, ``(wall mod 1000 s, seq, 0)`` (the seq makes every update differ);
+        # moving a hidden node costs the page nothing, unlike re-rendering panel text.
+        self.probe = (
+            self.server.scene.add_frame("/probe", show_axes=False, visible=False) if probe else None
+        )
         if probe:
             self.tap = deque(maxlen=20_000)
         self.latest: LiveState | None = None
@@ -202,7 +235,7 @@ class LiveView(View):
         self._last_sample = sample
         with self.server.atomic():  # one state, one frame to the browser
             if self.probe is not None:
-                self.probe.content = f"probe {state.wall:.6f}"
+                self.probe.position = (state.wall % PROBE_PERIOD_S, float(state.seq), 0.0)
             scene.show(sample)
         self.server.flush()  # now, not at the end of viser's 1/60 s window
 

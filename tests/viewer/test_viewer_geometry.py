@@ -1,6 +1,6 @@
-"""The 3D view's geometry (numpy only): the tubes are drawn single-sided, so their front
-faces must be their inner faces, the ones a view from above the plane sees; their radius
-reads back; a still hand sends no update."""
+"""The 3D view's geometry and wire (no browser): the tubes are drawn single-sided, so their
+front faces must be their inner faces, the ones a view from above the plane sees; their
+radius reads back; a still hand sends no update; viser's frames carry one timestamp."""
 
 from __future__ import annotations
 
@@ -72,3 +72,45 @@ def test_positions_are_rounded_below_a_tenth_of_a_millimetre(x: float, dx: float
     assert abs(b[0] - a[0]) in (0.0, scene.QUANTUM_M) or math.isclose(
         abs(b[0] - a[0]), scene.QUANTUM_M
     )
+
+
+def test_viser_frames_carry_one_timestamp_so_the_client_does_not_pace_them() -> None:
+    """viser's client delays a frame that comes early after a late one to the spacing of
+    the frames' timestamps; the live view's servers stamp every frame alike."""
+    import asyncio
+
+    import msgspec
+    import viser
+    import websockets
+    import zstandard
+
+    from server.viewer.hub import _viser_server
+
+    server = _viser_server("pacing test")
+    try:
+
+        async def frames(n: int) -> list[float]:
+            stamps: list[float] = []
+            async with websockets.connect(
+                f"ws://127.0.0.1:{server.get_port()}/",
+                subprotocols=[websockets.Subprotocol(f"viser-v{viser.__version__}")],
+                max_size=None,
+            ) as ws:
+                for k in range(n):
+                    server.scene.add_icosphere(f"/probe{k}", radius=0.01)
+                    server.flush()
+                    raw = await asyncio.wait_for(ws.recv(), 30)
+                    assert isinstance(raw, bytes)
+                    size = int.from_bytes(raw[:8], "little")
+                    packed = int.from_bytes(raw[8:16], "little")
+                    inner = zstandard.ZstdDecompressor().decompress(
+                        raw[16 : 16 + packed], max_output_size=size
+                    )
+                    stamps.append(msgspec.msgpack.decode(inner)["timestampSec"])
+                    await asyncio.sleep(0.05)
+            return stamps
+
+        stamps = asyncio.run(frames(3))
+    finally:
+        server.stop()
+    assert len(stamps) == 3 and len(set(stamps)) == 1, stamps
