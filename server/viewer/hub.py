@@ -53,8 +53,9 @@ class _SameTimestamp:
     timestamps (a jitter buffer for smooth playback: a frame that comes early after a late
     one waits, until it is 100 ms behind). A live monitor wants the newest state on screen
     instead, and with equal timestamps the client applies each frame as it arrives
-    (``WebsocketClientWorker.ts``: no delta to reproduce). Measured with the pacing on a
-    loaded 2-core machine: tick → viser's worker p50 6 ms, → the page p50 66 ms."""
+    (``WebsocketClientWorker.ts``: no delta to reproduce). On the loaded 2-core test machine
+    this moved tick → page little (p50 66 → 46–60 ms, within the shared load's noise): there
+    the page's main thread, busy drawing in software, holds frames back more than the pacing."""
 
     @staticmethod
     def perf_counter() -> float:
