@@ -58,6 +58,33 @@ def runs(seq: NDArray[np.uint64]) -> list[tuple[int, int]]:
     return list(itertools.pairwise(edges))
 
 
+def concat(parts: list[NDArray[np.void]]) -> NDArray[np.void]:
+    """The records of ``parts`` (one dtype) one after another. Joined as opaque records:
+    numpy's concatenation of structured arrays promotes every field of every part (about
+    15 µs a part), which made it the most expensive step of a flush."""
+    if len(parts) == 1:
+        return parts[0]
+    dtype = parts[0].dtype
+    raw = np.dtype((np.void, dtype.itemsize))
+    joined: NDArray[np.void] = np.concatenate([p.view(raw) for p in parts]).view(dtype)
+    return joined
+
+
+def outside(seq: NDArray[np.int64], ranges: list[Interval]) -> NDArray[np.bool_] | None:
+    """Which of ``seq`` lie in none of the inclusive ``ranges``; ``None`` when all of them
+    do not (no range meets ``seq``'s span: nothing to mask)."""
+    if seq.size == 0:
+        return None
+    lo, hi = int(seq.min()), int(seq.max())
+    keep: NDArray[np.bool_] | None = None
+    for a, b in ranges:
+        if b < lo or a > hi:
+            continue
+        out = (seq < a) | (seq > b)
+        keep = out if keep is None else keep & out
+    return keep
+
+
 @dataclass
 class SessionTrack:
     """One session being recorded."""
@@ -108,6 +135,8 @@ class SessionTrack:
         if self.first_seq is None or low < self.first_seq:
             self.first_seq = low if self.first_seq is None else self.first_seq
         stopped = (samples["flags"] & STOP_FLAGS) != 0
+        if not stopped.any():
+            return None
         if self.first_seq is not None:
             stopped &= samples["seq"] >= self.first_seq
         if not stopped.any():
@@ -136,20 +165,21 @@ class SessionTrack:
         and come back by replay as a gap); returns the chunks."""
         if not self.pending:
             return []
-        samples = self.pending[0] if len(self.pending) == 1 else np.concatenate(self.pending)
-        order = np.argsort(samples["seq"], kind="stable")
-        samples = samples[order]
-        _, unique = np.unique(samples["seq"], return_index=True)
-        samples = samples[unique]
+        samples = concat(self.pending)
+        seq = samples["seq"]
+        if seq.size > 1 and not bool(np.all(seq[1:] > seq[:-1])):  # out of order, repeats
+            samples = samples[np.argsort(seq, kind="stable")]
+            _, unique = np.unique(samples["seq"], return_index=True)  # the first received
+            samples = samples[unique]
         seq = samples["seq"].astype(np.int64)
-        keep = np.ones(seq.size, dtype=bool)
-        for a, b in self.stored:
-            keep &= ~((seq >= a) & (seq <= b))
+        ranges = list(self.stored)
         if self.last_seq is not None and self.last_seq >= 0:
-            keep &= seq <= self.last_seq
+            ranges.append((self.last_seq + 1, 1 << 62))
         if self.first_seq is not None:
-            keep &= seq >= self.first_seq
-        samples = samples[keep]
+            ranges.append((-(1 << 62), self.first_seq - 1))
+        keep = outside(seq, ranges)
+        if keep is not None:
+            samples = samples[keep]
         if max_pending is not None and samples.size > max_pending:
             self.dropped_from_memory += int(samples.size - max_pending)
             samples = samples[-max_pending:]
@@ -170,11 +200,10 @@ class SessionTrack:
             self.mark_stored(a, b)
         rest: list[NDArray[np.void]] = []
         for p in self.pending:
-            seq = p["seq"].astype(np.int64)
-            keep = np.ones(seq.size, dtype=bool)
-            for a, b in done:
-                keep &= (seq < a) | (seq > b)
-            if keep.any():
+            keep = outside(p["seq"].astype(np.int64), done)
+            if keep is None:
+                rest.append(p)
+            elif keep.any():
                 rest.append(p[keep])
         self.pending = rest
         if not rest:
@@ -196,8 +225,8 @@ class SessionTrack:
         if hi < self.first_seq:
             return []
         covered = list(self.stored)
-        for p in self.pending:
-            seq = p["seq"]
+        if self.pending:  # runs of consecutive seq, in whatever order the frames came
+            seq = np.concatenate([p["seq"] for p in self.pending])
             covered.extend((int(seq[i]), int(seq[j - 1])) for i, j in runs(seq))
         return subtract((self.first_seq, hi), merge(covered))
 

@@ -30,12 +30,12 @@ import time
 import uuid
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import zenoh
 from numpy.typing import NDArray
-from sqlalchemy import delete, select
+from sqlalchemy import Table, bindparam, delete, func, insert, select, update
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
@@ -87,6 +87,8 @@ RETRY_MIN_S, RETRY_MAX_S = 1.0, 30.0  # delays after a replay without a complete
 #: Stop reasons of the rig's safety stops (the patient's movement): the session is
 #: ``stopped`` and counts for progress; any other stop (fault, emergency) is ``aborted``.
 SAFETY_STOPS = ("entered SS-SR", "force limit", "speed limit")
+_CHUNKS = cast(Table, TelemetryChunk.__table__)
+_SESSIONS = cast(Table, TherapySession.__table__)
 
 
 @dataclass
@@ -740,12 +742,12 @@ class Bridge:
                 except Exception:
                     log.exception("bridge failed on a deferred %s", self._deferred[0][0])
                 self._deferred.popleft()
+        try:
+            self._flush_tracks(list(self.tracks.values()))
+        except SQLAlchemyError as exc:
+            self._storage_failed("telemetry", exc)
+            return
         for track in list(self.tracks.values()):
-            try:
-                self._flush_track(track, force=track.ended)
-            except SQLAlchemyError as exc:
-                self._storage_failed("telemetry", exc)
-                return
             self._fill_gaps(track, now)
         self._storage_recovered()
         wait = self.settings.rig_journal_wait_s
@@ -845,58 +847,98 @@ class Bridge:
             db.commit()
 
     def _flush_track(self, track: SessionTrack, *, force: bool) -> None:
-        """Write what is pending of a session in one short transaction; only once it is
-        committed are the samples marked stored and acknowledged to the rig. A failure leaves
-        them pending (the caller retries with backoff)."""
+        """Write what is due of one session (see :meth:`_flush_tracks`)."""
+        self._flush_tracks([track], force=force)
+
+    def _flush_tracks(self, tracks: list[SessionTrack], *, force: bool = False) -> None:
+        """Write what is due of these sessions (all of it with ``force``; else a session's
+        pending samples once they fill a chunk or are 0.5 s old; a session that has ended
+        always) in short transactions of up to :data:`FLUSH_MAX_SAMPLES` samples, several
+        sessions' chunks each. Only once a transaction is committed are its samples marked
+        stored and acknowledged to the rig; a failure leaves them pending (the caller
+        retries with backoff) and raises."""
         size = self.settings.ingest_chunk_samples
-        age = time.monotonic() - track.pending_since if track.pending_since else 0.0
-        due = force or track.pending_count() >= size or age >= 0.5 or bool(self.storage_error)
-        if not track.pending or not due:
-            return
-        chunks = track.peek_chunks(size, MAX_PENDING_SAMPLES)
+        now = time.monotonic()
+        batch: list[tuple[SessionTrack, list[NDArray[np.void]]]] = []
         total = 0
-        for n, chunk in enumerate(chunks):
-            total += int(chunk.size)
-            if total > FLUSH_MAX_SAMPLES and n > 0:
-                chunks = chunks[:n]  # the rest in the next transaction
-                break
-        if not chunks:
-            return
+        for track in tracks:
+            age = now - track.pending_since if track.pending_since else 0.0
+            due = force or track.ended or track.pending_count() >= size or age >= 0.5
+            if not track.pending or not (due or self.storage_error):
+                continue
+            chunks = track.peek_chunks(size, MAX_PENDING_SAMPLES)
+            kept = 0
+            for n, chunk in enumerate(chunks):
+                if kept + int(chunk.size) > FLUSH_MAX_SAMPLES and n > 0:
+                    chunks = chunks[:n]  # the rest at the next flush
+                    break
+                kept += int(chunk.size)
+            if not chunks:
+                continue
+            if batch and total + kept > FLUSH_MAX_SAMPLES:
+                self._write_chunks(batch)
+                batch, total = [], 0
+            batch.append((track, chunks))
+            total += kept
+        if batch:
+            self._write_chunks(batch)
+
+    def _write_chunks(self, batch: list[tuple[SessionTrack, list[NDArray[np.void]]]]) -> None:
+        """One transaction: the chunks of several sessions and each session's counts."""
         start = time.perf_counter()
-        written = sum(int(c.size) for c in chunks)
-        # Encoded before the write lock is taken: the transaction only inserts.
-        encoded = [(chunk, *encode_chunk(chunk), summarise(chunk)) for chunk in chunks]
-        with self.db.writer() as db:
-            for chunk, data, t0, t1, summary in encoded:
-                db.add(
-                    TelemetryChunk(
-                        session_id=track.session_id,
-                        first_seq=int(chunk["seq"][0]),
-                        last_seq=int(chunk["seq"][-1]),
-                        n=int(chunk.size),
-                        t0=t0,
-                        t1=t1,
-                        codec=CODEC,
-                        data=data,
-                        summary=summary,
-                    )
+        # Encoded before the write lock is taken: the transaction only inserts (one
+        # executemany) and updates (another).
+        rows: list[dict[str, Any]] = []
+        counts: list[dict[str, Any]] = []
+        for track, chunks in batch:
+            for chunk in chunks:
+                data, t0, t1 = encode_chunk(chunk)
+                seq = chunk["seq"]
+                rows.append(
+                    {
+                        "session_id": track.session_id,
+                        "first_seq": int(seq[0]),
+                        "last_seq": int(seq[-1]),
+                        "n": int(chunk.size),
+                        "t0": t0,
+                        "t1": t1,
+                        "codec": CODEC,
+                        "data": data,
+                        "summary": summarise(chunk),
+                    }
                 )
-            row = db.get(TherapySession, track.session_id)
-            if row is not None:
-                row.samples_stored = track.stored_count() + written
-                row.gaps_filled = track.gaps_filled
-                if row.first_seq is None and track.first_seq is not None:
-                    row.first_seq = track.first_seq
+            counts.append(
+                {
+                    "sid": track.session_id,
+                    "stored": track.stored_count() + sum(int(c.size) for c in chunks),
+                    "gaps": track.gaps_filled,
+                    "first": track.first_seq,
+                }
+            )
+        with self.db.writer() as db:
+            db.execute(insert(_CHUNKS), rows)
+            db.execute(
+                update(_SESSIONS)
+                .where(_SESSIONS.c.id == bindparam("sid"))
+                .values(
+                    samples_stored=bindparam("stored"),
+                    gaps_filled=bindparam("gaps"),
+                    first_seq=func.coalesce(_SESSIONS.c.first_seq, bindparam("first")),
+                ),
+                counts,
+            )
             db.commit()
-        track.commit(chunks)
-        self.counters.chunks += len(chunks)
-        self.counters.samples_stored += written
         self.counters.db_write_seconds += time.perf_counter() - start
         self.counters.db_writes += 1
-        upto = track.contiguous_upto()
-        if upto is not None and self.session is not None:
-            ack = StoredAck(session_id=track.session_id, up_to_seq=upto)
-            self.session.put(RigKeys(track.rig_id).stored, encode(ack))
+        for track, chunks in batch:
+            written = sum(int(c.size) for c in chunks)
+            track.commit(chunks)
+            self.counters.chunks += len(chunks)
+            self.counters.samples_stored += written
+            upto = track.contiguous_upto()
+            if upto is not None and self.session is not None:
+                ack = StoredAck(session_id=track.session_id, up_to_seq=upto)
+                self.session.put(RigKeys(track.rig_id).stored, encode(ack))
 
     def _fill_gaps(self, track: SessionTrack, now: float) -> None:
         """Ask for the first range the rig may still hold, one replay at a time per session

@@ -11,6 +11,7 @@ from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from server.db import Base, utcnow
 from server.patients.models import Patient
+from server.sessions.store import CODEC
 
 
 class SessionState(StrEnum):
@@ -57,7 +58,7 @@ class TelemetryChunk(Base):
     n: Mapped[int] = mapped_column()
     t0: Mapped[float] = mapped_column()
     t1: Mapped[float] = mapped_column()
-    codec: Mapped[int] = mapped_column(default=1)
+    codec: Mapped[int] = mapped_column(default=CODEC)  # what encode_chunk writes
     data: Mapped[bytes] = mapped_column(LargeBinary)
     summary: Mapped[bytes] = mapped_column(LargeBinary, default=b"")
 

@@ -35,6 +35,7 @@ from __future__ import annotations
 import struct
 import threading
 import zlib
+from typing import Any
 
 import numpy as np
 import zstandard
@@ -173,43 +174,79 @@ def _nominal_period(t: NDArray[np.float64]) -> float:
     steps = steps[np.isfinite(steps) & (steps > 0.0)]
     if not steps.size:
         return 0.0
-    median = float(np.median(steps))
+    half = steps.size // 2  # the median as np.median has it, without its overhead
+    if steps.size % 2:
+        median = float(np.partition(steps, half)[half])
+    else:
+        middle = np.partition(steps, (half - 1, half))[half - 1 : half + 1]
+        median = float(middle.sum() / 2)
     if median > 1e6:  # no rig's period; only whole-ns periods are rounded to that number
         return median
     grid = round(median * 1e9) / 1e9
     return grid if grid > 0.0 and abs(grid - median) <= 1e-12 * median else median
 
 
+def _groups() -> list[tuple[int, int, np.dtype[Any], np.dtype[Any]]]:
+    """Runs of streams of one type lying side by side in a record: ``(first stream,
+    streams, type, view)``, ``view`` a dtype that reads the run as one ``(n, streams)``
+    array of the records (no copy), so that each run is quantised in one step."""
+    runs: list[list[Any]] = []
+    for s, (name, j) in enumerate(_STREAMS):
+        field = SAMPLE_DTYPE.fields[name]  # type: ignore[index]
+        base, offset = field[0].base, int(field[1]) + max(j, 0) * field[0].base.itemsize
+        last = runs[-1] if runs else None
+        if last is not None and last[2] == base and last[4] + last[1] * base.itemsize == offset:
+            last[1] += 1
+        else:
+            runs.append([s, 1, base, None, offset])
+    out = []
+    for first, count, base, _, offset in runs:
+        view = np.dtype(
+            {"names": ["v"], "formats": [(base, (count,))], "offsets": [offset],
+             "itemsize": SAMPLE_DTYPE.itemsize}
+        )  # fmt: skip
+        out.append((first, count, base, view))
+    return out
+
+
+_GROUPS = _groups()
+_NO_ESCAPES = struct.pack("<I", 0)
+_LAYOUT2 = struct.Struct("<" + _STREAM2.format.lstrip("<") * len(_STREAMS))
+
+
 def _quantise(
     samples: NDArray[np.void], t_ref: float, period: float
-) -> tuple[NDArray[np.int64], list[tuple[NDArray[np.int64], bytes]]]:
-    """The (n, S) fixed-point integers of every stream and each stream's escapes
-    ``(indices, raw bytes)``; an escaped entry repeats the stream's previous value."""
+) -> tuple[NDArray[np.int64], dict[int, tuple[NDArray[np.int64], bytes]]]:
+    """The (n, S) fixed-point integers of every stream and the escapes ``(indices, raw
+    bytes)`` of the streams that have any; an escaped entry repeats the stream's previous
+    value."""
     n = samples.size
     k = np.empty((n, len(_STREAMS)), dtype=np.int64)
-    escapes: list[tuple[NDArray[np.int64], bytes]] = []
+    escapes: dict[int, tuple[NDArray[np.int64], bytes]] = {}
     index = np.arange(n)
-    for s, (name, j) in enumerate(_STREAMS):
-        column = samples[name] if j < 0 else samples[name][:, j]
-        if column.dtype.kind == "u":
-            k[:, s] = column
-            escapes.append((np.zeros(0, dtype=np.int64), b""))
+    scales = np.array([2.0 ** -STEPS[name] for name, _ in _STREAMS])  # STEPS read now
+    for first, count, base, view in _GROUPS:
+        values = samples.view(view)["v"]  # (n, count), a view of the records
+        part = slice(first, first + count)
+        if base.kind == "u":
+            k[:, part] = values
             continue
-        if name == "t":
-            scaled = (column - (t_ref + index * period)) * 2.0 ** -STEPS[name]
+        if base.itemsize == 8:  # t: residuals from the nominal grid
+            scaled = (values - (t_ref + index * period)[:, None]) * scales[part]
         else:
-            scaled = column.astype(np.float64) * 2.0 ** -STEPS[name]
+            scaled = values * scales[part]  # float32 → float64, exactly
         bad = ~(np.abs(scaled) <= _LIMIT)  # NaN, ±inf, too large
-        if bad.any():
-            where = np.flatnonzero(bad)
-            escapes.append((where, np.ascontiguousarray(column[where]).tobytes()))
-            good = np.where(bad, 0, index)
+        k[:, part] = np.rint(scaled)  # bad entries are replaced below
+        if not bad.any():
+            continue
+        for c in np.flatnonzero(bad.any(axis=0)):
+            column, wrong = values[:, c], bad[:, c]
+            where = np.flatnonzero(wrong)
+            escapes[first + int(c)] = (where, np.ascontiguousarray(column[where]).tobytes())
+            good = np.where(wrong, 0, index)
             np.maximum.accumulate(good, out=good)  # the last good index so far
-            filled = np.where(bad[good], 0.0, scaled[good])  # none good yet: 0
-            k[:, s] = np.rint(filled)
-        else:
-            escapes.append((np.zeros(0, dtype=np.int64), b""))
-            k[:, s] = np.rint(scaled)
+            filled = np.where(wrong[good], 0.0, scaled[good, c])  # none good yet: 0
+            k[:, first + int(c)] = np.rint(filled)
     return k, escapes
 
 
@@ -231,14 +268,22 @@ def _undelta(d: NDArray[np.int64], order: int) -> NDArray[np.int64]:
     return out
 
 
-def _deltas(k: NDArray[np.int64]) -> tuple[NDArray[np.int64], list[int]]:
+def _deltas(k: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.intp]]:
     """Per stream, the delta of order 0, 1 or 2 with the smallest sum of magnitudes (from
-    the third sample on, where all three are differences of the same kind)."""
-    options = [_delta(k, order) for order in range(3)]
-    cost = np.stack([np.sum(np.abs(d[2:].astype(np.float64)), axis=0) for d in options])
+    the third sample on, where all three are differences of the same kind), and the orders:
+    what :func:`_delta` gives for each stream's order, computed once for all streams."""
+    d1 = k[1:] - k[:-1]  # order 1 from index 1 on
+    d2 = d1[1:] - d1[:-1]  # order 2 from index 2 on
+    cost = np.stack([np.sum(np.abs(d.astype(np.float64)), axis=0) for d in (k[2:], d1[1:], d2)])
     orders = np.argmin(cost, axis=0)
-    out = np.choose(orders[None, :], options)
-    return out, [int(o) for o in orders]
+    out = k.copy()
+    one, two = orders == 1, orders == 2
+    if one.any():
+        out[1:, one] = d1[:, one]
+    if two.any():
+        out[1, two] = d1[0, two]
+        out[2:, two] = d2[:, two]
+    return out, orders
 
 
 def _encode_v2(samples: NDArray[np.void]) -> bytes:
@@ -254,18 +299,35 @@ def _encode_v2_values(samples: NDArray[np.void]) -> bytes:
     period = _nominal_period(t)
     k, escapes = _quantise(samples, t_ref, period)
     d, orders = _deltas(k)
-    body = [d[0].astype("<i8").tobytes()]  # each stream's first value, then the rest
     z = ((d[1:] << 1) ^ (d[1:] >> 63)).view(np.uint64)  # zig-zag: small magnitudes first
     top = z.max(axis=0) if n > 1 else np.zeros(len(_STREAMS), dtype=np.uint64)
-    head = [_HEAD2.pack(_MAGIC2, n, t_ref, period, len(_STREAMS))]
-    for s, (name, _j) in enumerate(_STREAMS):
-        width = 1 if top[s] < 1 << 8 else 2 if top[s] < 1 << 16 else 4 if top[s] < 1 << 32 else 8
-        head.append(_STREAM2.pack(STEPS[name], orders[s], width))
-        values = z[:, s].astype(f"<u{width}")
-        body.append(values.view(np.uint8).reshape(n - 1, width).T.tobytes())
-    for where, raw in escapes:
-        body.append(struct.pack("<I", where.size))
-        body.append(where.astype("<u4").tobytes() + raw)
+    widths = np.where(top < 1 << 8, 1, np.where(top < 1 << 16, 2, np.where(top < 1 << 32, 4, 8)))
+    planes: list[Any] = [b""] * len(_STREAMS)
+    for width in (1, 2, 4, 8):  # the streams of one width byte-shuffled at once
+        cols = np.flatnonzero(widths == width)
+        if cols.size:
+            values = z[:, cols].astype(f"<u{width}").reshape(-1).view(np.uint8)
+            shuffled = np.ascontiguousarray(
+                values.reshape(n - 1, cols.size, width).transpose(1, 2, 0)
+            )
+            for i, s in enumerate(cols.tolist()):
+                planes[s] = shuffled[i]
+    layout = np.empty((len(_STREAMS), 3), dtype=np.int64)
+    layout[:, 0] = [STEPS[name] for name, _ in _STREAMS]
+    layout[:, 1], layout[:, 2] = orders, widths
+    head = [
+        _HEAD2.pack(_MAGIC2, n, t_ref, period, len(_STREAMS)),
+        _LAYOUT2.pack(*layout.ravel().tolist()),
+    ]
+    body: list[Any] = [d[0].astype("<i8").tobytes(), *planes]  # first values, then the rest
+    for s in range(len(_STREAMS)):
+        escaped = escapes.get(s)
+        if escaped is None:
+            body.append(_NO_ESCAPES)
+        else:
+            where, raw = escaped
+            body.append(struct.pack("<I", where.size))
+            body.append(where.astype("<u4").tobytes() + raw)
     return b"".join(head) + _zstd()[0].compress(b"".join(body))
 
 
@@ -298,7 +360,11 @@ def _decode_v2(data: bytes, first_seq: int, n: int) -> NDArray[np.void]:
         pos += 4
         column = values[s]
         if name == "t":
-            column = t_ref + index * period + column
+            # Where the grid is not finite (an absurd t_ref or P: overflow, 0·inf) the
+            # encoder escaped t, as its grid was the same: those entries are replaced by their
+            # exact bits below.
+            with np.errstate(over="ignore", invalid="ignore"):
+                column = t_ref + index * period + column
         if count:
             where = np.frombuffer(raw, dtype="<u4", count=count, offset=pos).astype(np.int64)
             pos += 4 * count

@@ -7,6 +7,7 @@ from __future__ import annotations
 import base64
 import math
 import uuid
+import warnings
 import zlib
 from typing import Any
 
@@ -437,3 +438,43 @@ def test_memory_is_bounded_and_what_is_dropped_becomes_a_gap() -> None:
     assert sum(c.size for c in chunks) == 1000 and track.dropped_from_memory == 2000
     track.commit(chunks)
     assert track.missing(settle=0) == [(int(s["seq"][0]), int(s["seq"][1999]))]
+
+
+@pytest.mark.parametrize(
+    "t",
+    [[-1.7e308, 0.0, 1.7e308, 1.75e308], [-1.7e308, 0.0, 1.7e308]],
+    ids=["grid-overflows", "period-overflows"],
+)
+def test_a_grid_beyond_float64_decodes_without_warnings(t: list[float]) -> None:
+    """Stamps so far apart that the grid ``t_ref + i·P`` is not finite (``i·P`` overflows;
+    or ``P``, the mean of two middle steps, is inf and ``0·P`` NaN): ``t`` is escaped, comes
+    back bit for bit, and neither the encoder nor the decoder warns."""
+    s = recorded(len(t))
+    s["t"] = t
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        data, t0, _ = encode_chunk(s)
+        back = decode_chunk(data, int(s["seq"][0]), s.size, t0)
+    assert_within_half_a_step(back, s)
+    assert back["t"].tolist() == s["t"].tolist()
+
+
+def test_a_chunk_row_defaults_to_the_codec_that_is_written(database_url: str) -> None:
+    from server.ingest_bench import seed_sessions
+    from server.sessions.models import TelemetryChunk
+
+    migrate(database_url)
+    db = Database(database_url)
+    ((_, sid),) = seed_sessions(db, 1)
+    s = recorded(10)
+    data, t0, t1 = encode_chunk(s)
+    with db.writer() as session:  # no codec given: the column's default
+        session.add(TelemetryChunk(session_id=sid, first_seq=5000, last_seq=5009, n=10,
+                                   t0=t0, t1=t1, data=data))  # fmt: skip
+        session.commit()
+    with db.sessions() as session:
+        row = session.scalars(select_chunks(sid)).one()
+        assert row.codec == CODEC == chunk_codec(row.data)
+        back = load_samples(session, sid)
+    db.engine.dispose()
+    assert_within_half_a_step(back, s)
