@@ -37,13 +37,20 @@ export const cm = (m: number | null | undefined, digits = 1): string =>
 /** Largest a_h the server accepts (BOUNDS["a_h"] = 0…0.3 m), in cm. */
 export const A_H_MAX_CM = 30;
 
-/** The a_h field's text read as centimetres: the value, or an error in words (never 0 for
- * letters or an empty field, as `Number("")` would give). */
-export function parseAhCm(text: string): { value: number | null; error: string } {
+/** The a_h field's text read as centimetres: the value typed, the value that is set (`tenths`:
+ * rounded half up to 0.1 cm = 1 mm, the step a therapist sets; `null` when invalid), or an
+ * error in words (never 0 for letters or an empty field, as `Number("")` would give). */
+export function parseAhCm(text: string): { value: number | null; tenths: number | null; error: string } {
   const t = text.trim().replace(",", ".");
-  if (!t) return { value: null, error: "Enter a_h in centimetres (a number from 0 to 30)." };
-  if (!/^[-+]?(\d+\.?\d*|\.\d+)$/.test(t)) return { value: null, error: `"${text.trim()}" is not a number: enter a_h in centimetres, from 0 to ${A_H_MAX_CM}.` };
+  if (!t) return { value: null, tenths: null, error: "Enter a_h in centimetres (a number from 0 to 30)." };
+  if (!/^[-+]?(\d+\.?\d*|\.\d+)$/.test(t)) return { value: null, tenths: null, error: `"${text.trim()}" is not a number: enter a_h in centimetres, from 0 to ${A_H_MAX_CM}.` };
   const v = Number(t);
-  if (v < 0 || v > A_H_MAX_CM) return { value: null, error: `a_h must be from 0 to ${A_H_MAX_CM} cm; ${v} cm is out of range.` };
-  return { value: v, error: "" };
+  if (v < 0 || v > A_H_MAX_CM) return { value: null, tenths: null, error: `a_h must be from 0 to ${A_H_MAX_CM} cm; ${v} cm is out of range.` };
+  // Shift the decimal text, not the binary value: 2.55 * 10 is 25.499… but "2.55e1" is 25.5.
+  return { value: v, tenths: Math.round(Number(`${t}e1`)) / 10, error: "" };
+}
+
+/** a_h (m) in cm as a therapist reads it: one decimal, two when it is not a whole mm. */
+export function cmAh(m: number): string {
+  return cm(m, Math.abs(m * 1000 - Math.round(m * 1000)) < 1e-6 ? 1 : 2);
 }

@@ -4,7 +4,7 @@
 import { useEffect, useMemo, useRef, useState } from "preact/hooks";
 import { api, data, getJson, type Patient, type Regions } from "../api";
 import { Chart } from "../chart";
-import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, cm, parseAhCm, stiffness } from "../regions";
+import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, cm, cmAh, parseAhCm, stiffness } from "../regions";
 import { navigate } from "../router";
 import { ErrorBox, Loading, fmtDate, useLoad } from "../ui";
 import { PatientForm } from "./patients";
@@ -113,23 +113,31 @@ export function BandLegend() {
 }
 
 function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patient, note: string) => void }) {
-  const current = patient.effective.radii.a_h;
-  const initial = String(Math.round(current * 1000) / 10);
-  const [text, setText] = useState(initial);
+  // The value in force (m): the saved answer until the page has reloaded the patient.
+  const [saved, setSaved] = useState<number | null>(null);
+  useEffect(() => setSaved(null), [patient]);
+  const current = saved ?? patient.effective.radii.a_h;
+  const inForce = cmAh(current);
+  const fieldOf = (m: number) => (Math.round(m * 1000) / 10).toFixed(1);
+  const [text, setText] = useState(fieldOf(current));
+  // A new value in force (saved here, approved, another stage) resets the control to it.
+  useEffect(() => setText(fieldOf(current)), [current]);
   const parsed = parseAhCm(text);
-  const valueCm = parsed.value ?? Math.round(current * 1000) / 10;
+  const valid = parsed.tenths !== null;
+  // What is previewed, shown on the button and sent: the entry rounded to 0.1 cm (m).
+  const valueCm = parsed.tenths ?? Math.round(current * 1000) / 10;
+  const a_h = Math.round(valueCm * 10) / 1000;
+  const rounded = valid && parsed.value !== parsed.tenths;
   const [reason, setReason] = useState("");
   const [error, setError] = useState<unknown>(null);
   const [busy, setBusy] = useState(false);
   const params = patient.effective.params as Record<string, unknown>;
-  const a_h = valueCm / 100;
   const { regions, error: regionError } = useRegions(params, a_h);
-  const valid = parsed.value !== null;
-  const changed = valid && Math.abs(a_h - current) > 5e-5;
+  const changed = valid && Math.abs(a_h - current) > 5e-6;
 
   const save = async (e: Event) => {
     e.preventDefault();
-    if (!valid) return;
+    if (!changed) return;
     if (!reason.trim()) return setError(new Error("Say why you change a_h: the reason is kept in the audit trail."));
     setBusy(true);
     setError(null);
@@ -137,6 +145,7 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
       const r = data(await api.PATCH("/api/patients/{patient_id}", { params: { path: { patient_id: patient.id } }, body: { a_h, reason: reason.trim() } }));
       const live = r.live_config;
       setReason("");
+      setSaved(r.effective.radii.a_h);
       onSaved(r, live.sent ? `Saved; the running session's rig ${live.accepted ? "accepted" : "did not accept"} the change (${live.reason}).` : `Saved (${live.reason}).`);
     } catch (err) {
       setError(err);
@@ -149,7 +158,7 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
     <section class="card" aria-labelledby="ah-title">
       <h2 id="ah-title">Free band a_h</h2>
       <p class="muted">
-        In force now: <strong>{cm(current, 1)}</strong> ({patient.effective.source.a_h === "patient" ? "the patient's own value" : `from stage ${patient.stage_code}`}). Move the control to see the bands before saving.
+        In force now: <strong data-testid="ah-in-force">{inForce}</strong> ({patient.effective.source.a_h === "patient" ? "the patient's own value" : `from stage ${patient.stage_code}`}). Move the control to see the bands before saving.
       </p>
       <form onSubmit={save} class="ah-form">
         <div class="ah-inputs">
@@ -179,7 +188,13 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
             />
           </label>
         </div>
-        <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm.</p>
+        <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm, in steps of 0.1 cm.</p>
+        {rounded && (
+          <p class="muted" data-testid="ah-rounded">
+            a_h is set to the nearest 0.1 cm: {text.trim()} cm is previewed and saved as {valueCm.toFixed(1)} cm.
+          </p>
+        )}
+        {valid && valueCm === 0 && <p class="muted">0 cm: no free band, the robot pulls back at the smallest deviation from the path.</p>}
         {!valid && (
           <p class="error" id="ah-error" role="alert" data-testid="ah-error">
             {parsed.error} Nothing is saved.
@@ -200,11 +215,11 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
         <ErrorBox error={error} />
         <div class="row">
           <button type="submit" disabled={busy || !changed} data-testid="ah-save">
-            {valid ? `Save a_h = ${valueCm.toFixed(1)} cm` : "Save (enter a valid a_h first)"}
+            {!valid ? "Save (enter a valid a_h first)" : changed ? `Save a_h = ${valueCm.toFixed(1)} cm` : `Save (a_h is already ${inForce})`}
           </button>
           {(changed || !valid) && (
-            <button type="button" class="secondary" onClick={() => setText(initial)}>
-              Back to {cm(current)}
+            <button type="button" class="secondary" onClick={() => setText(fieldOf(current))}>
+              Back to {inForce}
             </button>
           )}
         </div>
@@ -452,7 +467,7 @@ export function PatientPage({ patientId }: { patientId: number }) {
         </div>
         {editing && stages.value && <PatientForm stages={stages.value} patient={p} onSaved={(x) => saved(x, "Profile saved.")} />}
       </section>
-      <AhControl key={`${p.id}-${version}`} patient={p} onSaved={saved} />
+      <AhControl key={p.id} patient={p} onSaved={saved} />
       <RecommendationCard patient={p} version={version} onApplied={saved} />
       <History patientId={p.id} version={version} stages={stages.value ?? []} />
       <Sessions patientId={p.id} />
