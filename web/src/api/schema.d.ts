@@ -555,6 +555,9 @@ export interface paths {
          * Live
          * @description Server-sent events: the session's rig state at 50 Hz while it runs (``data:`` JSON
          *     with arrays ``seq, t, x, x_des, region, sector, f_h, f_allowed, k_p``, plus ``state``).
+         *     The first event also carries ``so_far``: the session's samples stored until then, at
+         *     the same 50 Hz, counted per region (``counts``, H-DR … SS-SR) up to ``through_seq``,
+         *     so that a page opened mid-session shows the whole session's time in each region.
          */
         get: operations["live_api_sessions__session_id__live_get"];
         put?: never;
