@@ -15,8 +15,10 @@ per second.
 
 In a clinic the browsers run on the therapists' tablets, not on the server; here they share
 its two cores, drawing WebGL in software (SwiftShader). So Chromium runs at the lowest CPU
-priority (``nice 19``, inherited by all its processes): it gets what the server leaves, as
-a separate machine would take nothing from it. Its CPU, and that of the simulated rigs and
+priority (nice 19, inherited by all its processes and threads): it gets mostly what the
+server leaves, as a separate machine would take nothing from it. It is not a separate
+machine: five pages keep dozens of Chromium threads runnable (SwiftShader's among them),
+whose small weights still add up against the server's. Its CPU, and that of the simulated rigs and
 the ingest publisher (stand-ins for other machines too), is reported apart from the
 server's (``browser_cpu_percent``, ``rigs_cpu_percent``, ``publisher_cpu_percent``: the
 process and all its children, from ``/proc``). Before, at normal priority, five software-
@@ -77,12 +79,18 @@ def _rigs(endpoint: str, journal: str, stop: Any, ready: Any) -> None:
         node.stop()
 
 
+def _lowest_priority() -> None:
+    """This process and all it starts at nice 19 (not ``SCHED_IDLE``: on the shared machine
+    that left the pages no CPU at all, and three of them did not connect in 180 s)."""
+    os.nice(19)
+
+
 def _browser(url: str, password: str, conn: Any) -> None:
     """One Chromium for the whole run; ``("watch", rigs)`` opens a signed-in context per rig
     (a separate, foreground page each), ``("close", None)`` closes them, ``("quit", None)``."""
     from tests.browser import chromium
 
-    os.nice(19)  # a tablet's work, not the server's (see the module's docstring)
+    _lowest_priority()  # a tablet's work, not the server's (see the module's docstring)
     with chromium() as browser:
         contexts: list[Any] = []
         conn.send(("up", 0))
