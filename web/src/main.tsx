@@ -13,6 +13,7 @@ import { LiveSession } from "./pages/live";
 import { SessionReview } from "./pages/review";
 import { Progress } from "./pages/progress";
 import { Engineering, RigPage } from "./pages/engineering";
+import { AUDIT_ROLES, AuditPage, USER_ROLES, UsersPage } from "./pages/admin";
 import "./style.css";
 
 /** The rigs, polled while signed in (the emergency-stop bar and rig pickers use it). */
@@ -233,6 +234,8 @@ function App() {
   else if ((m = match("/sessions/:id", path))) page = <SessionReview key={m.id} sessionId={m.id} />;
   else if (path === "/engineering") page = <Engineering />;
   else if ((m = match("/engineering/rigs/:id", path))) page = <RigPage key={m.id} rigId={m.id} />;
+  else if (path === "/audit") page = <AuditPage me={user} />;
+  else if (path === "/users") page = <UsersPage me={user} />;
   else if (path === "/") page = <Loading what="your start page" />;
   else
     page = (
@@ -256,6 +259,16 @@ function App() {
           <a href="/engineering" aria-current={path.startsWith("/engineering") ? "page" : undefined}>
             Rigs
           </a>
+          {AUDIT_ROLES.includes(user.role) && (
+            <a href="/audit" aria-current={path === "/audit" ? "page" : undefined}>
+              Audit trail
+            </a>
+          )}
+          {USER_ROLES.includes(user.role) && (
+            <a href="/users" aria-current={path === "/users" ? "page" : undefined}>
+              Users
+            </a>
+          )}
           <a href="/docs">API</a>
         </nav>
         <span class="who" data-testid="who">

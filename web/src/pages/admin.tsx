@@ -1,0 +1,456 @@
+// The admin's pages: the audit trail (who changed what, when, old → new, why) and the users.
+// The audit trail is readable by the roles GET /api/audit lets through (admins and
+// therapists); the users by admins only (GET/POST/PATCH /api/users).
+import { useMemo, useState } from "preact/hooks";
+import { api, data, type Audit, type Patient, type Schemas, type Stage, type User } from "../api";
+import { cm } from "../regions";
+import { ErrorBox, Loading, Note, fmtDate, forbidden, useLoad } from "../ui";
+
+type Role = Schemas["Role"];
+
+/** Roles that may read the audit trail: server/audit/router.py's ``Therapist`` dependency
+ * (therapists, and admins as for every role check). */
+export const AUDIT_ROLES: readonly string[] = ["admin", "therapist"];
+/** Roles that may list and create users: server/auth/router.py's ``Admin`` dependency. */
+export const USER_ROLES: readonly string[] = ["admin"];
+
+/** Rows fetched per "older" step (the API's limit; it has no offset or cursor). */
+export const AUDIT_PAGE = 50;
+const AUDIT_MAX = 5000;
+
+/** The actions the server records (server/**: ``record(...)``), in words. */
+export const ACTIONS: Record<string, string> = {
+  parameter_changed: "changed a therapy parameter",
+  patient_updated: "updated a patient",
+  patient_created: "created a patient",
+  patient_archived: "archived a patient",
+  patient_unarchived: "brought back a patient",
+  recommendation_dismissed: "dismissed the recommended a_h",
+  session_created: "created a session",
+  session_started: "started a session",
+  session_start_failed: "could not start a session",
+  session_ended: "session ended",
+  session_aborted: "session aborted",
+  session_cancelled: "cancelled a session",
+  session_resumed: "session resumed",
+  session_reopened: "session reopened",
+  session_incomplete: "session data incomplete",
+  session_note_added: "added a session note",
+  session_stopped: "stopped a session",
+  emergency_stop: "pressed emergency stop",
+  rig_reset: "reset a rig",
+  login: "signed in",
+  login_failed: "failed sign-in",
+  logout: "signed out",
+  password_changed: "changed their password",
+  token_created: "created an API token",
+  token_revoked: "revoked an API token",
+  user_created: "created a user",
+  user_updated: "changed a user",
+};
+
+const ENTITIES: [string, string][] = [
+  ["", "anything"],
+  ["patient", "patients"],
+  ["session", "sessions"],
+  ["user", "users"],
+  ["rig", "rigs"],
+  ["api_token", "API tokens"],
+];
+
+export const actionWords = (action: string): string => ACTIONS[action] ?? action.replace(/_/g, " ");
+
+function NotAllowed({ what, role }: { what: string; role: string }) {
+  return (
+    <main>
+      <h1>Not allowed</h1>
+      <p class="error" role="alert" data-testid="not-allowed">
+        {what} Your account's role ({role}) is not allowed to open it; ask an administrator.
+      </p>
+      <p>
+        <a href="/">Go to the start page</a>
+      </p>
+    </main>
+  );
+}
+
+type Lookups = {
+  patients: Map<string, Patient>;
+  stages: Map<number, Stage>;
+  users: Map<string, User>;
+  usersById: Map<string, User>;
+};
+
+/** One value of an audit row in words, with units (a_h is stored in m, shown in cm). */
+export function valueText(key: string, v: unknown, stages: Map<number, Stage>): string {
+  if (v === null || v === undefined) return "—";
+  if (key === "a_h" && typeof v === "number") return cm(v, 2);
+  if (key === "stage_id" && typeof v === "number") {
+    const s = stages.get(v);
+    return s ? `${s.name} (#${v})` : `#${v}`;
+  }
+  if (typeof v === "object") {
+    const entries = Object.entries(v as Record<string, unknown>);
+    if (!entries.length) return "none";
+    return entries.map(([k, x]) => `${k} = ${valueText(k, x, stages)}`).join(", ");
+  }
+  return String(v);
+}
+
+function Changes({ row, stages }: { row: Audit; stages: Map<number, Stage> }) {
+  const old = row.old ?? {};
+  const neu = row.new ?? {};
+  const keys = [...new Set([...Object.keys(old), ...Object.keys(neu)])];
+  if (!keys.length) return <span class="muted">—</span>;
+  return (
+    <ul class="plain changes">
+      {keys.map((k) => (
+        <li key={k} data-testid={`change-${k}`}>
+          <strong>{k}</strong>:{" "}
+          {k in old ? (
+            <>
+              <span class="old">{valueText(k, old[k], stages)}</span> → <span class="new">{valueText(k, neu[k], stages)}</span>
+            </>
+          ) : (
+            <span class="new">{valueText(k, neu[k], stages)}</span>
+          )}
+        </li>
+      ))}
+    </ul>
+  );
+}
+
+function What({ row, look }: { row: Audit; look: Lookups }) {
+  if (row.entity === "patient") {
+    const p = look.patients.get(row.entity_id);
+    return p ? (
+      <a href={`/patients/${p.id}`}>
+        {p.code} <span class="muted">{p.name}</span>
+      </a>
+    ) : (
+      <span>patient #{row.entity_id}</span>
+    );
+  }
+  if (row.entity === "session") return <a href={`/sessions/${row.entity_id}`}>session #{row.entity_id}</a>;
+  if (row.entity === "user") {
+    const u = look.usersById.get(row.entity_id);
+    return <span>user {u ? u.username : `#${row.entity_id}`}</span>;
+  }
+  if (!row.entity) return <span class="muted">—</span>;
+  return (
+    <span>
+      {row.entity.replace(/_/g, " ")} {row.entity_id}
+    </span>
+  );
+}
+
+export function AuditPage({ me }: { me: User }) {
+  const allowed = AUDIT_ROLES.includes(me.role);
+  const [entity, setEntity] = useState("");
+  const [patient, setPatient] = useState("");
+  const [action, setAction] = useState("");
+  const [who, setWho] = useState("");
+  const [limit, setLimit] = useState(AUDIT_PAGE);
+  const entityId = entity === "patient" ? patient : "";
+
+  const rows = useLoad(async () => {
+    if (!allowed) return [] as Audit[];
+    const query = { limit, ...(entity && { entity }), ...(entityId && { entity_id: entityId }), ...(action && { action }) };
+    return data(await api.GET("/api/audit", { params: { query } }));
+  }, [allowed, entity, entityId, action, limit]);
+  const patients = useLoad(async () => {
+    if (!allowed) return [] as Patient[];
+    const [active, archived] = await Promise.all([
+      api.GET("/api/patients", { params: { query: { archived: false } } }).then(data),
+      api.GET("/api/patients", { params: { query: { archived: true } } }).then(data),
+    ]);
+    return [...active, ...archived];
+  }, [allowed]);
+  const stages = useLoad(async () => (allowed ? data(await api.GET("/api/stages")) : []), [allowed]);
+  // Roles come from the users list, which only admins may read (the audit rows hold names only).
+  const users = useLoad(async () => (USER_ROLES.includes(me.role) ? data(await api.GET("/api/users")) : null), [me.role]);
+
+  const look: Lookups = useMemo(
+    () => ({
+      patients: new Map((patients.value ?? []).map((p) => [String(p.id), p])),
+      stages: new Map((stages.value ?? []).map((s) => [s.id, s])),
+      users: new Map((users.value ?? []).map((u) => [u.username, u])),
+      usersById: new Map((users.value ?? []).map((u) => [String(u.id), u])),
+    }),
+    [patients.value, stages.value, users.value],
+  );
+
+  if (!allowed) return <NotAllowed what="The audit trail holds patient data." role={me.role} />;
+  if (forbidden(rows.error)) return <NotAllowed what="The server refused to show the audit trail." role={me.role} />;
+
+  const loaded = rows.value ?? [];
+  const needle = who.trim().toLowerCase();
+  const shown = needle ? loaded.filter((r) => (r.username || "system").toLowerCase().includes(needle)) : loaded;
+  const more = loaded.length >= limit && limit < AUDIT_MAX;
+  const reset = (f: () => void) => {
+    f();
+    setLimit(AUDIT_PAGE);
+  };
+  const sortedPatients = (patients.value ?? []).slice().sort((a, b) => a.code.localeCompare(b.code));
+
+  return (
+    <main>
+      <h1>Audit trail</h1>
+      <p class="lead">Who changed what and when, the old and new values, and the reason given. Newest first; entries are never edited.</p>
+      <form class="filters audit-filters" data-testid="audit-filters" onSubmit={(e) => e.preventDefault()}>
+        <label>
+          Concerning
+          <select aria-label="Concerning" value={entity} onChange={(e) => reset(() => (setEntity(e.currentTarget.value), setPatient("")))}>
+            {ENTITIES.map(([v, w]) => (
+              <option key={v} value={v}>
+                {w}
+              </option>
+            ))}
+          </select>
+        </label>
+        {entity === "patient" && (
+          <label>
+            Patient
+            <select aria-label="Patient" value={patient} onChange={(e) => reset(() => setPatient(e.currentTarget.value))}>
+              <option value="">every patient</option>
+              {sortedPatients.map((p) => (
+                <option key={p.id} value={String(p.id)}>
+                  {p.code} {p.name}
+                  {p.archived ? " (archived)" : ""}
+                </option>
+              ))}
+            </select>
+          </label>
+        )}
+        <label>
+          Action
+          <select aria-label="Action" value={action} onChange={(e) => reset(() => setAction(e.currentTarget.value))}>
+            <option value="">every action</option>
+            {Object.entries(ACTIONS).map(([v, w]) => (
+              <option key={v} value={v}>
+                {w}
+              </option>
+            ))}
+          </select>
+        </label>
+        <label>
+          User
+          <input type="search" aria-label="User" value={who} placeholder="username" onInput={(e) => setWho(e.currentTarget.value)} />
+        </label>
+      </form>
+      {needle && (
+        <Note>
+          The server cannot filter by user: this searches the {loaded.length} entries loaded. Use “Show older entries” to search further back.
+        </Note>
+      )}
+      <ErrorBox error={rows.error} />
+      {rows.loading && !rows.value ? (
+        <Loading what="the audit trail" />
+      ) : (
+        <div class="table-wrap">
+          <table class="list audit" data-testid="audit-table">
+            <thead>
+              <tr>
+                <th>When</th>
+                <th>Who</th>
+                <th>Action</th>
+                <th>What</th>
+                <th>Old → new</th>
+                <th>Reason</th>
+              </tr>
+            </thead>
+            <tbody>
+              {shown.map((r) => {
+                const u = look.users.get(r.username);
+                return (
+                  <tr key={r.id} data-testid="audit-row" data-action={r.action}>
+                    <td class="num" title={r.at}>
+                      {fmtDate(r.at)}
+                    </td>
+                    <td data-testid="audit-who">
+                      {r.username ? (
+                        <>
+                          {r.username} <span class="muted">({u ? u.role : users.value === null ? "role not shown" : "former user"})</span>
+                        </>
+                      ) : (
+                        <span class="muted">system</span>
+                      )}
+                    </td>
+                    <td>{actionWords(r.action)}</td>
+                    <td>
+                      <What row={r} look={look} />
+                    </td>
+                    <td>
+                      <Changes row={r} stages={look.stages} />
+                    </td>
+                    <td data-testid="audit-reason">{r.reason || <span class="muted">—</span>}</td>
+                  </tr>
+                );
+              })}
+              {!shown.length && (
+                <tr>
+                  <td colSpan={6} class="muted" data-testid="audit-empty">
+                    No entries match these filters.
+                  </td>
+                </tr>
+              )}
+            </tbody>
+          </table>
+        </div>
+      )}
+      <p class="row">
+        <span class="muted" data-testid="audit-count">
+          {shown.length} {shown.length === 1 ? "entry" : "entries"} shown
+          {needle ? ` of ${loaded.length} loaded` : ""}
+        </span>
+        {more && (
+          <button class="secondary" data-testid="audit-older" disabled={rows.loading} onClick={() => setLimit((n) => Math.min(AUDIT_MAX, n + AUDIT_PAGE))}>
+            {rows.loading ? "Loading…" : "Show older entries"}
+          </button>
+        )}
+        {!more && loaded.length > 0 && !rows.loading && <span class="muted">— nothing older matches</span>}
+      </p>
+    </main>
+  );
+}
+
+const ROLES: Role[] = ["therapist", "engineer", "admin"];
+
+function NewUser({ onCreated }: { onCreated: (u: User) => void }) {
+  const [username, setUsername] = useState("");
+  const [fullName, setFullName] = useState("");
+  const [role, setRole] = useState<Role>("therapist");
+  const [password, setPassword] = useState("");
+  const [error, setError] = useState<unknown>(null);
+  const [busy, setBusy] = useState(false);
+  const submit = async (e: Event) => {
+    e.preventDefault();
+    setError(null);
+    if (!username.trim()) return setError(new Error("Enter a username."));
+    if (!password) return setError(new Error("Enter an initial password."));
+    setBusy(true);
+    try {
+      const u = data(await api.POST("/api/users", { body: { username: username.trim(), full_name: fullName.trim(), role, password } }));
+      setUsername("");
+      setFullName("");
+      setPassword("");
+      setRole("therapist");
+      onCreated(u);
+    } catch (err) {
+      setError(err);
+    } finally {
+      setBusy(false);
+    }
+  };
+  return (
+    <form class="card" data-testid="user-form" onSubmit={submit}>
+      <h2>Create a user</h2>
+      <div class="form-grid">
+        <label>
+          Username
+          <input value={username} autoComplete="off" onInput={(e) => setUsername(e.currentTarget.value)} />
+        </label>
+        <label>
+          Full name
+          <input value={fullName} autoComplete="off" onInput={(e) => setFullName(e.currentTarget.value)} />
+        </label>
+        <label>
+          Role
+          <select value={role} onChange={(e) => setRole(e.currentTarget.value as Role)}>
+            {ROLES.map((r) => (
+              <option key={r} value={r}>
+                {r}
+              </option>
+            ))}
+          </select>
+        </label>
+        <label>
+          Initial password
+          <input type="password" value={password} autoComplete="new-password" onInput={(e) => setPassword(e.currentTarget.value)} />
+        </label>
+      </div>
+      <p class="muted">Hand the initial password over in person; the user should change it at their first sign-in.</p>
+      <ErrorBox error={error} />
+      <button type="submit" disabled={busy}>
+        {busy ? "Creating…" : "Create the user"}
+      </button>
+    </form>
+  );
+}
+
+export function UsersPage({ me }: { me: User }) {
+  const allowed = USER_ROLES.includes(me.role);
+  const users = useLoad(async () => (allowed ? data(await api.GET("/api/users")) : []), [allowed]);
+  const [created, setCreated] = useState("");
+  const [rowError, setRowError] = useState<unknown>(null);
+  if (!allowed) return <NotAllowed what="The users page is for administrators." role={me.role} />;
+  if (forbidden(users.error)) return <NotAllowed what="The server refused to list the users." role={me.role} />;
+
+  const setActive = async (u: User, active: boolean) => {
+    setRowError(null);
+    if (!active && !confirm(`Deactivate ${u.username}? Every sign-in of theirs ends now.`)) return;
+    try {
+      data(await api.PATCH("/api/users/{user_id}", { params: { path: { user_id: u.id } }, body: { active } }));
+      setCreated(`${u.username} is ${active ? "active again" : "deactivated"}.`);
+      users.reload();
+    } catch (e) {
+      setRowError(e);
+    }
+  };
+
+  return (
+    <main>
+      <h1>Users</h1>
+      <p class="lead">Everyone who can sign in, with their role. Every change here is in the audit trail.</p>
+      {created && (
+        <p class="notice" role="status" data-testid="user-status">
+          {created}
+        </p>
+      )}
+      <ErrorBox error={users.error} />
+      <ErrorBox error={rowError} />
+      {users.loading && !users.value ? (
+        <Loading what="the users" />
+      ) : (
+        <div class="table-wrap">
+          <table class="list" data-testid="users-table">
+            <thead>
+              <tr>
+                <th>Username</th>
+                <th>Name</th>
+                <th>Role</th>
+                <th>Status</th>
+                <th />
+              </tr>
+            </thead>
+            <tbody>
+              {(users.value ?? []).map((u) => (
+                <tr key={u.id} data-testid={`user-${u.username}`}>
+                  <td>{u.username}</td>
+                  <td>{u.full_name || <span class="muted">—</span>}</td>
+                  <td>{u.role}</td>
+                  <td>{u.active ? "active" : <strong class="down">deactivated</strong>}</td>
+                  <td>
+                    {u.id === me.id ? (
+                      <span class="muted">you</span>
+                    ) : (
+                      <button class="secondary" onClick={() => setActive(u, !u.active)}>
+                        {u.active ? "Deactivate" : "Reactivate"}
+                      </button>
+                    )}
+                  </td>
+                </tr>
+              ))}
+            </tbody>
+          </table>
+        </div>
+      )}
+      <NewUser
+        onCreated={(u) => {
+          setCreated(`${u.username} (${u.role}) is created.`);
+          users.reload();
+        }}
+      />
+    </main>
+  );
+}
