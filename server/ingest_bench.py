@@ -287,6 +287,7 @@ def run(
         "ingest_kept_up": rate >= 0.98 * rigs * 1000.0,
         "ingest_worst_lag_s": worst_lag,
         "server_cpu_share": cpu / elapsed,
+        "server_cpu_us_per_sample": cpu / max(stored, 1) * 1e6,  # all threads, this process
         "db_write_us_per_sample": write_s / max(stored, 1) * 1e6,
         "codec": codecs,
         "chunk_samples_mean": float(chunk_samples),
