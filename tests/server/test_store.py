@@ -478,3 +478,20 @@ def test_a_chunk_row_defaults_to_the_codec_that_is_written(database_url: str) ->
         back = load_samples(session, sid)
     db.engine.dispose()
     assert_within_half_a_step(back, s)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(1, 40).flatmap(
+        lambda n: hnp.arrays(np.int64, (n, 3), elements=st.integers(-(2**50), 2**50))
+    )
+)
+def test_the_delta_of_every_stream_is_its_order_s_delta_and_inverts(k: NDArray[np.int64]) -> None:
+    """The encoder's all-streams-at-once deltas equal the one-stream reference of the
+    order it chose, which the decoder's :func:`_undelta` inverts exactly."""
+    from server.sessions.store import _delta, _deltas, _undelta
+
+    d, orders = _deltas(k)
+    for s, order in enumerate(orders.tolist()):
+        assert np.array_equal(d[:, s], _delta(k[:, s].copy(), order))
+        assert np.array_equal(_undelta(d[:, s].copy(), order), k[:, s])
