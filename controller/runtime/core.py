@@ -343,6 +343,16 @@ class ControlCore:
             ramp_s = float(request.ramp_s)
             if not (math.isfinite(ramp_s) and 0.0 <= ramp_s <= 30.0):
                 raise ValueError(f"ramp_s = {request.ramp_s!r} s must lie in [0, 30] s")
+            state, current = self.state, self.session_id
+            if request.session_id and request.session_id != current and state is not State.IDLE:
+                # a configuration for another session waits for this one to end (and for a
+                # latched stop to be reset): it never reaches the rig's present session
+                raise ValueError(
+                    f"the rig is {state.value}"
+                    + (f" with session {current}" if current else "")
+                    + (f" ({self.stop_reason}); reset it first" if state is not State.RUNNING
+                       and self.stop_reason else "; stop it first")
+                )  # fmt: skip
             params = self.params.replace(**(request.params.changes() if request.params else {}))
             trajectory: Trajectory | None = None
             if request.exercise is not None:

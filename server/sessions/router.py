@@ -98,6 +98,7 @@ def create_session(body: SessionCreate, request: Request, user: Therapist, db: D
     patient = db.get(Patient, body.patient_id)
     if patient is None or patient.archived:
         raise DomainError(422, f"patient {body.patient_id} does not exist or is archived")
+    _check_rig(request, db, body.rig_id)
     params = effective_params(patient)
     row = service.create_session(
         db, patient, body.rig_id, body.exercise, params.to_dict(), user.username
@@ -116,14 +117,40 @@ def create_session(body: SessionCreate, request: Request, user: Therapist, db: D
         },
     )
     if body.start:
-        _start(request, db, row, user)
+        _start(request, db, row, user, created_here=True)
     return _out(row, user)
 
 
-def _start(request: Request, db: DB, row: TherapySession, user: User) -> None:
+def _check_rig(request: Request, db: DB, rig_id: str) -> None:
+    """A session only for a rig the server knows (listed once its controller has been heard
+    on the bus, or enrolled), and not for one that already runs a session: 404 / 409 with
+    the reason, before anything is created."""
+    from server.rigs.models import Rig
+
+    bridge = request.app.state.bridge
+    heard = bridge is not None and rig_id in bridge.live
+    if not heard and db.get(Rig, rig_id) is None:
+        raise DomainError(
+            404,
+            f"rig {rig_id!r} is not known: a rig is listed (Rigs page) once its controller "
+            "has connected to this server",
+        )
+    busy = _running_on(db, rig_id)
+    if busy is not None:
+        since = busy.started_at.strftime("%H:%M") if busy.started_at else "earlier"
+        raise DomainError(
+            409, f"rig {rig_id} is busy with another session (running since {since}); stop it first"
+        )
+
+
+def _start(
+    request: Request, db: DB, row: TherapySession, user: User, *, created_here: bool = False
+) -> None:
     """Configure the rig and start it. The session and its audit rows are committed first,
-    so no database transaction stays open while the rig is asked (up to 2 × 3 s); a refusal
-    or silence leaves the session ``aborted`` with the reason (committed) and answers 409."""
+    so no database transaction stays open while the rig is asked (up to 2 × 3 s). A refusal
+    or silence answers 409 with the reason and leaves the session never started: a session
+    prepared earlier stays ``created`` (to be started once the rig is ready), one this very
+    request created is ``cancelled`` with the reason; either way the attempt is audited."""
     from controller.protocol import Exercise
     from server.db import utcnow
 
@@ -133,7 +160,9 @@ def _start(request: Request, db: DB, row: TherapySession, user: User) -> None:
     db.commit()
 
     def fail(reason: str, message: str, cause: Exception | None = None) -> DomainError:
-        row.state, row.reason, row.ended_at = SessionState.ABORTED.value, reason, utcnow()
+        if created_here:
+            row.state, row.ended_at = SessionState.CANCELLED.value, utcnow()
+            row.reason = f"not started: {reason}"
         record(db, user, "session_start_failed", entity="session", entity_id=row.id,
                new={"rig_id": row.rig_id}, reason=reason)  # fmt: skip
         db.commit()

@@ -298,3 +298,37 @@ def test_a_session_start_reports_the_rigs_own_limits() -> None:
     limits = RigLimits.reported(started[0].snapshot)
     assert (limits.source, limits.force, limits.watchdog_s) == ("rig", 60.0, 2.0)
     assert limits.speed == core.limits.speed
+
+
+def test_a_configuration_for_another_session_waits_until_the_rig_is_idle() -> None:
+    """While a session runs, or a stop is latched, a configuration naming another session is
+    refused with the rig's state (it never reaches the present session); a live change of the
+    running session (no session named) is still applied."""
+    core, _ = make_core()
+    start(core, "s-1")
+    for _ in range(50):
+        core.tick()
+    outbox(core)
+    core.submit_config(
+        ConfigRequest(request_id="other", session_id="s-2", params=RegionParams(a_h=0.05))
+    )
+    core.submit_config(ConfigRequest(request_id="live", params=RegionParams(a_h=0.035)))
+    for _ in range(5):
+        core.tick()
+    acks = {m.request_id: m for m in outbox(core) if isinstance(m, ConfigAck)}
+    assert not acks["other"].accepted and "running with session s-1" in acks["other"].reason
+    assert "stop it first" in acks["other"].reason
+    assert acks["live"].accepted and core.params.a_h == pytest.approx(0.035)
+    core.submit_command(Command(command_id="stop", kind="estop"))
+    core.tick()
+    assert state_of(core) is State.ESTOP
+    outbox(core)
+    core.submit_config(
+        ConfigRequest(request_id="latched", session_id="s-2", params=RegionParams(a_h=0.05))
+    )
+    core.tick()
+    messages = outbox(core)
+    ack = next(m for m in messages if isinstance(m, ConfigAck))
+    assert not ack.accepted and "estop" in ack.reason and "reset it first" in ack.reason
+    assert core.params.a_h == pytest.approx(0.035)
+    assert not [m for m in messages if getattr(m, "kind", "") == "config_applied"]

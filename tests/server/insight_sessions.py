@@ -26,6 +26,18 @@ EDGE_RIDER = pt.IntentFollowing(strength=150.0, damping=5.0, lag=0.1, offset=(0.
 CHUNK = 1000
 
 
+def add_rig(db: Database, rig_id: str = "rig-x") -> str:
+    """A rig the server knows (as if its controller had connected once), for sessions that
+    are prepared on it without starting."""
+    from server.rigs.models import Rig
+
+    with db.sessions() as s:
+        if s.get(Rig, rig_id) is None:
+            s.add(Rig(id=rig_id))
+            s.commit()
+    return rig_id
+
+
 def add_patient(db: Database, code: str = "P-77", name: str = "Ada Lovelace") -> int:
     """A patient at stage S3 (2 cm free band) (the stages are seeded first if missing)."""
     from server.bootstrap import ensure_reference_data

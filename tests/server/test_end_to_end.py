@@ -252,3 +252,20 @@ def test_a_live_a_h_change_reaches_the_rig_and_the_live_stream_flows(
             ]
         )
         assert events
+        # Latched in the emergency stop, the rig refuses a new session's configuration: the
+        # start answers why, the new session is cancelled (it never ran), and nothing of it
+        # reaches the stopped session's record.
+        wait_for(lambda: client.get(f"/api/sessions/{session['id']}").json()["state"] != "running")
+
+        def applied() -> int:
+            events = client.get(f"/api/sessions/{session['id']}").json()["events"]
+            return sum(e["kind"] == "config_applied" for e in events)
+
+        before = applied()
+        refused = client.post("/api/sessions", json={"patient_id": patient, "rig_id": "rig-e2e"})
+        assert refused.status_code == 409, refused.text
+        assert "estop" in refused.json()["detail"] and "reset it first" in refused.json()["detail"]
+        states = {s["id"]: s["state"] for s in client.get("/api/sessions").json()}
+        assert sorted(states.values()) == ["aborted", "cancelled"], states
+        time.sleep(1.0)  # the rig's events of the attempt, if any, have arrived
+        assert applied() == before

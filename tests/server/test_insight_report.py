@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 
 from server.sessions import service
 from server.sessions.models import TherapySession
-from tests.server.insight_sessions import EDGE_RIDER, SPIKER, add_patient, store_session
+from tests.server.insight_sessions import EDGE_RIDER, SPIKER, add_patient, add_rig, store_session
 
 POPPLER = "pdftotext is missing: apt-get install -y poppler-utils (.ci/run installs it)"
 
@@ -94,7 +94,7 @@ def test_the_report_is_for_therapists_of_an_ended_session(
     assert engineer.get(f"/api/sessions/{sid}/report.pdf").status_code == 403
     assert admin.get(f"/api/sessions/{sid}/report.pdf").status_code == 200
     created = therapist.post(
-        "/api/sessions", json={"patient_id": pid, "rig_id": "rig-x", "start": False}
+        "/api/sessions", json={"patient_id": pid, "rig_id": add_rig(app.state.db), "start": False}
     ).json()
     refused = therapist.get(f"/api/sessions/{created['id']}/report.pdf")
     assert refused.status_code == 409 and "nothing to report" in refused.text

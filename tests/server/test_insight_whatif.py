@@ -20,7 +20,7 @@ from server.insight.simdata import samples_from_sim
 from server.insight.whatif import compare, fit_patient
 from server.sessions.metrics import session_metrics
 from tests.server.insight_jobs import loaded_job, slow_job, spin_job
-from tests.server.insight_sessions import EDGE_RIDER, add_patient, store_session
+from tests.server.insight_sessions import EDGE_RIDER, add_patient, add_rig, store_session
 
 #: Tolerance of the replay with the session's own a_h: time in H-DR within 5 points and
 #: RMS error within 15 % of the recording.
@@ -120,7 +120,7 @@ def test_what_if_refusals_are_clear_4xx(
     missing = "/api/sessions/00000000-0000-0000-0000-000000000000/what-if"
     assert therapist.post(missing, json={"a_h": 0.03}).status_code == 404
     created = therapist.post(
-        "/api/sessions", json={"patient_id": pid, "rig_id": "rig-x", "start": False}
+        "/api/sessions", json={"patient_id": pid, "rig_id": add_rig(app.state.db), "start": False}
     ).json()
     busy = therapist.post(f"/api/sessions/{created['id']}/what-if", json={"a_h": 0.03})
     assert busy.status_code == 409 and "created" in busy.text

@@ -4,7 +4,7 @@ rig answers (the session is still closed on the server, and every attempt is aud
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import pytest
 from fastapi import FastAPI
@@ -12,6 +12,7 @@ from fastapi.testclient import TestClient
 
 from server.sessions import service
 from server.sessions.models import SessionState, TherapySession
+from tests.server.insight_sessions import add_rig
 
 
 def _patient(client: TestClient) -> int:
@@ -25,8 +26,9 @@ def _patient(client: TestClient) -> int:
 
 
 def _created(client: TestClient) -> dict[str, Any]:
+    rig = add_rig(cast(FastAPI, client.app).state.db)
     r = client.post(
-        "/api/sessions", json={"patient_id": _patient(client), "rig_id": "rig-x", "start": False}
+        "/api/sessions", json={"patient_id": _patient(client), "rig_id": rig, "start": False}
     )
     assert r.status_code == 201, r.text
     assert r.json()["state"] == "created"
@@ -154,3 +156,28 @@ def test_a_rig_estop_that_reaches_no_rig_is_audited(admin: TestClient) -> None:
     rows = admin.get("/api/audit?entity=rig&entity_id=rig-nowhere").json()
     assert [a["action"] for a in rows] == ["emergency_stop"]
     assert rows[0]["new"]["accepted"] is False and rows[0]["new"]["state"] == "unreachable"
+
+
+def test_a_session_needs_a_known_rig_that_is_free(app: FastAPI, therapist: TestClient) -> None:
+    """An unknown rig id is a 404 that creates nothing (no phantom rig in the list); a rig
+    that runs a session is a 409 before anything is created."""
+    from server.db import utcnow
+
+    pid = _patient(therapist)
+    r = therapist.post(
+        "/api/sessions", json={"patient_id": pid, "rig_id": "no-such-rig", "start": False}
+    )
+    assert r.status_code == 404 and "not known" in r.json()["detail"], r.text
+    assert therapist.get("/api/sessions").json() == []
+    assert "no-such-rig" not in [x["id"] for x in therapist.get("/api/rigs").json()]
+    rig = add_rig(app.state.db)
+    first = therapist.post("/api/sessions", json={"patient_id": pid, "rig_id": rig, "start": False})
+    assert first.status_code == 201, first.text
+    with app.state.db.sessions() as s:
+        row = s.get(TherapySession, first.json()["id"])
+        assert row is not None
+        row.state, row.started_at = SessionState.RUNNING.value, utcnow()
+        s.commit()
+    busy = therapist.post("/api/sessions", json={"patient_id": pid, "rig_id": rig, "start": False})
+    assert busy.status_code == 409 and "busy with another session" in busy.json()["detail"]
+    assert len(therapist.get("/api/sessions").json()) == 1
