@@ -111,7 +111,14 @@ def _cmd_server(args: argparse.Namespace) -> int:
         ensure_built()
     app = create_app(settings)
     attach(app)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
+    # viser's frames are compressed already: deflating them again costs ~0.1 ms a frame
+    uvicorn.run(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level="info",
+        ws_per_message_deflate=False,
+    )
     return 0
 
 
