@@ -58,6 +58,8 @@ class PatientCreate(BaseModel):
 
 #: Fields a PATCH may set to null (the others must carry a value when present).
 NULLABLE = frozenset({"date_of_birth", "a_h"})
+#: Fields that change the therapy's parameters: a change needs a reason (audit trail).
+THERAPY_FIELDS = frozenset({"a_h", "stage_id", "overrides"})
 
 
 class PatientUpdate(BaseModel):
@@ -77,7 +79,9 @@ class PatientUpdate(BaseModel):
     )
     overrides: dict[str, Any] | None = Field(default=None, description=_OVERRIDES_DESCRIPTION)
     reason: Annotated[str, Line(500)] = Field(
-        default="", description="why; saved in the audit trail"
+        default="",
+        description="why; saved in the audit trail; required with a change of a_h, stage_id "
+        "or overrides (the therapy's parameters)",
     )
 
     _birth = field_validator("date_of_birth")(_check_birth)
@@ -87,6 +91,12 @@ class PatientUpdate(BaseModel):
         for name in self.model_fields_set - NULLABLE - {"reason"}:
             if getattr(self, name) is None:
                 raise ValueError(f"{name} cannot be null")
+        therapy = sorted(self.model_fields_set & THERAPY_FIELDS)
+        if therapy and not self.reason.strip():
+            raise ValueError(
+                f"reason is required with a change of {', '.join(therapy)} "
+                "(it is kept in the audit trail)"
+            )
         return self
 
     def changes(self) -> dict[str, Any]:

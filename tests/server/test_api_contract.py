@@ -483,7 +483,10 @@ def test_ids_and_numbers_are_strict(admin: TestClient, value: Any) -> None:
     created = admin.post("/api/patients", json={"code": "P-1", "name": "A", "stage_id": stage})
     pid = created.json()["id"]
     if value is not None:
-        assert admin.patch(f"/api/patients/{pid}", json={"a_h": value}).status_code == 422
+        assert (
+            admin.patch(f"/api/patients/{pid}", json={"a_h": value, "reason": "r"}).status_code
+            == 422
+        )
     assert admin.patch(f"/api/users/{pid}", json={"active": 1}).status_code == 422
 
 

@@ -215,7 +215,7 @@ def test_a_live_a_h_change_reaches_the_rig_and_the_live_stream_flows(
         change = next(a for a in audit if a["action"] == "parameter_changed")
         assert change["new"]["a_h"] == 0.045 and change["reason"] == "doing well"
         # An invalid change is refused by the API before it reaches the rig.
-        bad = client.patch(f"/api/patients/{patient}", json={"a_h": 0.5})
+        bad = client.patch(f"/api/patients/{patient}", json={"a_h": 0.5, "reason": "test"})
         assert bad.status_code == 422 and "a_h" in bad.text
         assert rig.core.params.a_h == pytest.approx(0.045)
         # The live stream: server-sent events with the rig's decimated state. Opened three

@@ -147,7 +147,9 @@ def test_unknown_stage_is_refused(therapist: TestClient) -> None:
     assert response.status_code == 422
     assert "stage" in response.json()["detail"]
     patient = _create(therapist)
-    patched = therapist.patch(f"/api/patients/{patient['id']}", json={"stage_id": 987654})
+    patched = therapist.patch(
+        f"/api/patients/{patient['id']}", json={"stage_id": 987654, "reason": "test"}
+    )
     assert patched.status_code == 422
     assert therapist.get(f"/api/patients/{patient['id']}").json()["stage_id"] == patient["stage_id"]
 
@@ -163,7 +165,7 @@ def test_out_of_range_a_h_is_refused_naming_it(therapist: TestClient, a_h: float
     assert "a_h" in response.json()["detail"]
     assert therapist.get("/api/patients").json() == []
     patient = _create(therapist)
-    patched = therapist.patch(f"/api/patients/{patient['id']}", json={"a_h": a_h})
+    patched = therapist.patch(f"/api/patients/{patient['id']}", json={"a_h": a_h, "reason": "test"})
     assert patched.status_code == 422
     assert patched.json()["parameter"] == "a_h"
     assert therapist.get(f"/api/patients/{patient['id']}").json()["a_h"] is None
@@ -195,7 +197,9 @@ def test_out_of_range_override_is_refused_naming_it(
     therapist: TestClient, overrides: dict[str, Any], name: str
 ) -> None:
     patient = _create(therapist)
-    response = therapist.patch(f"/api/patients/{patient['id']}", json={"overrides": overrides})
+    response = therapist.patch(
+        f"/api/patients/{patient['id']}", json={"overrides": overrides, "reason": "test"}
+    )
     assert response.status_code == 422
     assert name in response.json()["detail"]
     assert response.json().get("parameter", name) == name
@@ -293,14 +297,16 @@ def test_changing_stage_keeps_the_patients_own_values(therapist: TestClient) -> 
     stages = _stages(therapist)
     created = _create(therapist, stage_id=stages["S1"]["id"], a_h=0.015, overrides={"k1": 4500})
     response = therapist.patch(
-        f"/api/patients/{created['id']}", json={"stage_id": stages["S5"]["id"]}
+        f"/api/patients/{created['id']}", json={"stage_id": stages["S5"]["id"], "reason": "test"}
     )
     assert response.status_code == 200, response.text
     effective = response.json()["effective"]
     merged = {**stages["S5"]["params"], "a_h": 0.015, "k1": 4500}
     _assert_same_params(effective["params"], merged)
     assert effective["radii"] == pytest.approx(_expected_radii(merged))
-    cleared = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": None, "overrides": {}})
+    cleared = therapist.patch(
+        f"/api/patients/{created['id']}", json={"a_h": None, "overrides": {}, "reason": "test"}
+    )
     assert cleared.status_code == 200, cleared.text
     assert cleared.json()["a_h"] is None
     _assert_same_params(cleared.json()["effective"]["params"], stages["S5"]["params"])
@@ -371,7 +377,8 @@ def test_stage_and_override_changes_are_parameter_changes(therapist: TestClient)
 def test_an_unchanged_patch_leaves_no_trail(therapist: TestClient) -> None:
     created = _create(therapist, a_h=0.02)
     response = therapist.patch(
-        f"/api/patients/{created['id']}", json={"a_h": 0.02, "name": created["name"]}
+        f"/api/patients/{created['id']}",
+        json={"a_h": 0.02, "name": created["name"], "reason": "test"},
     )
     assert response.status_code == 200
     assert [e["action"] for e in _audit(therapist, created["id"])] == ["patient_created"]
@@ -402,7 +409,12 @@ def test_archive_and_unarchive(therapist: TestClient) -> None:
 def test_admin_manages_patients_too(admin: TestClient) -> None:
     created = _create(admin)
     assert admin.get(f"/api/patients/{created['id']}").status_code == 200
-    assert admin.patch(f"/api/patients/{created['id']}", json={"a_h": 0.01}).status_code == 200
+    assert (
+        admin.patch(
+            f"/api/patients/{created['id']}", json={"a_h": 0.01, "reason": "test"}
+        ).status_code
+        == 200
+    )
 
 
 # --- roles -----------------------------------------------------------------------------------
@@ -501,7 +513,9 @@ def test_no_live_session_means_nothing_sent(app: FastAPI, therapist: TestClient)
     app.state.bridge = bridge
     created = _create(therapist)
     _running_session(app, created["id"], state="completed")
-    response = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": 0.02})
+    response = therapist.patch(
+        f"/api/patients/{created['id']}", json={"a_h": 0.02, "reason": "test"}
+    )
     assert response.status_code == 200
     assert response.json()["live_config"]["sent"] is False
     assert response.json()["live_config"]["accepted"] is None
@@ -541,14 +555,16 @@ def test_a_refusal_or_silence_of_the_rig_is_reported(app: FastAPI, therapist: Te
     app.state.bridge = bridge
     created = _create(therapist)
     _running_session(app, created["id"])
-    refused = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": 0.02})
+    refused = therapist.patch(
+        f"/api/patients/{created['id']}", json={"a_h": 0.02, "reason": "test"}
+    )
     assert refused.status_code == 409
     assert "hand outside H-DR" in refused.json()["detail"]
     after = therapist.get(f"/api/patients/{created['id']}").json()
     assert after["a_h"] is None, "a refused change is not saved: record and rig agree"
     assert _audit(therapist, created["id"], "parameter_changed") == []
     bridge.answer = None
-    silent = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": 0.03})
+    silent = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": 0.03, "reason": "test"})
     assert silent.status_code == 409 and "did not answer" in silent.json()["detail"]
     assert therapist.get(f"/api/patients/{created['id']}").json()["a_h"] is None
     assert len(bridge.calls) == 2
@@ -559,7 +575,9 @@ def test_without_a_bridge_a_running_session_is_not_sent(
 ) -> None:
     created = _create(therapist)
     _running_session(app, created["id"])
-    response = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": 0.02})
+    response = therapist.patch(
+        f"/api/patients/{created['id']}", json={"a_h": 0.02, "reason": "test"}
+    )
     assert response.status_code == 200
     assert response.json()["live_config"]["sent"] is False
     assert response.json()["a_h"] == 0.02
@@ -584,10 +602,29 @@ def test_a_bridge_in_trouble_does_not_lose_the_change(
     app.state.bridge = bridge
     created = _create(therapist)
     _running_session(app, created["id"])
-    response = therapist.patch(f"/api/patients/{created['id']}", json={"a_h": 0.02})
+    response = therapist.patch(
+        f"/api/patients/{created['id']}", json={"a_h": 0.02, "reason": "test"}
+    )
     assert response.status_code == 200, response.text
     assert response.json()["live_config"]["sent"] is False
     assert response.json()["live_config"]["accepted"] is None
     assert therapist.get(f"/api/patients/{created['id']}").json()["a_h"] == 0.02
     assert len(_audit(therapist, created["id"], "parameter_changed")) == 1
     assert len(bridge.calls) == (1 if trouble == "broken" else 0)
+
+
+@pytest.mark.parametrize(
+    "change", [{"a_h": 0.02}, {"stage_id": 1}, {"overrides": {}}, {"a_h": 0.02, "reason": "  "}]
+)
+def test_a_change_of_the_therapy_needs_a_reason(
+    therapist: TestClient, change: dict[str, Any]
+) -> None:
+    """a_h, the stage or the overrides change only with a reason for the audit trail (the
+    dashboard asks for one; every other client must give one too); other fields need none."""
+    created = _create(therapist)
+    url = f"/api/patients/{created['id']}"
+    response = therapist.patch(url, json=change)
+    assert response.status_code == 422, response.text
+    assert "reason is required" in response.json()["detail"]
+    assert therapist.get(url).json() == created
+    assert therapist.patch(url, json={"notes": "calm"}).status_code == 200

@@ -1375,7 +1375,7 @@ export interface components {
             } | null;
             /**
              * Reason
-             * @description why; saved in the audit trail
+             * @description why; saved in the audit trail; required with a change of a_h, stage_id or overrides (the therapy's parameters)
              * @default
              */
             reason: string;
