@@ -3,7 +3,9 @@ import { useEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
 
-export type Band = { from: number; to: number; colour: string; label?: string };
+/** A band from..to on one axis; ``span`` limits a y band to x values span[0]..span[1] (a
+ * band whose limits changed during the time shown: one band per interval). */
+export type Band = { from: number; to: number; colour: string; label?: string; span?: [number, number] };
 export type Mark = { at: number; label: string; colour?: string };
 
 export interface ChartProps {
@@ -31,19 +33,28 @@ export interface ChartProps {
   xTicks?: { splits: number[]; labels: string[] };
 }
 
-function drawBands(u: uPlot, props: () => ChartProps): void {
-  const { yBands, xBands, marks } = props();
+/** ``draw`` on the plot's canvas, clipped to the plot area. */
+function clipped(u: uPlot, draw: (ctx: CanvasRenderingContext2D, box: uPlot.BBox) => void): void {
   const ctx = u.ctx;
   const { left, top, width, height } = u.bbox;
   ctx.save();
   ctx.beginPath();
   ctx.rect(left, top, width, height);
   ctx.clip();
+  draw(ctx, u.bbox);
+  ctx.restore();
+}
+
+/** The bands, drawn first (under the grid and the curves). */
+const drawBands = (u: uPlot, props: () => ChartProps) => clipped(u, (ctx, { left, top, width, height }) => {
+  const { yBands, xBands } = props();
   for (const b of yBands ?? []) {
     const y0 = u.valToPos(b.from, "y", true);
     const y1 = u.valToPos(b.to, "y", true);
+    const x0 = b.span ? u.valToPos(b.span[0], "x", true) : left;
+    const x1 = b.span ? u.valToPos(b.span[1], "x", true) : left + width;
     ctx.fillStyle = b.colour;
-    ctx.fillRect(left, Math.min(y0, y1), width, Math.abs(y1 - y0));
+    ctx.fillRect(Math.min(x0, x1), Math.min(y0, y1), Math.abs(x1 - x0), Math.abs(y1 - y0));
   }
   for (const b of xBands ?? []) {
     const x0 = u.valToPos(b.from, "x", true);
@@ -51,6 +62,12 @@ function drawBands(u: uPlot, props: () => ChartProps): void {
     ctx.fillStyle = b.colour;
     ctx.fillRect(Math.min(x0, x1), top, Math.abs(x1 - x0), height);
   }
+});
+
+/** The marks, drawn over the grid and the curves (a mark on a grid line or under a curve's
+ * jump stays visible). */
+const drawMarks = (u: uPlot, props: () => ChartProps) => clipped(u, (ctx, { top, height }) => {
+  const { marks } = props();
   const px = devicePixelRatio || 1;
   for (const m of marks ?? []) {
     const x = u.valToPos(m.at, "x", true);
@@ -66,8 +83,7 @@ function drawBands(u: uPlot, props: () => ChartProps): void {
     ctx.font = `${12 * px}px system-ui, sans-serif`;
     ctx.fillText(m.label, x + 4 * px, top + 14 * px);
   }
-  ctx.restore();
-}
+});
 
 export function Chart(props: ChartProps) {
   const host = useRef<HTMLDivElement>(null);
@@ -95,7 +111,7 @@ export function Chart(props: ChartProps) {
       },
       legend: { live: false },
       cursor: { drag: { x: true, y: false } },
-      hooks: { drawClear: [(u) => drawBands(u, () => latest.current)] },
+      hooks: { drawClear: [(u) => drawBands(u, () => latest.current)], draw: [(u) => drawMarks(u, () => latest.current)] },
     };
     const u = new uPlot(opts, props.data, el);
     plot.current = u;

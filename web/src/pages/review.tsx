@@ -4,7 +4,7 @@
 import { useMemo, useState } from "preact/hooks";
 import type { AlignedData } from "uplot";
 import { ApiError, api, data, type Schemas, type SessionDetail } from "../api";
-import { Chart, type Mark } from "../chart";
+import { Chart, type Band, type Mark } from "../chart";
 import { REGION_BANDS, REGION_COLOURS, REGION_NAMES, cm, regionColour } from "../regions";
 import { ErrorBox, Loading, fmtDate, fmtDuration, useLoad } from "../ui";
 import { Workspace, type ExerciseForm } from "../workspace";
@@ -37,7 +37,7 @@ const METRICS: [string, string, (v: unknown) => string, string][] = [
   ["missing_samples", "Missing samples", (v) => String(v ?? 0), "recorded data lost between rig and server: should be 0"],
 ];
 
-function Metrics({ m }: { m: Record<string, unknown> }) {
+function Metrics({ m, changed }: { m: Record<string, unknown>; changed: boolean }) {
   const tf = (m.time_fraction ?? {}) as Record<string, number>;
   return (
     <div class="metrics" data-testid="metrics">
@@ -58,7 +58,10 @@ function Metrics({ m }: { m: Record<string, unknown> }) {
               </span>
             ))}
           </dd>
-          <dd class="meaning">more time in H-DR (free band) means the patient moved well on their own</dd>
+          <dd class="meaning">
+            more time in H-DR (free band) means the patient moved well on their own
+            {changed ? "; each moment counts in the band of the a_h then in force (it changed live, see the charts)" : ""}
+          </dd>
         </div>
       </dl>
     </div>
@@ -118,18 +121,79 @@ function Notes({ sessionId }: { sessionId: string }) {
   );
 }
 
-type ParamChange = { params?: { before?: Record<string, unknown>; after?: Record<string, unknown> } };
+type ParamChange = Schemas["ParamChangeOut"];
+type Radii = { a_h: number; a_i: number; a_r: number; a_t: number };
+/** The radii (m) in force from ``from`` (s from the session's first sample) on; ``null`` where
+ * the page cannot tell them. */
+export type BandStep = { from: number; radii: Radii | null };
 
-/** "a_h 2.0 cm" or "a_h 2.0 cm at the start, 3.0 cm at the end": the session's params follow
- * its live changes, so the starting value is the first change's "before". */
+const before = (c: ParamChange) => (c.params.before ?? {}) as Record<string, unknown>;
+const after = (c: ParamChange) => (c.params.after ?? {}) as Record<string, unknown>;
+
+/** a_h (m) at the start when a live change moved it, else ``null``: the session's params
+ * follow its live changes, so the starting value is the first such change's "before". */
+function startAhOf(s: SessionDetail): number | null {
+  const first = (s.param_changes ?? []).find((c) => typeof before(c).a_h === "number");
+  return first ? (before(first).a_h as number) : null;
+}
+
+/** "a_h 2.0 cm" or "a_h 2.0 cm at the start, 3.0 cm at the end". */
 function ahSummary(s: SessionDetail): string {
   const end = (s.params as Record<string, number>).a_h;
-  const changes = ((s as unknown as { param_changes?: ParamChange[] }).param_changes ?? []).filter(
-    (c) => typeof c.params?.before?.a_h === "number",
+  const start = startAhOf(s);
+  return start == null ? `a_h ${cm(end)}` : `a_h ${cm(start)} at the start, ${cm(end)} at the end`;
+}
+
+/** What a live change changed, in words: "a_h 2.0 cm → 3.0 cm", other values as sent. */
+function changeWords(c: ParamChange, arrowOnly = false): string {
+  const a = after(c);
+  const b = before(c);
+  const words = Object.keys(a).map((k) =>
+    k === "a_h" ? `a_h ${arrowOnly ? "" : `${cm(Number(b.a_h))} `}→ ${cm(Number(a.a_h))}` : `${k} ${arrowOnly ? "" : `${String(b[k])} `}→ ${String(a[k])}`,
   );
-  if (!changes.length) return `a_h ${cm(end)}`;
-  const start = changes[0].params?.before?.a_h as number;
-  return `a_h ${cm(start)} at the start, ${cm(end)} at the end`;
+  return words.length ? words.join(", ") : "parameters changed";
+}
+
+/** Parameters the radii depend on (controller/law/constants.py ``derive``). */
+const RADII_INPUTS = ["a_h", "a", "p", "h_t", "a_r_reading"];
+
+/** The bands over the session as steps, from the radii at its end (``end``, m) and its live
+ * ``changes`` (rig time, s; ``t0`` the first sample's), each undone newest first. A change of
+ * a_h alone keeps ``a_i² − a_h²``, ``a_r² − a_h²`` (ln 3 / a, ln(1/p) / a) and ``a_t − a_r``
+ * (h_t); before a change of a, p or h_t the radii are unknown here (``null``). */
+export function bandSteps(changes: ParamChange[], end: Radii, t0: number): BandStep[] {
+  const steps: BandStep[] = [];
+  let cur: Radii | null = end;
+  for (const c of [...changes].reverse()) {
+    steps.unshift({ from: Math.max(0, c.t - t0), radii: cur });
+    const moved = Object.keys(after(c)).filter((k) => RADII_INPUTS.includes(k));
+    if (!cur || !moved.length) continue;
+    const b = before(c).a_h;
+    if (moved.some((k) => k !== "a_h") || typeof b !== "number") {
+      cur = null;
+      continue;
+    }
+    const r: Radii = cur;
+    const shift = (x: number) => Math.sqrt(Math.max(0, x * x - r.a_h * r.a_h + b * b));
+    cur = { a_h: b, a_i: shift(r.a_i), a_r: shift(r.a_r), a_t: shift(r.a_r) + (r.a_t - r.a_r) };
+  }
+  steps.unshift({ from: 0, radii: cur });
+  return steps;
+}
+
+/** The distance chart's shading (cm): H-DR, R-DR and the safety stop beyond a_r, one set per
+ * step, each over its own time. */
+function stepBands(steps: BandStep[], end: number): Band[] {
+  return steps.flatMap((st, i) => {
+    const r = st.radii;
+    const span: [number, number] = [st.from, i + 1 < steps.length ? steps[i + 1].from : end];
+    if (!r || span[1] <= span[0]) return [];
+    return [
+      { from: 0, to: r.a_h * 100, colour: REGION_BANDS.hdr, span },
+      { from: r.a_h * 100, to: r.a_r * 100, colour: REGION_BANDS.rdr, span },
+      { from: r.a_r * 100, to: r.a_t * 150, colour: REGION_BANDS.ssr, span },
+    ];
+  });
 }
 
 export function SessionReview({ sessionId }: { sessionId: string }) {
@@ -139,20 +203,10 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
   const s = session.value;
   const d = series.value;
 
-  const marks: Mark[] = useMemo(() => {
-    if (!s) return [];
-    const changes = ((s as unknown as { param_changes?: { t?: number; a_h?: number; params?: Record<string, number> }[] }).param_changes ?? []).map((c) => ({
-      at: Number(c.t),
-      label: `a_h → ${cm(c.a_h ?? c.params?.a_h)}`,
-    }));
-    if (changes.length) return changes;
-    return (s.events ?? [])
-      .filter((e) => e.kind === "config_applied")
-      .map((e) => {
-        const a = (e.snapshot as Record<string, unknown>)?.a_h as number | undefined;
-        return { at: e.t, label: a != null ? `a_h → ${cm(a)}` : "parameters changed" };
-      });
-  }, [s]);
+  // One source for the marks, their count and the bands' steps: the session's recorded
+  // parameter changes (a config_applied event that changed nothing is not a change).
+  const changes = s?.param_changes ?? [];
+  const marks: Mark[] = useMemo(() => changes.map((c) => ({ at: c.t, label: changeWords(c, true) })), [s]);
 
   const stops = (s?.events ?? []).filter((e) => ["safety_stop", "emergency_stop", "fault"].includes(e.kind));
   const t0 = d?.t0 ?? 0;
@@ -177,13 +231,13 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
         [mid[0], mid[1], radii.a_t, REGION_COLOURS[2]],
       ]
     : undefined;
-  const bands = radii
-    ? [
-        { from: 0, to: radii.a_h * 100, colour: REGION_BANDS.hdr },
-        { from: radii.a_h * 100, to: radii.a_r * 100, colour: REGION_BANDS.rdr },
-        { from: radii.a_r * 100, to: radii.a_t * 150, colour: REGION_BANDS.ssr },
-      ]
-    : [];
+  const steps = radii ? bandSteps(changes, radii, t0) : [];
+  const tEnd = charts && charts.distance[0].length ? Math.max(Number(d?.duration_s ?? 0), charts.distance[0][charts.distance[0].length - 1]) : Number(d?.duration_s ?? 0);
+  const bands = stepBands(steps, tEnd);
+  // Unknown radii come first (once unknown, every earlier step is): shaded from here on.
+  const shadedFrom = steps.length && !steps[0].radii ? (steps.find((st) => st.radii)?.from ?? tEnd) : null;
+  const endAh = `a_h ${cm(radii?.a_h)}`;
+  const startAh = startAhOf(s);
 
   return (
     <main data-testid="review" data-ready={d && s ? "yes" : "no"}>
@@ -210,11 +264,13 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
         <section class="card">
           <h2>The path and the hand's trace</h2>
           <Workspace exercise={ex} desired={desired} trace={trace} regionRadii={circles} testId="review-path" fit />
-          <p class="muted">Dashed: the path the rig asked for. The trace is coloured by band (green free, amber restoring, red safety stop); the circles show a_h, a_r and a_t around one point of the path. Bar: 5 cm.</p>
+          <p class="muted" data-testid="path-legend">
+            Navy line: the path the rig asked for. The trace is coloured by the band the hand was in at each moment, with the parameters then in force (green free, amber restoring, red safety stop); the circles show a_h, a_r and a_t {startAh != null ? `at the end of the session (${endAh}; ${cm(startAh)} at the start)` : `(${endAh})`} around one point of the path. Bar: 5 cm.
+          </p>
         </section>
         <section class="card">
           <h2>What the session measured</h2>
-          {s.metrics ? <Metrics m={s.metrics as Record<string, unknown>} /> : <p class="muted">The metrics are computed when the session ends.</p>}
+          {s.metrics ? <Metrics m={s.metrics as Record<string, unknown>} changed={startAh != null} /> : <p class="muted">The metrics are computed when the session ends.</p>}
         </section>
       </div>
       {charts ? (
@@ -237,9 +293,27 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
       ) : (
         <Loading what="the charts" />
       )}
-      <p class="muted" data-testid="param-changes">
-        {marks.length ? `${marks.length} live parameter change${marks.length > 1 ? "s" : ""} marked (dashed lines).` : "No live parameter change in this session."}
-      </p>
+      <div class="muted" data-testid="param-changes">
+        {changes.length ? (
+          <>
+            <p>
+              {changes.length} live parameter change{changes.length > 1 ? "s" : ""}, marked on the charts (dashed lines); the distance chart shades each band with the radii in force at each moment.
+            </p>
+            <ul class="plain">
+              {changes.map((c, i) => (
+                <li key={i} data-testid="param-change">
+                  at {(c.t - t0).toFixed(1)} s: {changeWords(c)}
+                  {c.user ? ` by ${c.user}` : ""}
+                  {c.reason ? ` (${c.reason})` : ""}
+                </li>
+              ))}
+            </ul>
+            {shadedFrom != null && <p>The bands are not shaded before {shadedFrom.toFixed(1)} s: a change of a, p or h_t there moved them in a way this page does not compute.</p>}
+          </>
+        ) : (
+          <p>No live parameter change in this session.</p>
+        )}
+      </div>
       <section class="card">
         <h2>Safety stops</h2>
         {stops.length ? (

@@ -1,0 +1,225 @@
+"""The session review after a live a_h change: the distance chart shades the bands as steps of
+session time (a_h 2 cm before the change, 3 cm after, read from the canvas's pixels), the
+change is marked and listed once, a config_applied event that changed nothing is not counted,
+and an aborted session with no change says so; at desktop and tablet widths."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any
+
+import httpx
+from playwright.sync_api import Page, ViewportSize, expect
+
+from tests.server.conftest import PASSWORD
+from tests.web.conftest import Stack, shot, sign_in, watch_origin
+
+DESKTOP: ViewportSize = {"width": 1280, "height": 900}
+TABLET: ViewportSize = {"width": 768, "height": 1024}
+#: Each segment of the stored session, s; the live change is at the end of the first.
+SEGMENT_S = 20.0
+#: When the config_applied event that changed nothing comes, s from the first sample (off
+#: the chart's 2 s grid lines, so that a mark drawn there could not hide under one).
+LATE_S = 30.7
+
+
+def _patient(stack: Stack, code: str) -> int:
+    with httpx.Client(base_url=stack.base) as client:
+        r = client.post("/api/auth/login", json={"username": "tina", "password": PASSWORD})
+        client.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+        stage = client.get("/api/stages").json()[0]["id"]
+        r = client.post(
+            "/api/patients", json={"code": code, "name": "Ada Lovelace", "stage_id": stage}
+        )
+        assert r.status_code == 201, r.text
+        return int(r.json()["id"])
+
+
+def _stored(stack: Stack, pid: int, *, change: bool, state: str = "completed") -> str:
+    """A finalised session on rig-r: ``2 × SEGMENT_S`` of simulated telemetry, a_h 2.0 cm then
+    (``change``) 3.0 cm from a live change at ``SEGMENT_S``; in both sessions a config_applied
+    event of a request that changed none of their parameters at ``LATE_S``."""
+    import numpy as np
+
+    from controller.protocol import Exercise
+    from server.db import utcnow
+    from server.demo import simulated_samples
+    from server.rigs.models import Rig
+    from server.sessions.models import (
+        SessionEvent,
+        SessionParamChange,
+        TelemetryChunk,
+        TherapySession,
+    )
+    from server.sessions.service import finalise_session
+    from server.sessions.store import CODEC, encode_chunk, summarise
+
+    first = simulated_samples("tremor", 0.02, SEGMENT_S, seed=3)
+    second = simulated_samples(
+        "tremor", 0.03 if change else 0.02, SEGMENT_S, seed=4, first_seq=int(first["seq"][-1]) + 1
+    )
+    dt = float(first["t"][1] - first["t"][0])
+    second["t"] += float(first["t"][-1]) + dt
+    samples = np.concatenate([first, second])
+    samples["t"] += 100.0  # rig time does not start at 0: the page must subtract t0
+    at_seq, at_t = int(second["seq"][0]), float(second["t"][0]) + 100.0
+    end_a_h = 0.03 if change else 0.02
+    late = int(np.searchsorted(samples["t"] - samples["t"][0], LATE_S))
+    sid = str(uuid.uuid4())
+    with stack.app.state.db.writer() as db:
+        if db.get(Rig, "rig-r") is None:
+            db.add(Rig(id="rig-r"))
+        now = utcnow()
+        db.add(
+            TherapySession(
+                id=sid, patient_id=pid, rig_id="rig-r", exercise=Exercise().model_dump(),
+                params={"a_h": end_a_h}, state=state, reason="test", created_at=now,
+                started_at=now, ended_at=now, first_seq=0, last_seq=int(samples["seq"][-1]),
+                created_by="tina",
+            )
+        )  # fmt: skip
+        db.flush()
+        for a in range(0, samples.size, 1000):
+            chunk = samples[a : a + 1000]
+            data, t0, t1 = encode_chunk(chunk)
+            db.add(
+                TelemetryChunk(
+                    session_id=sid, first_seq=int(chunk["seq"][0]),
+                    last_seq=int(chunk["seq"][-1]), n=int(chunk.size), t0=t0, t1=t1,
+                    codec=CODEC, data=data, summary=summarise(chunk),
+                )
+            )  # fmt: skip
+        applied: list[tuple[int, float, dict[str, Any]]] = [
+            (int(samples["seq"][late]), float(samples["t"][late]), {"a_h": end_a_h})
+        ]
+        if change:
+            applied.insert(0, (at_seq, at_t, {"a_h": 0.03}))
+            db.add(
+                SessionParamChange(
+                    session_id=sid, seq=at_seq, t=at_t, a_h=0.03,
+                    params={"before": {"a_h": 0.02}, "after": {"a_h": 0.03}},
+                    user="tina", reason="moving well",
+                )
+            )  # fmt: skip
+        for seq, t, params in applied:
+            db.add(
+                SessionEvent(
+                    session_id=sid, rig_id="rig-r", kind="config_applied", seq=seq, t=t,
+                    detail=f"request {uuid.uuid4()}: applied", snapshot={"params": params},
+                )
+            )  # fmt: skip
+        db.flush()
+        finalise_session(db, sid)
+        db.commit()
+    return sid
+
+
+#: Reads, in the distance chart's canvas, the H-DR band's height (pixels) in columns around
+#: fractions of the plot's width, and whether a mark's navy dashed line crosses a column.
+_READ_CANVAS = """([fractions, hdr, rdr, mark]) => {
+  const fig = document.querySelector('[data-testid=review-distance]');
+  const canvas = fig.querySelector('canvas');
+  const over = fig.querySelector('.u-over').getBoundingClientRect();
+  const box = canvas.getBoundingClientRect();
+  const k = canvas.width / box.width;
+  const ctx = canvas.getContext('2d');
+  const near = (p, i, c) =>
+    Math.abs(p[i] - c[0]) + Math.abs(p[i + 1] - c[1]) + Math.abs(p[i + 2] - c[2]) < 18;
+  const top = Math.round((over.top - box.top) * k), h = Math.round(over.height * k);
+  const column = (x) => {
+    const p = ctx.getImageData(x, top, 1, h).data;
+    let first = -1, last = -1, amber = 0, navy = 0;
+    for (let y = 0; y < h; y++) {
+      if (near(p, 4 * y, hdr)) { if (first < 0) first = y; last = y; }
+      if (near(p, 4 * y, rdr)) amber++;
+      if (near(p, 4 * y, mark)) navy++;
+    }
+    return { green: first < 0 ? 0 : last - first + 1, amber, navy };
+  };
+  const left = Math.round((over.left - box.left) * k), w = Math.round(over.width * k);
+  return fractions.map((f) => {
+    const cols = [];
+    for (let dx = -6; dx <= 6; dx++) cols.push(column(left + Math.round(f * w) + dx));
+    const med = (key) => cols.map((c) => c[key]).sort((a, b) => a - b)[cols.length >> 1];
+    return { green: med('green'), amber: med('amber'), navy: Math.max(...cols.map((c) => c.navy)) };
+  });
+}"""
+#: The colours of REGION_BANDS (web/src/regions.ts; the canvas is transparent, so its pixels
+#: keep them, with their alpha) and of the marks (#1f3a93).
+HDR, RDR, NAVY = (46, 157, 91), (224, 161, 0), (31, 58, 147)
+
+
+def _drawn(page: Page) -> None:
+    """Wait until the distance chart's plot area has been painted (its bands are drawn)."""
+    page.get_by_test_id("review-distance").scroll_into_view_if_needed()
+    page.wait_for_function(
+        """() => {
+  const fig = document.querySelector('[data-testid=review-distance]');
+  const canvas = fig && fig.querySelector('canvas');
+  const over = fig && fig.querySelector('.u-over');
+  if (!canvas || !over || !canvas.width) return false;
+  const a = over.getBoundingClientRect(), b = canvas.getBoundingClientRect();
+  const k = canvas.width / b.width;
+  const x = Math.round((a.left - b.left + a.width / 4) * k);
+  const y = Math.round((a.bottom - b.top - 3) * k);
+  return canvas.getContext('2d').getImageData(x, y, 1, 1).data[3] > 0;
+}"""
+    )
+
+
+def _columns(page: Page, fractions: list[float]) -> list[dict[str, int]]:
+    result: list[dict[str, int]] = page.evaluate(_READ_CANVAS, [fractions, HDR, RDR, NAVY])
+    return result
+
+
+def test_bands_step_at_a_live_change_and_only_real_changes_count(stack: Stack, tab: Page) -> None:
+    offsite = watch_origin(tab, stack.base)
+    pid = _patient(stack, "R-1")
+    sid = _stored(stack, pid, change=True)
+    aborted = _stored(stack, pid, change=False, state="aborted")
+    sign_in(tab, stack.base)
+    for size, name in (
+        (DESKTOP, "20-review-live-change-1280"),
+        (TABLET, "20-review-live-change-768"),
+    ):
+        tab.set_viewport_size(size)
+        tab.goto(stack.url(f"/sessions/{sid}"))
+        expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+        _drawn(tab)
+        shot(tab, name)
+        # Before the change (a quarter of the way) H-DR ends at 2 cm, after it at 3 cm: the
+        # green band is 1.5 times as tall; the old page shaded 3 cm everywhere (ratio 1).
+        span = 2 * SEGMENT_S
+        early, mark, late, end = _columns(tab, [0.25, 0.5, LATE_S / span, 0.97])
+        assert early["green"] > 10 and late["green"] > 10, (early, late)
+        assert abs(late["green"] / early["green"] - 1.5) < 0.12, (early, late)
+        assert abs(end["green"] - late["green"]) <= 2, (late, end)
+        assert early["amber"] > 0 and late["amber"] > 0
+        assert mark["navy"] > 20, mark
+        assert max(early["navy"], late["navy"], end["navy"]) < 5, (early, late, end)
+        # One change, listed with its time from the first sample; the later config_applied
+        # event that changed nothing is neither counted nor listed.
+        changes = tab.get_by_test_id("param-changes")
+        expect(changes).to_contain_text("1 live parameter change,")
+        expect(tab.get_by_test_id("param-change")).to_have_count(1)
+        expect(tab.get_by_test_id("param-change")).to_contain_text("a_h 2.0 cm → 3.0 cm by tina")
+        at = float(tab.get_by_test_id("param-change").inner_text().split()[1])
+        assert abs(at - SEGMENT_S) < 0.1
+        expect(tab.get_by_test_id("path-legend")).to_contain_text("Navy line")
+        expect(tab.get_by_test_id("path-legend")).to_contain_text(
+            "at the end of the session (a_h 3.0 cm; 2.0 cm at the start)"
+        )
+    # The aborted session's only config_applied event changed nothing: no change, no mark, and
+    # one band height over its whole time.
+    tab.goto(stack.url(f"/sessions/{aborted}"))
+    expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+    _drawn(tab)
+    columns = _columns(tab, [0.25, 0.5, LATE_S / (2 * SEGMENT_S)])
+    assert max(c["green"] for c in columns) - min(c["green"] for c in columns) <= 2, columns
+    assert all(c["navy"] < 5 for c in columns), columns
+    expect(tab.get_by_test_id("param-changes")).to_have_text(
+        "No live parameter change in this session."
+    )
+    expect(tab.get_by_test_id("path-legend")).to_contain_text("(a_h 2.0 cm)")
+    shot(tab, "20-review-aborted-no-change-768")
+    assert offsite == []
