@@ -10,8 +10,11 @@ The rule (:func:`recommend_a_h`)
 --------------------------------
 *Finished* sessions are those whose ``state`` is ``"completed"`` or ``"stopped"`` (a
 session a safety stop ended is ``stopped``, and it must weigh on the decision), or that
-carry no ``state`` at all, and that have a ``time_fraction``; any other entry (created,
-running, aborted) is skipped. With ``H`` the fraction of time in H-DR
+carry no ``state`` at all, that have a ``time_fraction`` and that lasted at least
+:data:`MIN_SESSION_S` (their ``duration_s``, when recorded; a session stopped after a few
+seconds says nothing of the band); any other entry (created, running, aborted, too short) is
+skipped. A session run with ``a_h = 0`` (no free band: ``H`` is 0 by construction) narrows
+only by its safety stops. With ``H`` the fraction of time in H-DR
 (``time_fraction["H-DR"]``), ``S`` the number of safety stops (``safety_stops``) and ``E``
 the RMS error ``rms_error_m`` (m):
 
@@ -40,6 +43,7 @@ __all__ = [
     "FINISHED_STATES",
     "HDR_NARROW_BELOW",
     "HDR_WIDEN_AT",
+    "MIN_SESSION_S",
     "RMS_WIDEN_FACTOR",
     "progress_series",
     "recommend_a_h",
@@ -47,6 +51,8 @@ __all__ = [
 
 #: Session states whose metrics count.
 FINISHED_STATES = frozenset({"completed", "stopped"})
+#: Sessions shorter than this (s) do not count.
+MIN_SESSION_S = 60.0
 #: Widen needs at least this fraction of time in H-DR in each of the last 3 sessions.
 HDR_WIDEN_AT = 0.8
 #: Narrow when either of the last 2 sessions spent less than this fraction in H-DR.
@@ -92,8 +98,11 @@ def _label(entry: Mapping[str, Any], index: int) -> Any:
 
 def _finished(entry: Mapping[str, Any]) -> bool:
     state = entry.get("state")
-    return (state is None or str(state) in FINISHED_STATES) and isinstance(
-        entry.get("time_fraction"), Mapping
+    duration = _number(entry.get("duration_s"))
+    return (
+        (state is None or str(state) in FINISHED_STATES)
+        and isinstance(entry.get("time_fraction"), Mapping)
+        and (duration is None or duration >= MIN_SESSION_S)
     )
 
 
@@ -202,7 +211,7 @@ def recommend_a_h(
         stops, hdr = _count(e.get("safety_stops")), _hdr(e)
         if stops is not None and stops >= 1:
             causes.append(f"session {label} had {stops} safety stop(s)")
-        if hdr is not None and hdr < HDR_NARROW_BELOW:
+        if hdr is not None and hdr < HDR_NARROW_BELOW and _number(e.get("a_h")) != 0.0:
             causes.append(
                 f"session {label} spent {_pct(hdr)} of the time in H-DR "
                 f"(below {_pct(HDR_NARROW_BELOW)})"
@@ -248,13 +257,24 @@ def recommend_a_h(
     )
 
 
+def _per_minute(entry: Mapping[str, Any], key: str) -> float | None:
+    """``entry[key]`` per minute of the entry's ``duration_s`` (``None`` when either is
+    missing or the duration is not positive)."""
+    value, duration = _number(entry.get(key)), _number(entry.get("duration_s"))
+    if value is None or duration is None or duration <= 0.0:
+        return None
+    return 60.0 * value / duration
+
+
 def progress_series(history: Sequence[Mapping[str, Any]]) -> dict[str, list[Any]]:
     """Per-metric series of ``history`` (oldest first), one value per entry, for plotting.
 
     Keys: ``session`` (``id`` or index), ``time_fraction_hdr`` (fraction of time in H-DR),
     ``rms_error_m`` (m), ``safety_stops`` (count), ``smoothness_sparc`` (dimensionless),
-    ``work_patient_J`` (J), and ``a_h`` (m) when any entry records it. Every entry is
-    included, whatever its state; a value an entry lacks is ``None``.
+    ``work_patient_J`` (J), ``work_patient_J_per_min`` (J/min: the work over the session's
+    ``duration_s``, comparable between sessions of different lengths), and ``a_h`` (m) when
+    any entry records it. Every entry is included, whatever its state; a value an entry
+    lacks is ``None``.
     """
     flat = [(_label(e, i), _flat(e)) for i, e in enumerate(history)]
     series: dict[str, list[Any]] = {
@@ -264,6 +284,7 @@ def progress_series(history: Sequence[Mapping[str, Any]]) -> dict[str, list[Any]
         "safety_stops": [_count(e.get("safety_stops")) for _, e in flat],
         "smoothness_sparc": [_number(e.get("smoothness_sparc")) for _, e in flat],
         "work_patient_J": [_number(e.get("work_patient_J")) for _, e in flat],
+        "work_patient_J_per_min": [_per_minute(e, "work_patient_J") for _, e in flat],
     }
     a_h = [_number(e.get("a_h")) for _, e in flat]
     if any(value is not None for value in a_h):

@@ -212,7 +212,7 @@ def test_progress_series() -> None:
     history = [
         session(0.5, 1, 0.02, ident="a", a_h=0.01, sparc=-2.0, work=10.0),
         {"time_fraction": {"H-DR": 0.75}, "state": "stopped"},  # a sparse entry
-        session(0.9, 0, 0.01, ident="c", sparc=None, work=14.5),
+        {**session(0.9, 0, 0.01, ident="c", sparc=None, work=14.5), "duration_s": 120.0},
     ]
     series = progress_series(history)
     assert series == {
@@ -222,6 +222,7 @@ def test_progress_series() -> None:
         "safety_stops": [1, None, 0],
         "smoothness_sparc": [-2.0, None, None],
         "work_patient_J": [10.0, None, 14.5],
+        "work_patient_J_per_min": [None, None, 7.25],
         "a_h": [0.01, None, None],
     }
     assert "a_h" not in progress_series([session()])
@@ -232,6 +233,7 @@ def test_progress_series() -> None:
         "safety_stops": [],
         "smoothness_sparc": [],
         "work_patient_J": [],
+        "work_patient_J_per_min": [],
     }
 
 
@@ -243,3 +245,27 @@ def test_nested_session_records() -> None:
     series = progress_series([record])
     assert series["a_h"] == [0.04] and series["time_fraction_hdr"] == [0.9]
     assert recommend_a_h([record] * 3, 0.04)["change"] == "widen"
+
+
+def test_a_session_of_a_few_seconds_does_not_count() -> None:
+    """A session stopped after seconds says nothing of the band (an audit saw a narrowing
+    from an 8.6 s session); from MIN_SESSION_S on it counts."""
+    from server.sessions.progress import MIN_SESSION_S
+
+    good = [{**session(0.9), "duration_s": 300.0} for _ in range(3)]
+    brief = {**session(0.1, ident="brief"), "duration_s": 8.6}
+    rec = recommend_a_h([*good, brief], 0.02)
+    assert rec["change"] == "widen" and "brief" not in rec["based_on"], rec
+    long_enough = {**brief, "duration_s": MIN_SESSION_S}
+    assert recommend_a_h([*good, long_enough], 0.02)["change"] == "narrow"
+
+
+def test_no_time_in_an_empty_free_band_is_not_a_reason_to_narrow() -> None:
+    """With a_h = 0 the hand is never in H-DR by construction: such a session narrows only
+    by its safety stops."""
+    good = [session(0.9, a_h=0.02), session(0.9, a_h=0.02)]
+    empty = session(0.0, a_h=0.0, ident="zero")
+    assert recommend_a_h([*good, empty], 0.02)["change"] == "keep"
+    stopped = session(0.0, stops=1, a_h=0.0, state="stopped", ident="zero")
+    rec = recommend_a_h([*good, stopped], 0.02)
+    assert rec["change"] == "narrow" and "safety stop" in rec["reason"], rec

@@ -330,3 +330,23 @@ def test_a_stored_sessions_review_at_desktop_and_tablet_widths(stack: Stack, tab
     )
     assert widths and all(int(w.split("width=")[1].split("&")[0]) <= 1400 for w in widths)
     assert offsite == []
+
+
+def test_the_patient_list_leaves_out_sessions_that_never_ran(stack: Stack, tab: Page) -> None:
+    """A session prepared and cancelled (or refused by the rig) after the last real one is
+    not the patient's "Last session"."""
+    from tests.server.insight_sessions import add_rig
+
+    with _api(stack) as client:
+        pid = _new_patient(client, "L-9")
+    sid = _stored_session(stack, pid, 5.0)
+    rig = add_rig(stack.app.state.db)
+    with _api(stack) as client:
+        created = client.post(
+            "/api/sessions", json={"patient_id": pid, "rig_id": rig, "start": False}
+        ).json()
+        assert client.post(f"/api/sessions/{created['id']}/cancel").status_code == 200
+    sign_in(tab, stack.base, path="/patients")
+    row = tab.get_by_test_id("patient-table").locator("tr", has_text="L-9")
+    expect(row.locator(f"a[href='/sessions/{sid}']")).to_have_count(1)
+    expect(row.locator(f"a[href*='{created['id']}']")).to_have_count(0)

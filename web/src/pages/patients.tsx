@@ -11,8 +11,15 @@ type Key = "code" | "name" | "stage" | "a_h" | "last" | "trend";
 type Row = { p: Patient; last: Session | undefined; trend: number | null; recent: number[] };
 
 /** Share of time in H-DR of a session, 0..1, or null. */
+/** Sessions shorter than this (s) say nothing of the band: left out of the trend, as the
+ * server's recommendation leaves them out (`MIN_SESSION_S`). */
+const MIN_SESSION_S = 60;
+
 export function freeShare(s: Session): number | null {
-  const tf = (s.metrics as Record<string, unknown> | null)?.time_fraction as Record<string, number> | undefined;
+  const m = s.metrics as Record<string, unknown> | null;
+  const tf = m?.time_fraction as Record<string, number> | undefined;
+  const duration = m?.duration_s;
+  if (typeof duration === "number" && duration < MIN_SESSION_S) return null;
   return tf && typeof tf["H-DR"] === "number" ? tf["H-DR"] : null;
 }
 
@@ -70,7 +77,8 @@ export function PatientList() {
     return (patients.value ?? [])
       .filter((p) => !needle || p.code.toLowerCase().includes(needle) || p.name.toLowerCase().includes(needle))
       .map((p) => {
-        const list = (bySession.get(p.id) ?? []).slice().sort((a, b) => a.created_at.localeCompare(b.created_at));
+        // Not the cancelled ones: prepared and cancelled, or refused by the rig, they never ran.
+        const list = (bySession.get(p.id) ?? []).filter((s) => s.state !== "cancelled").sort((a, b) => a.created_at.localeCompare(b.created_at));
         const recent = list.map(freeShare).filter((v): v is number => v !== null);
         return { p, last: list[list.length - 1], trend: trendOf(recent), recent };
       });

@@ -19,7 +19,7 @@ type Axis = "zero" | "percent" | "sparc";
 const PLOTS: [string, string, string, string, (v: number) => number, Axis][] = [
   ["time_fraction_hdr", "Time in the free band (%)", "time in the free band (%)", "%", (v) => v * 100, "percent"],
   ["rms_error_m", "Typical distance from the path (cm)", "typical distance (cm)", "cm", (v) => v * 100, "zero"],
-  ["work_patient_J", "Patient's work (J)", "patient's work (J)", "J", (v) => v, "zero"],
+  ["work_patient_J_per_min", "Patient's work per minute (J/min)", "patient's work (J/min)", "J/min", (v) => v, "zero"],
   ["smoothness_sparc", "Smoothness (SPARC, closer to 0 is smoother)", "SPARC", "SPARC", (v) => v, "sparc"],
   ["safety_stops", "Safety stops", "safety stops", "count", (v) => v, "zero"],
 ];
