@@ -81,6 +81,8 @@ const drawMarks = (u: uPlot, props: () => ChartProps) => clipped(u, (ctx, { top,
     ctx.setLineDash([]);
     ctx.fillStyle = m.colour ?? "#1f3a93";
     ctx.font = `${12 * px}px system-ui, sans-serif`;
+    ctx.textAlign = "left"; // uPlot leaves the axes' alignment on the context
+    ctx.textBaseline = "alphabetic";
     ctx.fillText(m.label, x + 4 * px, top + 14 * px);
   }
 });
