@@ -701,7 +701,10 @@ class ControlCore:
     def _enter_estop(self) -> None:
         """Emergency stop, IEC 60204-1 category 1: from the very next torque, damping only
         (no fade; the operator asked for it), escalating while the hand moves; once the
-        hand is at rest, or after ``estop_brake_s``, motor power is removed."""
+        hand is at rest, or after ``estop_brake_s``, motor power is removed. A session's
+        last desired point stays the reference of the recorded distance (not the hand)."""
+        if self.state is State.RUNNING and self.plan is not None:
+            self._hold_x = (float(self._inp[6]), float(self._inp[7]))
         self.state, self.stop_reason = State.ESTOP, "emergency stop"
         self._cancel_in_stop = False
         self._blend = self._pending = None

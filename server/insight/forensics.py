@@ -289,10 +289,26 @@ def explain(record: Mapping[str, Any]) -> str:
     return f"Stopped ({record.get('detail') or record.get('kind')}); {robot}."
 
 
+def _stop_events(events: list[Any]) -> list[Any]:
+    """The events that get a record: stops and faults, but not the rig's second report of
+    one emergency stop (motor power removed once the hand is braked), which the first
+    record's window already shows."""
+    out: list[Any] = []
+    last = ""
+    for e in events:
+        if e.kind == "reset":
+            last = ""
+        elif e.kind in STOP_KINDS:
+            if not (e.kind == last == "emergency_stop"):
+                out.append(e)
+            last = e.kind
+    return out
+
+
 def session_stops(db: Session, row: TherapySession, *, step: int = 1) -> list[dict[str, Any]]:
     """Every stop and fault of a stored session, with its window of samples."""
     all_events = service.events_of(db, row.id)
-    events = [e for e in all_events if e.kind in STOP_KINDS]
+    events = _stop_events(all_events)
     if not events:
         return []
     started = next((e.snapshot for e in all_events if e.kind == "session_started"), None)

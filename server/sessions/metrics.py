@@ -344,7 +344,10 @@ def session_metrics(
         ``sector_fraction`` — ``{"kept", "projected", "cancelled"} →`` fraction of the
         samples with ``‖f_h‖ > 0.5 N`` in each interaction sector (all 0 when the patient
         never pushed).
-        ``safety_stops`` (int) — events of kind ``safety_stop`` or ``emergency_stop``;
+        ``safety_stops`` (int) — stops: events of kind ``safety_stop`` or
+        ``emergency_stop``, each counted once until a ``reset`` event (the rig's follow-up
+        reports of a latched stop, such as the motor power removed after an emergency
+        stop's braking, are the same stop);
         ``faults`` (int) — events of kind ``fault``; ``stop_reasons`` (list of str) — the
         ``detail`` (or the kind when empty) of each of those events, in order.
         ``speed_tracking_rms_m_s`` (m/s) — RMS of ``‖ẋ − ẋ_des‖`` over the samples with
@@ -431,10 +434,15 @@ def _session_metrics(
     # events
     safety_stops = faults = 0
     stop_reasons: list[str] = []
+    latched = False
     for event in events:
         kind = str(event.get("kind", ""))
+        if kind == "reset":
+            latched = False
+            continue
         if kind in _STOP_KINDS:
-            safety_stops += 1
+            safety_stops += 0 if latched else 1
+            latched = True
         elif kind in _FAULT_KINDS:
             faults += 1
         else:

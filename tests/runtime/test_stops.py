@@ -227,3 +227,26 @@ def test_a_stop_fades_over_20_to_50_ms_from_the_applied_torque() -> None:
     for _ in range(blend.ticks + 1):
         core.tick()
     assert core._blend is None and rig.enabled
+
+
+def test_the_distance_recorded_in_an_emergency_stop_is_to_the_last_desired_point() -> None:
+    """An emergency stop during a session keeps the session's last desired point as the
+    reference of the recorded distance: the hand off the path is not recorded as 0 cm."""
+    from controller.law.fast2dof import OUT_R
+
+    exercise = Exercise()
+    rig = LoggingRig(PlantParams(arm=TRUE_ARM), pt.Passive(), build_trajectory(exercise))
+    core = ControlCore("rig-e", rig, PARAMS, exercise)
+    core.warm_up()
+    rig.enable()
+    core.submit_command(Command(command_id="s", kind="start", session_id="s-1"))
+    for _ in range(1500):
+        core.tick()
+    desired = core._inp[6:8].copy()
+    core.submit_command(Command(command_id="e", kind="estop"))
+    for _ in range(20):
+        core.tick()
+    assert _state(core) is State.ESTOP
+    np.testing.assert_allclose(core._inp[6:8], desired)
+    hand = core.arm.fk(core._last_reading.q)  # type: ignore[union-attr]
+    assert core._out[OUT_R] == pytest.approx(float(np.hypot(*(hand - desired))), abs=1e-9)

@@ -90,3 +90,16 @@ def test_every_kind_of_stop_is_classified_and_explained(
     assert sentence.endswith("the robot held still.")
     if cause == "region":
         assert sentence == "Pushed 14 cm off the path at 1.1 m/s with 30 N; the robot held still."
+
+
+def test_one_emergency_stop_gets_one_record() -> None:
+    """The rig's second report of an emergency stop (motor power removed once braked) is the
+    same stop: one record; a fault in the stop and a stop after a reset get their own."""
+    from types import SimpleNamespace
+
+    from server.insight.forensics import _stop_events
+
+    kinds = ["session_started", "emergency_stop", "emergency_stop", "fault", "reset",
+             "emergency_stop", "config_applied", "emergency_stop"]  # fmt: skip
+    events = [SimpleNamespace(kind=k, n=i) for i, k in enumerate(kinds)]
+    assert [e.n for e in _stop_events(events)] == [1, 3, 5]

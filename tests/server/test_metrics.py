@@ -91,6 +91,7 @@ def circle_session() -> tuple[NDArray[np.void], list[dict[str, Any]]]:
         {"kind": "session_started", "detail": ""},
         {"kind": "safety_stop", "detail": "entered SS-SR"},
         {"kind": "config_applied", "detail": "a_h"},
+        {"kind": "reset", "detail": "latched stop cleared"},
         {"kind": "emergency_stop", "detail": ""},
         {"kind": "fault", "detail": "stale sensor data"},
     ]
@@ -522,3 +523,18 @@ def test_property_no_torque_no_robot_work(samples: NDArray[np.void]) -> None:
     assert m["work_robot_J"] == 0.0
     assert m["work_robot_positive_J"] == 0.0
     assert m["work_robot_negative_J"] == 0.0
+
+
+def test_one_emergency_stop_is_one_stop_with_its_power_off_report(
+    circle_session: tuple[NDArray[np.void], list[dict[str, Any]]],
+) -> None:
+    """The rig reports an emergency stop, then the motor power removed once the hand is
+    braked: one stop (an audit counted 2 per press), both reasons kept."""
+    samples, _ = circle_session
+    events = [
+        {"kind": "emergency_stop", "detail": "emergency stop (category 1)"},
+        {"kind": "emergency_stop", "detail": "braked to 0.007 m/s; motor power removed"},
+    ]
+    m = session_metrics(samples, events=events)
+    assert m["safety_stops"] == 1
+    assert m["stop_reasons"] == [e["detail"] for e in events]
