@@ -271,6 +271,13 @@ def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Pag
     )
     expect(tab.get_by_test_id("patient-table")).not_to_contain_text("running now")
     shot(tab, "15-estop-done")
+    # The session's live page says what happened and where to go (not a green "live").
+    tab.goto(stack.url(f"/sessions/{r.json()['id']}/live"))
+    expect(tab.get_by_test_id("stopped-notice")).to_contain_text("ended by an emergency stop")
+    expect(tab.get_by_test_id("connection")).not_to_have_text("● live")
+    expect(tab.get_by_test_id("live-ah-permanent")).to_contain_text("next sessions")
+    _page_shot(tab, "15-live-after-estop")
+    tab.goto(stack.url("/patients"))
     tab.get_by_test_id("reset-rig-web").click()
     expect(tab.get_by_test_id("latched-rig-web")).to_have_count(0)
     with _api(stack) as client:

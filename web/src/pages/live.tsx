@@ -225,7 +225,7 @@ function Live({ session }: { session: SessionDetail }) {
         </h1>
         <div class="row">
           <span class={`conn conn-${connection}`} role="status" data-testid="connection">
-            {connection === "live" ? "● live" : connection === "lost" ? "connection lost — retrying…" : connection === "ended" ? "stream ended" : "connecting…"}
+            {connection === "live" ? (running || rigState === "idle" || rigState === "unknown" ? "● live" : `● live — rig ${rigState}`) : connection === "lost" ? "connection lost — retrying…" : connection === "ended" ? "stream ended" : "connecting…"}
           </span>
           <button class="stop" onClick={stop} disabled={!running} data-testid="stop">
             Stop the session
@@ -242,12 +242,18 @@ function Live({ session }: { session: SessionDetail }) {
           <div><dt>Rig state</dt><dd data-testid="rig-state">{rigState}</dd></div>
           <div><dt>Distance to the path</dt><dd data-testid="live-distance">{Number.isFinite(ring.lastErr) ? `${ring.lastErr.toFixed(1)} cm` : "—"}</dd></div>
           <div><dt>Patient's force</dt><dd data-testid="live-force">{Number.isFinite(ring.lastFh) ? `${ring.lastFh.toFixed(1)} N` : "—"}</dd></div>
-          <div><dt>Samples seen</dt><dd data-testid="live-samples">{ring.total}</dd></div>
+          <div><dt title="the stream shows every 20th sample of the rig's 1 kHz (50 per second)">Samples shown (50 Hz)</dt><dd data-testid="live-samples">{ring.total}</dd></div>
           <div><dt>a_h in force</dt><dd data-testid="live-ah">{cm(aH)}</dd></div>
         </dl>
       </div>
       {stopResult && <p class="notice" role="status" data-testid="stop-result">{stopResult}{" "}<a href={`/sessions/${session.id}`}>Review the session</a></p>}
-      {connection === "ended" && !stopResult && <p class="notice" role="status">The session has ended. <a href={`/sessions/${session.id}`}>Review it</a>.</p>}
+      {(rigState === "estop" || rigState === "stopped") && !stopResult && (
+        <p class="notice alert-stop" role="alert" data-testid="stopped-notice">
+          The session was ended by {rigState === "estop" ? "an emergency stop" : "a safety stop"}: the rig holds the arm and stays stopped.
+          Check the patient, then Reset the rig (the bar at the top of the page). <a href={`/sessions/${session.id}`}>Review the session</a>.
+        </p>
+      )}
+      {connection === "ended" && !stopResult && rigState !== "estop" && rigState !== "stopped" && <p class="notice" role="status">The session has ended. <a href={`/sessions/${session.id}`}>Review it</a>.</p>}
       <div class="charts">
         <Chart title="Distance to the path (cm), with the bands" testId="chart-distance" data={EMPTY2} series={[{ label: "distance (cm)", stroke: "#1f2937", width: 2 }]} xLabel="session time (s)" yLabel="cm" yBands={yBands} yRange={[0, yMax]} onReady={(u) => (plots.current[0] = u)} />
         <Chart
@@ -285,6 +291,9 @@ function Live({ session }: { session: SessionDetail }) {
       </div>
       <section class="card">
         <h2>Adjust the free band during the session</h2>
+        <p class="muted" data-testid="live-ah-permanent">
+          A change here is saved with {session.patient_name ?? "the patient"}: it stays their a_h for the next sessions too (the patient's page shows it, with its history).
+        </p>
         <form class="ah-form" onSubmit={sendAh}>
           <div class="ah-inputs">
             <label class="grow">
