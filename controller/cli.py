@@ -65,6 +65,11 @@ def _cmd_regions(args: argparse.Namespace) -> int:
         f"a = {params.a:g} 1/m², p = {params.p:g}, h_t = {params.h_t:g} m, "
         f"a_r reading: {params.a_r_reading}"
     )
+    if args.a is None:
+        print(
+            f"  (a = {params.a:g} is the paper's; the product's recovery stages use "
+            f"a = {SIM_DEFAULT.a:g} 1/m²: add --a {SIM_DEFAULT.a:g} for their bands)"
+        )
     print(f"  H-DR   free band        r ≤ a_h = {r.a_h:.4f} m")
     print(
         f"  R-DR   restoring band   r ≤ a_r = {r.a_r:.4f} m"
