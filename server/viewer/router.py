@@ -15,6 +15,7 @@ import time
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import viser
 import websockets
@@ -118,7 +119,13 @@ def rig_page_slash(rig_id: str, _: Staff) -> RedirectResponse:
 
 def _authorise(conn: HTTPConnection, check: Any) -> tuple[int, str]:
     """``(0, "")`` if the connection's user may watch and ``check(db)`` passes, else a close
-    code (4401 not signed in, 4403 role, 4404 unknown) and the reason."""
+    code (4401 not signed in, 4403 role or another site's page, 4404 unknown) and the
+    reason."""
+    origin = conn.headers.get("origin")
+    if origin is not None and urlsplit(origin).netloc != conn.headers.get("host", ""):
+        # a page of another site opening the view with the user's cookie (cross-site
+        # WebSocket hijacking): browsers always send Origin, so only the dashboard's passes
+        return 4403, "the view opens from the dashboard's own origin only"
     scope = dict(conn.scope)
     scope["type"], scope["method"] = "http", "GET"
     request = Request(scope)

@@ -38,9 +38,11 @@ def _ws_url(s: Stack, path: str) -> str:
     return s.url.replace("http://", "ws://") + path
 
 
-async def _watch(url: str, cookie: str | None, seconds: float) -> int:
+async def _watch(url: str, cookie: str | None, seconds: float, origin: str = "") -> int:
     """Messages received over ``seconds`` from the viewer's WebSocket."""
     headers = {"Cookie": cookie} if cookie else {}
+    if origin:
+        headers["Origin"] = origin
     async with websockets.connect(
         url, additional_headers=headers, subprotocols=[websockets.Subprotocol(PROTOCOL)]
     ) as ws:
@@ -217,6 +219,13 @@ def test_anonymous_and_unknown_are_refused(live: Stack) -> None:
         assert refused.value.response.status_code == 403
     with pytest.raises(websockets.exceptions.InvalidStatus):
         asyncio.run(_watch(_ws_url(live, "/viewer/no-such-rig"), live.cookie_header("tina"), 0.5))
+    # Another site's page, with the signed-in user's cookie, is refused; the dashboard's own
+    # origin is not.
+    tina = live.cookie_header("tina")
+    with pytest.raises(websockets.exceptions.InvalidStatus) as foreign:
+        asyncio.run(_watch(_ws_url(live, "/viewer/rig-v"), tina, 0.5, "http://evil.example"))
+    assert foreign.value.response.status_code == 403
+    assert asyncio.run(_watch(_ws_url(live, "/viewer/rig-v"), tina, 1.0, live.url)) >= 0
     assert live_view(live.app, "no-such-rig") is None
 
 
