@@ -306,3 +306,28 @@ def test_an_engineer_sees_the_rig_and_its_raw_stream_without_names(
     page = tab.content()
     assert "Ada Live" not in page and "L-001" not in page
     assert offsite == []
+
+
+def test_alt_e_presses_the_emergency_stop_wherever_the_focus_is(
+    rig_stack: Stack, tab: Page
+) -> None:
+    """Alt+E (the page's own key handler, not the browser's accesskey, whose modifiers vary)
+    stops the running rig with the focus in a text field of the page."""
+    stack = rig_stack
+    assert stack.rig is not None
+    core: Any = stack.rig.core
+    with _api(stack) as client:
+        pid = _patient(client)
+        _online(client)
+        r = client.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-web"})
+        assert r.status_code == 201, r.text
+    sign_in(tab, stack.base, path=f"/sessions/{r.json()['id']}/live")
+    expect(tab.get_by_test_id("estop-rig-web")).to_be_visible()
+    tab.get_by_test_id("live-ah-reason").focus()
+    tab.keyboard.press("Alt+KeyE")
+    wait_until(lambda: core.state.value == "estop")
+    expect(tab.get_by_test_id("estop-result")).to_contain_text("emergency stop confirmed")
+    with _api(stack) as client:
+        wait_until(lambda: client.get("/api/rigs/rig-web").json()["state"] == "estop")
+        assert client.post("/api/rigs/rig-web/reset", json={}).status_code == 200
+        wait_until(lambda: client.get("/api/rigs/rig-web").json()["state"] == "idle")

@@ -43,6 +43,26 @@ async function pollRigs(): Promise<void> {
   }
 }
 
+/** Alt+E (any keyboard layout's E key, with or without Shift) presses the first emergency
+ * stop of the bar, wherever the focus is in `win` (the page, or the 3D view's same-origin
+ * frame: a key pressed there never reaches the page). HTML `accesskey` alone varies by
+ * browser and system (Firefox Alt+Shift, macOS Ctrl+Option). */
+export function bindEstopKey(win: Window): void {
+  win.addEventListener(
+    "keydown",
+    (e: KeyboardEvent) => {
+      if (!e.altKey || e.ctrlKey || e.metaKey || (e.code !== "KeyE" && e.key.toLowerCase() !== "e")) return;
+      const button = document.querySelector<HTMLButtonElement>(".estop-bar button.estop");
+      if (!button) return;
+      e.preventDefault();
+      e.stopPropagation();
+      button.click();
+    },
+    true,
+  );
+}
+bindEstopKey(window);
+
 export async function emergencyStop(rigId: string): Promise<{ ok: boolean; text: string; clicked: number; answered: number }> {
   const clicked = performance.now();
   try {
@@ -102,7 +122,6 @@ function EStopBar() {
           key={r.id}
           class="estop"
           data-testid={`estop-${r.id}`}
-          accessKey="e"
           title="Emergency stop (keyboard: Alt+E, or Tab to it and press Enter)"
           onClick={async () => setResult((await emergencyStop(r.id)).text)}
         >

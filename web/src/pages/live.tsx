@@ -6,6 +6,7 @@ import type uPlot from "uplot";
 import { ApiError, api, data, type Regions, type SessionDetail } from "../api";
 import { Chart } from "../chart";
 import { Ring, type LivePayload } from "../live";
+import { bindEstopKey } from "../main";
 import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, REGION_MEANING, REGION_NAMES, cm, parseAhCm, regionColour, regionName } from "../regions";
 import { ErrorBox, Loading, useLoad } from "../ui";
 
@@ -47,7 +48,16 @@ export function ViewerFrame({ src, title, startHidden = false }: { src: string; 
   if (!available) return <p class="placeholder" data-testid="viewer-placeholder">The 3D view is not available on this server.</p>;
   return (
     <div>
-      <iframe class="viewer" src={src} title={title} data-testid="viewer-frame" />
+      <iframe
+        class="viewer"
+        src={src}
+        title={title}
+        data-testid="viewer-frame"
+        onLoad={(e) => {
+          const win = e.currentTarget.contentWindow; // same origin: the page's Alt+E works in the view too
+          if (win) bindEstopKey(win);
+        }}
+      />
       {button}
     </div>
   );
