@@ -11,6 +11,7 @@ from sqlalchemy import select
 
 from server.audit.models import AuditEntry
 from server.deps import DB, Therapist
+from server.errors import DomainError
 
 router = APIRouter(prefix="/api", tags=["audit"])
 
@@ -35,10 +36,30 @@ def list_audit(
     entity: str | None = Query(default=None, max_length=32),
     entity_id: str | None = Query(default=None, max_length=64),
     action: str | None = Query(default=None, max_length=64),
+    username: str | None = Query(default=None, max_length=64, description="who acted"),
+    since: datetime | None = Query(default=None, description="rows at or after (ISO 8601)"),
+    until: datetime | None = Query(default=None, description="rows before (ISO 8601)"),
+    before_id: int | None = Query(
+        default=None, ge=1, description="rows older than this id (the next page: the last id)"
+    ),
     limit: int = Query(default=200, ge=1, le=5000),
 ) -> list[AuditEntry]:
-    """Newest first: who changed which parameter, when, old → new, and why."""
+    """Newest first: who changed which parameter, when, old → new, and why. Page with
+    ``before_id`` = the last row's id (stable while new rows arrive)."""
+    for name, value in (("since", since), ("until", until)):
+        if value is not None and value.tzinfo is None:
+            raise DomainError(422, f"{name} needs a time zone (e.g. 2026-12-15T08:00:00Z)")
+    if since is not None and until is not None and since >= until:
+        raise DomainError(422, "since must be before until")
     query = select(AuditEntry).order_by(AuditEntry.id.desc()).limit(limit)
+    if username:
+        query = query.where(AuditEntry.username == username)
+    if since is not None:
+        query = query.where(AuditEntry.at >= since)
+    if until is not None:
+        query = query.where(AuditEntry.at < until)
+    if before_id is not None:
+        query = query.where(AuditEntry.id < before_id)
     if entity:
         query = query.where(AuditEntry.entity == entity)
     if entity_id:

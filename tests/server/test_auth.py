@@ -910,3 +910,40 @@ def test_a_flood_of_simultaneous_guesses_stops_at_the_free_allowance(app: FastAP
     codes = asyncio.run(flood())
     assert sorted(codes).count(401) == 4, codes
     assert codes.count(429) == 36
+
+
+def test_the_audit_trail_pages_by_id_and_filters_by_user_and_time(
+    admin: TestClient, therapist: TestClient
+) -> None:
+    """``before_id`` pages without overlap or gap, newest first; ``username``, ``since`` and
+    ``until`` filter; a time without a zone or an empty window is a 422."""
+    from datetime import UTC, datetime, timedelta
+
+    everything = admin.get("/api/audit", params={"limit": 5000}).json()
+    assert len(everything) >= 2
+    pages: list[dict[str, object]] = []
+    before: int | None = None
+    while True:
+        params: dict[str, object] = {"limit": 1}
+        if before is not None:
+            params["before_id"] = before
+        page = admin.get("/api/audit", params=params).json()
+        if not page:
+            break
+        pages += page
+        before = int(page[-1]["id"])
+    assert [e["id"] for e in pages] == [e["id"] for e in everything]
+    tina = admin.get("/api/audit", params={"username": "tina"}).json()
+    assert tina and all(e["username"] == "tina" for e in tina)
+    newest = datetime.fromisoformat(everything[0]["at"])
+    after = admin.get("/api/audit", params={"since": (newest + timedelta(seconds=1)).isoformat()})
+    assert after.status_code == 200 and after.json() == []
+    window = {
+        "since": (newest - timedelta(hours=1)).isoformat(),
+        "until": datetime.now(UTC).isoformat(),
+    }
+    assert everything[0]["id"] in [e["id"] for e in admin.get("/api/audit", params=window).json()]
+    naive = admin.get("/api/audit", params={"since": "2026-12-15T08:00:00"})
+    assert naive.status_code == 422 and "time zone" in naive.json()["detail"]
+    empty = admin.get("/api/audit", params={"since": window["until"], "until": window["since"]})
+    assert empty.status_code == 422

@@ -13,7 +13,8 @@ export interface paths {
         };
         /**
          * List Audit
-         * @description Newest first: who changed which parameter, when, old → new, and why.
+         * @description Newest first: who changed which parameter, when, old → new, and why. Page with
+         *     ``before_id`` = the last row's id (stable while new rows arrive).
          */
         get: operations["list_audit_api_audit_get"];
         put?: never;
@@ -1934,6 +1935,14 @@ export interface operations {
                 entity?: string | null;
                 entity_id?: string | null;
                 action?: string | null;
+                /** @description who acted */
+                username?: string | null;
+                /** @description rows at or after (ISO 8601) */
+                since?: string | null;
+                /** @description rows before (ISO 8601) */
+                until?: string | null;
+                /** @description rows older than this id (the next page: the last id) */
+                before_id?: number | null;
                 limit?: number;
             };
             header?: never;
