@@ -270,7 +270,9 @@ def job(database_url: str, session_id: str, params: dict[str, Any]) -> dict[str,
     import resource
     import time
 
+    from controller.law import ParameterError
     from controller.protocol.messages import Exercise
+    from controller.sim.trajectories import TrajectoryError
     from server.db import Database
     from server.insight.simdata import law_params
     from server.insight.whatif import (
@@ -310,7 +312,13 @@ def job(database_url: str, session_id: str, params: dict[str, Any]) -> dict[str,
     finally:
         db.engine.dispose()
     fitted_s = time.perf_counter() - wall0
-    result = compare(fit, law_params(params), recorded)
+    try:
+        result = compare(fit, law_params(params), recorded)
+    except (TrajectoryError, ParameterError) as exc:
+        # the rig would refuse this exercise with these regions (e.g. a wider a_h moves a_t,
+        # and the path must keep it clear of the arm's reach): say so, as the rig would
+        return {"error": f"the rig would refuse this exercise with these parameters: {exc}",
+                "status": 422}  # fmt: skip
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)
     result["timing"] = {
         "wall_s": time.perf_counter() - wall0,

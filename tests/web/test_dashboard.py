@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
+from typing import Any
 
 import httpx
 from playwright.sync_api import Page, ViewportSize, expect
@@ -265,8 +266,11 @@ def test_the_exercise_is_drawn_in_the_rigs_workspace(stack: Stack, tab: Page) ->
     assert offsite == []
 
 
-def _stored_session(stack: Stack, pid: int, seconds: float) -> str:
-    """A completed session with ``seconds`` of simulated telemetry, stored and finalised."""
+def _stored_session(
+    stack: Stack, pid: int, seconds: float, params: dict[str, Any] | None = None
+) -> str:
+    """A completed session with ``seconds`` of simulated telemetry, stored and finalised
+    (law parameters ``params``, by default only ``a_h`` = 3 cm over the law's defaults)."""
     import uuid
 
     from controller.protocol import Exercise
@@ -286,7 +290,8 @@ def _stored_session(stack: Stack, pid: int, seconds: float) -> str:
         db.add(
             TherapySession(
                 id=sid, patient_id=pid, rig_id="rig-r", exercise=Exercise().model_dump(),
-                params={"a_h": 0.03}, state=SessionState.COMPLETED.value, reason="test",
+                params=params or {"a_h": 0.03}, state=SessionState.COMPLETED.value,
+                reason="test",
                 created_at=now, started_at=now, ended_at=now, first_seq=0,
                 last_seq=int(samples["seq"][-1]), created_by="tina",
             )
@@ -350,3 +355,38 @@ def test_the_patient_list_leaves_out_sessions_that_never_ran(stack: Stack, tab: 
     row = tab.get_by_test_id("patient-table").locator("tr", has_text="L-9")
     expect(row.locator(f"a[href='/sessions/{sid}']")).to_have_count(1)
     expect(row.locator(f"a[href*='{created['id']}']")).to_have_count(0)
+
+
+def test_a_what_if_on_the_review_page_says_how_far_to_trust_it(stack: Stack, tab: Page) -> None:
+    """The review page's what-if replays the stored session with another a_h and shows the
+    recorded and predicted figures; when the patient model explains little of the recorded
+    force the page says so and the button reads "Adopt anyway"."""
+    from controller.law.presets import SIM_DEFAULT
+
+    with _api(stack) as client:
+        pid = _new_patient(client, "W-9")
+        # With the paper's a (30 1/m²) a 4 cm band moves a_t beyond what this path allows
+        # near the arm's reach: the rig would refuse it, and the API says so (never a 500).
+        paper = _stored_session(stack, pid, 10.0)
+        refused = client.post(f"/api/sessions/{paper}/what-if", json={"a_h": 0.04}, timeout=60)
+        assert refused.status_code == 422 and "would refuse" in refused.text, refused.text
+    sid = _stored_session(stack, pid, 20.0, SIM_DEFAULT.replace(a_h=0.03).to_dict())
+    sign_in(tab, stack.base, path=f"/sessions/{sid}")
+    expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+    tab.get_by_test_id("what-if-a-h").fill("4")
+    tab.get_by_test_id("what-if-run").click()
+    table = tab.get_by_test_id("what-if-table")
+    answer = tab.get_by_test_id("what-if").locator("[data-testid=what-if-table], [role=alert]")
+    expect(answer.first).to_be_visible(timeout=60_000)
+    assert table.count() == 1, tab.get_by_test_id("what-if").inner_text()
+    caption = table.locator("caption").inner_text()
+    assert "a_h 4.0 cm" in caption and "the model explains" in caption, caption
+    explained = float(caption.split("the model explains ")[1].split("%")[0])
+    weak, adopt = tab.get_by_test_id("what-if-weak"), tab.get_by_test_id("what-if-adopt")
+    if explained < 30:
+        expect(weak).to_contain_text("rough guide")
+        expect(adopt).to_contain_text("Adopt anyway")
+    else:
+        expect(weak).to_have_count(0)
+        expect(adopt).not_to_contain_text("anyway")
+    shot(tab, "17-what-if")

@@ -189,7 +189,9 @@ function App() {
       const wasSignedIn = auth.signedIn;
       auth.signedIn = false;
       setUser(null);
-      setNotice(wasSignedIn ? `Your sign-in has ended (${message}). Sign in again to continue where you were.` : "Please sign in to continue.");
+      // The server's message already says it ("your sign-in has ended (why); sign in again").
+      const said = /^your sign-in has ended/i.test(message) ? message.replace(/^y/, "Y").replace(/; sign in again\.?$/i, ".") : `Your sign-in has ended (${message}).`;
+      setNotice(wasSignedIn ? `${said} Sign in again to continue where you were.` : "Please sign in to continue.");
       navigate(`/signin?next=${encodeURIComponent(location.pathname + location.search)}`, true);
     };
     api

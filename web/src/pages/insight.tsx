@@ -7,6 +7,9 @@ import { Chart } from "../chart";
 import { cm, parseAhCm } from "../regions";
 import { ErrorBox, Loading, useLoad } from "../ui";
 
+/** Below this share of the recorded force explained (R²), a what-if carries a warning. */
+const WEAK_FIT = 0.3;
+
 type Metrics = {
   time_fraction?: Record<string, number>;
   rms_error_m?: number | null;
@@ -146,11 +149,17 @@ export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number })
               {row("safety stop", w.recorded.safety_stop ? "yes" : "no", w.predicted.safety_stop ? "yes" : "no")}
             </tbody>
           </table>
+          {w.fit.force_r2 < WEAK_FIT && (
+            <p class="notice" role="note" data-testid="what-if-weak">
+              The patient model explains only {(w.fit.force_r2 * 100).toFixed(0)}% of the force this patient recorded: read this prediction as a rough guide, not a measurement, and
+              weigh it against what you saw in the session.
+            </p>
+          )}
           {adopted?.a_h === w.params.a_h ? (
             <p class="muted">Adopted.</p>
           ) : (
             <button type="button" class="secondary" onClick={() => adopt(w)} data-testid="what-if-adopt">
-              Adopt a_h {cm(w.params.a_h)} for this patient
+              {w.fit.force_r2 < WEAK_FIT ? "Adopt anyway:" : "Adopt"} a_h {cm(w.params.a_h)} for this patient
             </button>
           )}
         </div>
