@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict
 from sqlalchemy import select
 
 from server.audit.models import AuditEntry
-from server.deps import DB, Therapist
+from server.deps import DB, MAX_ID, Therapist
 from server.errors import DomainError
 
 router = APIRouter(prefix="/api", tags=["audit"])
@@ -40,7 +40,10 @@ def list_audit(
     since: datetime | None = Query(default=None, description="rows at or after (ISO 8601)"),
     until: datetime | None = Query(default=None, description="rows before (ISO 8601)"),
     before_id: int | None = Query(
-        default=None, ge=1, description="rows older than this id (the next page: the last id)"
+        default=None,
+        ge=1,
+        le=MAX_ID,
+        description="rows older than this id (the next page: the last id)",
     ),
     limit: int = Query(default=200, ge=1, le=5000),
 ) -> list[AuditEntry]:
