@@ -158,6 +158,11 @@ def test_an_engineer_cannot_open_patient_pages(stack: Stack, tab: Page) -> None:
     expect(tab.get_by_role("heading", name="Rigs")).to_be_visible()
     assert "Secret Name" not in tab.content()
     shot(tab, "07-engineering")
+    # An unknown rig's page says so and nothing else (no empty stops or stream sections).
+    tab.goto(stack.url("/engineering/rigs/zzz"))
+    expect(tab.get_by_role("alert")).to_be_visible()
+    expect(tab.get_by_text("None recorded.")).to_have_count(0)
+    expect(tab.get_by_text("not running a session")).to_have_count(0)
     assert offsite == []
 
 

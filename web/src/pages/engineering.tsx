@@ -87,7 +87,20 @@ export function RigPage({ rigId }: { rigId: string }) {
   }, [sessionId]);
 
   // Stops and faults only: a normal completion is not one.
-  const faults = (sessions.value ?? []).filter((s) => s.rig_id === rigId && s.state !== "completed" && (s.reason || s.state === "aborted"));
+  // (A cancelled session never ran: a start the rig refused is not a stop.)
+  const faults = (sessions.value ?? []).filter(
+    (s) => s.rig_id === rigId && s.state !== "completed" && s.state !== "cancelled" && (s.reason || s.state === "aborted"),
+  );
+  if (rig.error && !r)
+    return (
+      <main>
+        <h1>Rig {rigId}</h1>
+        <ErrorBox error={rig.error} />
+        <p>
+          <a href="/engineering">All rigs</a>
+        </p>
+      </main>
+    );
   return (
     <main>
       <h1>Rig {rigId}</h1>
