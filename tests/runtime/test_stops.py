@@ -177,18 +177,23 @@ def _events(core: ControlCore) -> list[Event]:
     return out
 
 
-def test_the_emergency_stop_brakes_then_removes_power() -> None:
-    """Category 1: damping from the very next tick, then motor power off once the hand is
-    at rest (or after ``estop_brake_s``); a reset powers the rig again."""
-    plant = PlantParams(arm=TRUE_ARM, force_noise=0.0, velocity_noise=0.0)
+def _running(plant: PlantParams, ticks: int) -> tuple[ControlCore, LoggingRig]:
+    """A core on a passive patient's rig, ``ticks`` into a session on the default exercise."""
     exercise = Exercise()
     rig = LoggingRig(plant, pt.Passive(), build_trajectory(exercise))
     core = ControlCore("rig-e", rig, PARAMS, exercise)
     core.warm_up()
     rig.enable()
     core.submit_command(Command(command_id="s", kind="start", session_id="s-1"))
-    for _ in range(3000):
+    for _ in range(ticks):
         core.tick()
+    return core, rig
+
+
+def test_the_emergency_stop_brakes_then_removes_power() -> None:
+    """Category 1: damping from the very next tick, then motor power off once the hand is
+    at rest (or after ``estop_brake_s``); a reset powers the rig again."""
+    core, rig = _running(PlantParams(arm=TRUE_ARM, force_noise=0.0, velocity_noise=0.0), 3000)
     core.submit_command(Command(command_id="e", kind="estop"))
     core.tick()
     assert core.state is State.ESTOP and _powered(rig)
@@ -234,14 +239,7 @@ def test_the_distance_recorded_in_an_emergency_stop_is_to_the_last_desired_point
     reference of the recorded distance: the hand off the path is not recorded as 0 cm."""
     from controller.law.fast2dof import OUT_R
 
-    exercise = Exercise()
-    rig = LoggingRig(PlantParams(arm=TRUE_ARM), pt.Passive(), build_trajectory(exercise))
-    core = ControlCore("rig-e", rig, PARAMS, exercise)
-    core.warm_up()
-    rig.enable()
-    core.submit_command(Command(command_id="s", kind="start", session_id="s-1"))
-    for _ in range(1500):
-        core.tick()
+    core, _ = _running(PlantParams(arm=TRUE_ARM), 1500)
     desired = core._inp[6:8].copy()
     core.submit_command(Command(command_id="e", kind="estop"))
     for _ in range(20):

@@ -6,6 +6,10 @@ sessions service, as for a session a rig recorded."""
 from __future__ import annotations
 
 from datetime import timedelta
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from controller.law import LawParams
 from controller.law.presets import STAGE_PRESETS
@@ -24,6 +28,27 @@ from server.stages.models import Stage
 #: path, 2.2 cm off it in a fixed direction and a little late.
 EDGE_RIDER = pt.IntentFollowing(strength=150.0, damping=5.0, lag=0.1, offset=(0.022, 0.0))
 CHUNK = 1000
+
+
+def add_chunks(db: Any, session_id: str, samples: NDArray[np.void], size: int = CHUNK) -> None:
+    """Add ``samples`` to the database session ``db`` as the stored chunks (``size`` samples
+    each, the current codec, with their summaries) of session ``session_id``."""
+    for i in range(0, samples.size, size):
+        chunk = samples[i : i + size]
+        data, c0, c1 = encode_chunk(chunk)
+        db.add(
+            TelemetryChunk(
+                session_id=session_id,
+                first_seq=int(chunk["seq"][0]),
+                last_seq=int(chunk["seq"][-1]),
+                n=int(chunk.size),
+                t0=c0,
+                t1=c1,
+                codec=CODEC,
+                data=data,
+                summary=summarise(chunk),
+            )
+        )
 
 
 def add_rig(db: Database, rig_id: str = "rig-x") -> str:
@@ -82,22 +107,7 @@ def store_session(
         row.started_at = ended - timedelta(seconds=duration)
         row.ended_at = ended
         row.first_seq, row.last_seq = first_seq, first_seq + samples.size - 1
-        for i in range(0, samples.size, CHUNK):
-            chunk = samples[i : i + CHUNK]
-            data, c0, c1 = encode_chunk(chunk)
-            s.add(
-                TelemetryChunk(
-                    session_id=row.id,
-                    first_seq=int(chunk["seq"][0]),
-                    last_seq=int(chunk["seq"][-1]),
-                    n=int(chunk.size),
-                    t0=c0,
-                    t1=c1,
-                    codec=CODEC,
-                    data=data,
-                    summary=summarise(chunk),
-                )
-            )
+        add_chunks(s, row.id, samples)
         if stop is not None:
             s.add(
                 SessionEvent(

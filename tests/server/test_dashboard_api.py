@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from server.sessions.service import envelope
+from tests.server.insight_sessions import add_chunks
 
 GOOD = {"time_fraction": {"H-DR": 0.9, "R-DR": 0.1}, "safety_stops": 0, "rms_error_m": 0.004}
 STOPPED = {"time_fraction": {"H-DR": 0.9, "R-DR": 0.1}, "safety_stops": 1, "rms_error_m": 0.004}
@@ -195,8 +196,7 @@ def test_overview_is_one_answer_sized_to_the_chart(app: FastAPI, therapist: Test
     """A stored session with a one-sample force spike: the overview keeps the spike, has at
     most two points per pixel and the trace's band is the outermost of what it covers."""
     from controller.protocol.telemetry import SAMPLE_DTYPE
-    from server.sessions.models import TelemetryChunk
-    from server.sessions.store import CODEC, SUMMARY_STRIDE, encode_chunk, summarise
+    from server.sessions.store import SUMMARY_STRIDE
 
     pid = _patient(therapist)
     [sid] = add_finished_sessions(app, pid, [GOOD])
@@ -212,15 +212,7 @@ def test_overview_is_one_answer_sized_to_the_chart(app: FastAPI, therapist: Test
     samples["f_h"][spike, 0] = 40.0
     samples["region"][spike] = 2
     with app.state.db.writer() as db:
-        for a in range(0, n, 1000):
-            chunk = samples[a : a + 1000]
-            data, t0, t1 = encode_chunk(chunk)
-            db.add(
-                TelemetryChunk(
-                    session_id=sid, first_seq=a, last_seq=a + 999, n=1000, t0=t0, t1=t1,
-                    codec=CODEC, data=data, summary=summarise(chunk),
-                )
-            )  # fmt: skip
+        add_chunks(db, sid, samples)
         db.commit()
     r = therapist.get(f"/api/sessions/{sid}/overview", params={"width": 300, "trace_points": 500})
     assert r.status_code == 200, r.text

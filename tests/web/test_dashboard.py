@@ -14,6 +14,7 @@ from typing import Any
 import httpx
 from playwright.sync_api import Page, ViewportSize, expect
 
+from tests.server.insight_sessions import add_chunks
 from tests.server.test_dashboard_api import GOOD, add_finished_sessions
 from tests.web.conftest import Stack, shot, sign_in, watch_origin
 
@@ -282,9 +283,8 @@ def _stored_session(
     from server.db import utcnow
     from server.demo import simulated_samples
     from server.rigs.models import Rig
-    from server.sessions.models import SessionState, TelemetryChunk, TherapySession
+    from server.sessions.models import SessionState, TherapySession
     from server.sessions.service import finalise_session
-    from server.sessions.store import CODEC, encode_chunk, summarise
 
     samples = simulated_samples("tremor", 0.03, seconds, seed=3)
     sid = str(uuid.uuid4())
@@ -302,16 +302,7 @@ def _stored_session(
             )
         )  # fmt: skip
         db.flush()
-        for a in range(0, samples.size, 1000):
-            chunk = samples[a : a + 1000]
-            data, t0, t1 = encode_chunk(chunk)
-            db.add(
-                TelemetryChunk(
-                    session_id=sid, first_seq=int(chunk["seq"][0]),
-                    last_seq=int(chunk["seq"][-1]), n=int(chunk.size), t0=t0, t1=t1,
-                    codec=CODEC, data=data, summary=summarise(chunk),
-                )
-            )  # fmt: skip
+        add_chunks(db, sid, samples)
         db.flush()
         finalise_session(db, sid)
         db.commit()

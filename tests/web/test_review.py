@@ -12,6 +12,7 @@ import httpx
 from playwright.sync_api import Page, ViewportSize, expect
 
 from tests.server.conftest import PASSWORD
+from tests.server.insight_sessions import add_chunks
 from tests.web.conftest import Stack, shot, sign_in, watch_origin
 
 DESKTOP: ViewportSize = {"width": 1280, "height": 900}
@@ -48,11 +49,9 @@ def _stored(stack: Stack, pid: int, *, change: bool, state: str = "completed") -
     from server.sessions.models import (
         SessionEvent,
         SessionParamChange,
-        TelemetryChunk,
         TherapySession,
     )
     from server.sessions.service import finalise_session
-    from server.sessions.store import CODEC, encode_chunk, summarise
 
     first = simulated_samples("tremor", 0.02, SEGMENT_S, seed=3)
     second = simulated_samples(
@@ -79,16 +78,7 @@ def _stored(stack: Stack, pid: int, *, change: bool, state: str = "completed") -
             )
         )  # fmt: skip
         db.flush()
-        for a in range(0, samples.size, 1000):
-            chunk = samples[a : a + 1000]
-            data, t0, t1 = encode_chunk(chunk)
-            db.add(
-                TelemetryChunk(
-                    session_id=sid, first_seq=int(chunk["seq"][0]),
-                    last_seq=int(chunk["seq"][-1]), n=int(chunk.size), t0=t0, t1=t1,
-                    codec=CODEC, data=data, summary=summarise(chunk),
-                )
-            )  # fmt: skip
+        add_chunks(db, sid, samples)
         applied: list[tuple[int, float, dict[str, Any]]] = [
             (int(samples["seq"][late]), float(samples["t"][late]), {"a_h": end_a_h})
         ]
