@@ -3,8 +3,9 @@
 Pure functions over the dicts :func:`server.sessions.metrics.session_metrics` returns,
 one per session, oldest first. An entry may be the metrics themselves with extra keys, or
 a session record with the metrics under ``"metrics"``; extra keys read here are ``state``
-(the session's :class:`~server.sessions.models.SessionState` value), ``id`` and ``a_h``
-(m, the free-band radius the session ran with; also read from ``params["a_h"]``).
+(the session's :class:`~server.sessions.models.SessionState` value), ``id``, ``a_h``
+(m, the free-band radius the session ran with; also read from ``params["a_h"]``) and
+``started_at`` (ISO 8601, for the day the reason names a session by).
 
 The rule (:func:`recommend_a_h`)
 --------------------------------
@@ -37,6 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from datetime import datetime
 from typing import Any, Literal
 
 __all__ = [
@@ -96,6 +98,21 @@ def _label(entry: Mapping[str, Any], index: int) -> Any:
     return ident if ident is not None else index
 
 
+_MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
+
+
+def _name(entry: Mapping[str, Any], index: int) -> str:
+    """The session as a therapist reads it: its number in ``history`` (1 = oldest, the
+    progress chart's "session number") and its day (``started_at``, e.g. ``"14 Dec"``)."""
+    started = entry.get("started_at")
+    try:
+        day = datetime.fromisoformat(str(started)) if started else None
+    except ValueError:
+        day = None
+    when = f" ({day.day} {_MONTHS[day.month - 1]})" if day is not None else ""
+    return f"{index + 1}{when}"
+
+
 def _finished(entry: Mapping[str, Any]) -> bool:
     state = entry.get("state")
     duration = _number(entry.get("duration_s"))
@@ -110,8 +127,9 @@ def _pct(value: float | None) -> str:
     return "n/a" if value is None else f"{100.0 * value:.0f}%"
 
 
-def _mm(value: float | None) -> str:
-    return "n/a" if value is None else f"{1000.0 * value:.1f} mm"
+def _cm(value: float | None) -> str:
+    """A length (m) in centimetres to 0.1 cm (``0.024999999`` → ``"2.5 cm"``)."""
+    return "n/a" if value is None else f"{round(100.0 * value, 1) + 0.0:.1f} cm"
 
 
 def _count(value: Any) -> int | None:
@@ -146,7 +164,9 @@ def recommend_a_h(
     dict
         ``recommended_a_h`` (m, within ``[lo, hi]``), ``change`` (``"widen"``,
         ``"narrow"`` or ``"keep"``: the clipped value against ``current_a_h``), ``reason``
-        (a sentence with the numbers the decision rests on) and ``based_on`` (the ``id``,
+        (a sentence for the therapist with the numbers the decision rests on: lengths in
+        cm to 0.1 cm, times in %, a session by its number in ``history`` from 1 and its
+        day, never its ``id``) and ``based_on`` (the ``id``,
         or the index in ``history``, of each session the decision looked at, oldest
         first).
     """
@@ -158,8 +178,8 @@ def recommend_a_h(
     if lo > hi:
         raise ValueError(f"lo = {lo!r} must not exceed hi = {hi!r}")
 
-    flat = [(_label(e, i), _flat(e)) for i, e in enumerate(history)]
-    finished = [(label, e) for label, e in flat if _finished(e)]
+    flat = [(_label(e, i), _name(e, i), _flat(e)) for i, e in enumerate(history)]
+    finished = [(label, name, e) for label, name, e in flat if _finished(e)]
 
     def result(rule: Change, why: str, based_on: list[Any]) -> dict[str, Any]:
         delta = {"widen": step, "narrow": -step, "keep": 0.0}[rule]
@@ -172,20 +192,20 @@ def recommend_a_h(
             change = "narrow"
         limit = "upper" if clipped < target else "lower"
         if change == rule == "keep":
-            reason = f"Keep a_h at {current_a_h:.3f} m: {why}."
+            reason = f"Keep a_h at {_cm(current_a_h)}: {why}."
         elif change == rule:
-            reason = f"{rule.capitalize()} a_h from {current_a_h:.3f} m to {clipped:.3f} m"
+            reason = f"{rule.capitalize()} a_h from {_cm(current_a_h)} to {_cm(clipped)}"
             if abs(clipped - target) > _EPS:
-                reason += f" (the {limit} limit; {target:.3f} m was due)"
+                reason += f" (the {limit} limit; {_cm(target)} was due)"
             reason += f": {why}."
         elif change == "keep":
             reason = (
-                f"Keep a_h at {current_a_h:.3f} m, the {limit} limit, although the rule says "
+                f"Keep a_h at {_cm(current_a_h)}, the {limit} limit, although the rule says "
                 f"{rule}: {why}."
             )
         else:
             reason = (
-                f"Set a_h from {current_a_h:.3f} m to the {limit} limit {clipped:.3f} m, "
+                f"Set a_h from {_cm(current_a_h)} to the {limit} limit {_cm(clipped)}, "
                 f"outside which it was; the rule says {rule}: {why}."
             )
         return {
@@ -199,7 +219,7 @@ def recommend_a_h(
         return result(
             "keep",
             f"not enough sessions ({len(finished)} finished, {_WIDEN_WINDOW} needed)",
-            [label for label, _ in finished],
+            [label for label, _, _ in finished],
         )
 
     last3 = finished[-_WIDEN_WINDOW:]
@@ -207,34 +227,36 @@ def recommend_a_h(
 
     # narrowing: either of the last 2 had a safety stop or little time in the free band
     causes: list[str] = []
-    for label, e in last2:
+    for _, name, e in last2:
         stops, hdr = _count(e.get("safety_stops")), _hdr(e)
         if stops is not None and stops >= 1:
-            causes.append(f"session {label} had {stops} safety stop(s)")
+            plural = "safety stop" if stops == 1 else "safety stops"
+            causes.append(f"session {name} had {stops} {plural}")
         if hdr is not None and hdr < HDR_NARROW_BELOW and _number(e.get("a_h")) != 0.0:
             causes.append(
-                f"session {label} spent {_pct(hdr)} of the time in H-DR "
+                f"session {name} spent {_pct(hdr)} of the time in H-DR "
                 f"(below {_pct(HDR_NARROW_BELOW)})"
             )
     if causes:
-        return result("narrow", "; ".join(causes), [label for label, _ in last2])
+        return result("narrow", "; ".join(causes), [label for label, _, _ in last2])
 
     # widening: all of the last 3 in the free band, without stops, with a small error
-    hdrs = [_hdr(e) for _, e in last3]
-    stops_list = [_count(e.get("safety_stops")) for _, e in last3]
-    errors = [_number(e.get("rms_error_m")) for _, e in last3]
-    bands = [_number(e.get("a_h")) for _, e in last3]
+    hdrs = [_hdr(e) for _, _, e in last3]
+    stops_list = [_count(e.get("safety_stops")) for _, _, e in last3]
+    errors = [_number(e.get("rms_error_m")) for _, _, e in last3]
+    bands = [_number(e.get("a_h")) for _, _, e in last3]
     limits = [RMS_WIDEN_FACTOR * (b if b is not None else current_a_h) for b in bands]
-    labels = [label for label, _ in last3]
+    labels = [label for label, _, _ in last3]
+    names = [name for _, name, _ in last3]
     widen = all(
         h is not None and h >= HDR_WIDEN_AT and s == 0 and r is not None and r <= lim + _EPS
         for h, s, r, lim in zip(hdrs, stops_list, errors, limits, strict=True)
     )
     errors_text = ", ".join(
-        f"{_mm(r)} (limit {_mm(lim)})" for r, lim in zip(errors, limits, strict=True)
+        f"{_cm(r)} (limit {_cm(lim)})" for r, lim in zip(errors, limits, strict=True)
     )
     numbers = (
-        f"sessions {', '.join(str(x) for x in labels)}: H-DR time "
+        f"sessions {', '.join(names)}: H-DR time "
         f"{', '.join(_pct(h) for h in hdrs)}; safety stops "
         f"{', '.join('n/a' if c is None else str(c) for c in stops_list)}; RMS error {errors_text}"
     )

@@ -52,7 +52,7 @@ def test_widen_after_three_good_sessions() -> None:
     assert rec["change"] == "widen"
     assert rec["recommended_a_h"] == pytest.approx(0.025)
     assert rec["based_on"] == ["s1", "s2", "s3"]
-    for text in ("0.020 m", "0.025 m", "82%", "85%", "91%", "16.0 mm"):
+    for text in ("2.0 cm", "2.5 cm", "82%", "85%", "91%", "1.6 cm"):
         assert text in rec["reason"]
 
 
@@ -79,7 +79,7 @@ def test_keep_when_one_of_the_last_three_falls_short(spoiler: dict[str, Any]) ->
     assert rec["change"] == "keep"
     assert rec["recommended_a_h"] == 0.020
     assert rec["based_on"] == [0, 1, 2]
-    assert "Keep a_h at 0.020 m" in rec["reason"]
+    assert "Keep a_h at 2.0 cm" in rec["reason"]
 
 
 def test_a_stop_three_sessions_ago_blocks_widening_but_does_not_narrow() -> None:
@@ -98,7 +98,7 @@ def test_narrow_after_a_safety_stop_in_the_last_two() -> None:
     assert rec["change"] == "narrow"
     assert rec["recommended_a_h"] == pytest.approx(0.015)
     assert rec["based_on"] == ["x", 3]
-    assert "session x had 2 safety stop(s)" in rec["reason"]
+    assert "session 3 had 2 safety stops" in rec["reason"]
 
 
 def test_narrow_when_little_time_in_the_free_band() -> None:
@@ -269,3 +269,57 @@ def test_no_time_in_an_empty_free_band_is_not_a_reason_to_narrow() -> None:
     stopped = session(0.0, stops=1, a_h=0.0, state="stopped", ident="zero")
     rec = recommend_a_h([*good, stopped], 0.02)
     assert rec["change"] == "narrow" and "safety stop" in rec["reason"], rec
+
+
+# --------------------------------------------------------------------------- the reason's words
+
+
+def test_the_reason_names_sessions_by_number_and_day_never_by_id() -> None:
+    """A therapist reads the reason: sessions by their number (the progress chart's) and
+    day, lengths in cm to 0.1 cm, no float noise (an audit saw "0.024999999 m" and UUIDs)."""
+    ids = [f"3f2a0b1c-0000-4000-8000-00000000000{i}" for i in range(4)]
+    history = [
+        {**session(0.9, rms=0.0149999, ident=ident, a_h=0.024999999),
+         "started_at": f"2026-12-1{i}T09:30:00+00:00"}
+        for i, ident in enumerate(ids)
+    ]  # fmt: skip
+    rec = recommend_a_h(history, 0.024999999)
+    assert rec["change"] == "widen" and rec["based_on"] == ids[1:]
+    assert rec["recommended_a_h"] == pytest.approx(0.029999999)  # the machine value as it was
+    assert rec["reason"].startswith("Widen a_h from 2.5 cm to 3.0 cm: ")
+    assert "sessions 2 (11 Dec), 3 (12 Dec), 4 (13 Dec)" in rec["reason"]
+    assert "RMS error 1.5 cm (limit 2.0 cm)" in rec["reason"]
+    history[-1]["safety_stops"] = 1
+    rec = recommend_a_h(history, 0.024999999)
+    narrow = "Narrow a_h from 2.5 cm to 2.0 cm: session 4 (13 Dec) had 1 safety stop."
+    assert rec["reason"] == narrow
+    for ident in ids:
+        assert ident not in rec["reason"]
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.builds(
+            session,
+            st.floats(0.0, 1.0),
+            st.integers(0, 3),
+            st.one_of(st.none(), st.floats(0.0, 0.05)),
+            state=st.sampled_from(["completed", "stopped"]),
+            ident=st.uuids().map(str),
+            a_h=st.one_of(st.none(), st.floats(0.0, 0.3)),
+        ),
+        max_size=6,
+    ),
+    st.floats(0.0, 0.3),
+    st.floats(0.0, 0.05),
+)
+def test_property_the_reason_has_no_id_no_metres_and_lengths_to_a_tenth_of_a_cm(
+    history: list[dict[str, Any]], current: float, step: float
+) -> None:
+    import re
+
+    reason = recommend_a_h(history, current, step=step)["reason"]
+    assert not any(entry["id"] in reason for entry in history), reason
+    assert not re.search(r"\d m\b|mm\b|\d\.\d{2,}", reason), reason
+    assert all(re.fullmatch(r"-?\d+\.\d", x) for x in re.findall(r"(\S+) cm\b", reason)), reason

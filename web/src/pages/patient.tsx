@@ -283,25 +283,10 @@ function History({ patientId, version, stages }: { patientId: number; version: n
   );
 }
 
-/** The recommendation's reason for a therapist: centimetres, sessions by their date. */
-function plainReason(reason: string, when: Map<string, string>): string {
-  return reason
-    .replace(/[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}/g, (id) => `of ${when.get(id) ?? "an earlier date"}`)
-    .replace(/(\d+\.\d{3}) m\b/g, (_, m) => cm(Number(m)))
-    .replace(/\(\(/g, "(");
-}
-
-/** "14 Dec 22:41": short, no comma (the reason lists sessions with commas). */
-function shortDate(iso: string): string {
-  const d = new Date(iso);
-  return `${d.toLocaleDateString(undefined, { day: "numeric", month: "short" })} ${d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit" })}`;
-}
-
+/** The recommended next a_h; its reason is the server's text for a therapist (cm, sessions by number and day). */
 function RecommendationCard({ patient, version, onApplied }: { patient: Patient; version: number; onApplied: (p: Patient, note: string) => void }) {
   const [answered, setAnswered] = useState(0);
   const prog = useLoad(() => getJson<ProgressOut>(`/api/patients/${patient.id}/progress`), [patient.id, version, answered]);
-  const sessions = useLoad(async () => data(await api.GET("/api/sessions", { params: { query: { patient_id: patient.id, limit: 200 } } })), [patient.id, version]);
-  const when = new Map((sessions.value ?? []).map((s) => [s.id, shortDate(s.started_at ?? s.created_at)]));
   const [dismissing, setDismissing] = useState(false);
   const [why, setWhy] = useState("");
   const [busy, setBusy] = useState(false);
@@ -343,7 +328,7 @@ function RecommendationCard({ patient, version, onApplied }: { patient: Patient;
     <section class="card" aria-labelledby="rec-title" data-testid="recommendation">
       <h2 id="rec-title">Recommended next a_h</h2>
       <p>
-        <strong>{cm(rec.recommended_a_h)}</strong> ({rec.change}). <span class="muted" data-testid="recommendation-reason">{plainReason(rec.reason, when)}</span>
+        <strong>{cm(rec.recommended_a_h)}</strong> ({rec.change}). <span class="muted" data-testid="recommendation-reason">{rec.reason}</span>
       </p>
       {dismissed ? (
         <p class="muted" data-testid="recommendation-dismissed">
