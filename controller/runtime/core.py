@@ -66,6 +66,7 @@ from controller.protocol.messages import (
 from controller.runtime.exercise import ExercisePlan, check_exercise
 from controller.runtime.frames import FrameBuilder, FrameRing, SessionJournal
 from controller.runtime.rig import Rig, RigReading
+from controller.runtime.session_step import session_step
 from controller.sim.trajectories import Trajectory, TrajectoryError
 
 Vec = NDArray[np.float64]
@@ -325,7 +326,13 @@ class ControlCore:
         theta = self.theta.copy()
         step2(self.packed, inp, theta, self.dt, np.zeros(N_OUT))
         damping2(self.packed, inp, theta, True)
-        ExercisePlan(self.exercise, self.trajectory, inp[6:8]).at(0.0)
+        plan = ExercisePlan(self.exercise, self.trajectory, inp[6:8])
+        plan.at(0.0)
+        if plan.packed is not None:
+            q, qd, f = reading.q, reading.qd, reading.f_h
+            session_step(
+                self.packed, inp, theta, self.dt, np.zeros(N_OUT), plan.packed, 0.0, q, qd, f
+            )
 
     # ------------------------------------------------------------------ thread-safe inputs
 
@@ -350,9 +357,12 @@ class ControlCore:
                 raise ValueError(
                     f"the rig is {state.value}"
                     + (f" with session {current}" if current else "")
-                    + (f" ({self.stop_reason}); reset it first" if state is not State.RUNNING
-                       and self.stop_reason else "; stop it first")
-                )  # fmt: skip
+                    + (
+                        f" ({self.stop_reason}); reset it first"
+                        if state is not State.RUNNING and self.stop_reason
+                        else "; stop it first"
+                    )
+                )
             params = self.params.replace(**(request.params.changes() if request.params else {}))
             trajectory: Trajectory | None = None
             if request.exercise is not None:
@@ -794,11 +804,25 @@ class ControlCore:
 
     def _source(self, reading: RigReading) -> Vec:
         inp, out = self._inp, self._out
-        inp[0:2], inp[2:4], inp[4:6] = reading.q, reading.qd, reading.f_h
-        if self.state is State.RUNNING and self.plan is not None:
-            desired = self.plan.desired(self.tau_e)  # plain floats: x, y, ẋ, ẏ, ẍ, ÿ
-            inp[6:12] = desired
-            step2(self.packed, inp, self.theta, self.dt, out)
+        plan = self.plan
+        if self.state is State.RUNNING and plan is not None:
+            if plan.packed is not None:  # one compiled call: desired point and law step
+                session_step(
+                    self.packed,
+                    inp,
+                    self.theta,
+                    self.dt,
+                    out,
+                    plan.packed,
+                    self.tau_e,
+                    reading.q,
+                    reading.qd,
+                    reading.f_h,
+                )
+            else:  # a path of another form: sampled in Python
+                inp[0:2], inp[2:4], inp[4:6] = reading.q, reading.qd, reading.f_h
+                inp[6:12] = plan.desired(self.tau_e)
+                step2(self.packed, inp, self.theta, self.dt, out)
             tau = out[0:2].copy()
             o = out.tolist()  # the checks below in plain floats
             fault = o[OUT_FAULT]
@@ -813,11 +837,15 @@ class ControlCore:
             self._last_r = o[OUT_R]
             if self.running:
                 self.tau_e += o[OUT_W] * self.dt
-                if not self.plan.complete(self.tau_e):
+                if not plan.complete(self.tau_e):
                     return tau
                 self._end_session("completed")  # idle from this very torque on
-            elif math.isfinite(desired[0]) and math.isfinite(desired[1]):
-                self._hold_x = (desired[0], desired[1])
+            else:
+                h0, h1 = float(inp[6]), float(inp[7])  # the desired point of this tick
+                if math.isfinite(h0) and math.isfinite(h1):
+                    self._hold_x = (h0, h1)
+        else:
+            inp[0:2], inp[2:4], inp[4:6] = reading.q, reading.qd, reading.f_h
         # Idle, stopped, estop: damping plus model compensation; the human force is cancelled
         # only in a safety stop with healthy sensors (what the law does in S-SR).
         return self._hold(self.state is State.STOPPED and self._cancel_in_stop)

@@ -11,27 +11,45 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.protocol.messages import MAX_PATH_SPEED, Exercise, exercise_problem
-from controller.sim.trajectories import Sample6, Trajectory, TrajectoryError, build_trajectory
+from controller.sim.trajectories import (
+    Sample6,
+    Trajectory,
+    TrajectoryError,
+    build_trajectory,
+    ramped_phase,
+)
 
 __all__ = [
     "APPROACH_MIN",
     "APPROACH_SPEED",
+    "N_PLAN",
     "Desired1",
     "ExercisePlan",
     "build_trajectory",  # re-exported: it lives with the trajectories
     "check_exercise",
+    "desired_packed",
 ]
 
 Vec = NDArray[np.float64]
 APPROACH_SPEED = 0.05  # m/s, average speed of the approach move
 APPROACH_MIN = 1.0  # s
 
+# The plan as the compiled tick reads it (:attr:`ExercisePlan.packed`): approach (s), its
+# start and displacement (m), path time (s, inf = open-ended), stop ramp (s), the path's
+# phase rate (rad/s) and ramp (s), then its harmonics ``c, A₁, A₂`` (m).
+PLAN_APPROACH, PLAN_START, PLAN_D, PLAN_PATH_TIME, PLAN_STOP_RAMP = 0, 1, 3, 5, 6
+PLAN_OMEGA, PLAN_RAMP, PLAN_C, PLAN_A1, PLAN_A2 = 7, 8, 9, 11, 15
+N_PLAN = 19
 
+
+@numba.njit(cache=True)
 def _minimum_jerk(u: float) -> tuple[float, float, float]:
+    """Minimum-jerk profile at ``u`` in [0, 1] (clamped): ``s, s', s''``."""
     if u >= 1.0:
         return 1.0, 0.0, 0.0
     u = max(0.0, u)
@@ -40,6 +58,24 @@ def _minimum_jerk(u: float) -> tuple[float, float, float]:
         30.0 * u**2 * (1.0 - u) ** 2,
         60.0 * u * (1.0 - u) * (1.0 - 2.0 * u),
     )
+
+
+@numba.njit(cache=True)
+def _path_clock(path_time: float, stop_ramp: float, s: float) -> tuple[float, float, float]:
+    """The path time ``g(s)`` (s) and its derivatives for plan time ``s`` (s) after the
+    approach: ``s`` itself until the last ``stop_ramp`` (s) of ``path_time`` (s, inf for
+    none), over which the path's clock slows smoothly to rest."""
+    if not (path_time < math.inf) or s <= path_time - stop_ramp:
+        return s, 1.0, 0.0
+    start = path_time - stop_ramp
+    if stop_ramp <= 0.0:
+        return start, 0.0, 0.0
+    u = min(1.0, max(0.0, (s - start) / stop_ramp))
+    u2 = u * u
+    smooth = u2 * u * (10.0 + u * (-15.0 + 6.0 * u))
+    dsmooth = 30.0 * u2 * (1.0 - u) ** 2
+    integral = u2 * u2 * (2.5 + u * (-3.0 + u))
+    return start + stop_ramp * (u - integral), 1.0 - smooth, -dsmooth / stop_ramp
 
 
 @dataclass(frozen=True)
@@ -78,6 +114,31 @@ class ExercisePlan:
         self.stop_ramp = min(max(trajectory.ramp, 0.5), path_time)
         self.path_time = path_time
         self.end = self.approach + path_time + 0.5 * self.stop_ramp
+        self.packed = self._pack()
+
+    def _pack(self) -> Vec | None:
+        """The plan for :func:`desired_packed` (``N_PLAN`` floats), or ``None`` when the path
+        is not a sum of harmonics (:meth:`Trajectory.harmonics`): the loop then samples it in
+        Python."""
+        harmonics = self.trajectory.harmonics()
+        if harmonics is None:
+            return None
+        c, a1, a2 = harmonics
+        return np.array(
+            [
+                self.approach,
+                *self._s0,
+                *self._d,
+                self.path_time,
+                self.stop_ramp,
+                self.trajectory.omega,
+                self.trajectory.ramp,
+                *c,
+                *a1,
+                *a2,
+            ],
+            dtype=np.float64,
+        )
 
     def complete(self, tau: float) -> bool:
         """True once the desired point has come to rest at the end of the exercise."""
@@ -85,18 +146,7 @@ class ExercisePlan:
 
     def _path_clock(self, s: float) -> tuple[float, float, float]:
         """Path time ``g(s)`` and its derivatives for plan time ``s`` after the approach."""
-        if not math.isfinite(self.path_time) or s <= self.path_time - self.stop_ramp:
-            return s, 1.0, 0.0
-        start = self.path_time - self.stop_ramp
-        if self.stop_ramp <= 0.0:
-            return start, 0.0, 0.0
-        u = min(1.0, max(0.0, (s - start) / self.stop_ramp))
-        u2 = u * u
-        smooth = u2 * u * (10.0 + u * (-15.0 + 6.0 * u))
-        dsmooth = 30.0 * u2 * (1.0 - u) ** 2
-        integral = u2 * u2 * (2.5 + u * (-3.0 + u))
-        g = start + self.stop_ramp * (u - integral)
-        return g, 1.0 - smooth, -dsmooth / self.stop_ramp
+        return _path_clock(self.path_time, self.stop_ramp, s)
 
     def desired(self, tau: float) -> Sample6:
         """The desired point at exercise time ``tau`` (s) as plain floats
@@ -116,6 +166,48 @@ class ExercisePlan:
         """The desired point at exercise time ``tau`` (s), as arrays."""
         x, y, v0, v1, a0, a1 = self.desired(tau)
         return Desired1(np.array([x, y]), np.array([v0, v1]), np.array([a0, a1]))
+
+
+@numba.njit(cache=True)
+def desired_packed(P: Vec, tau: float) -> Sample6:
+    """:meth:`ExercisePlan.desired` compiled, for the plan packed in ``P``: the desired point
+    at exercise time ``tau`` (s), ``(x, y, ẋ, ẏ, ẍ, ÿ)`` (m, m/s, m/s²). The same formulas:
+    the approach's minimum jerk, the stop's slowing path clock ``g``, the path's ramped phase
+    ``φ`` and its harmonics. A non-finite ``tau`` gives NaN (the law then faults)."""
+    approach = P[PLAN_APPROACH]
+    d0, d1 = P[PLAN_D], P[PLAN_D + 1]
+    if tau < approach:
+        s, ds, dds = _minimum_jerk(tau / approach)
+        v, acc = ds / approach, dds / approach**2
+        return (
+            P[PLAN_START] + d0 * s,
+            P[PLAN_START + 1] + d1 * s,
+            d0 * v,
+            d1 * v,
+            d0 * acc,
+            d1 * acc,
+        )
+    g, gd, gdd = _path_clock(P[PLAN_PATH_TIME], P[PLAN_STOP_RAMP], tau - approach)
+    if math.isnan(tau) or not math.isfinite(g):
+        nan = math.nan
+        return nan, nan, nan, nan, nan, nan
+    phi, phid, phidd = ramped_phase(P[PLAN_OMEGA], P[PLAN_RAMP], g)
+    # p(φ) = c + A₁ (cos φ, sin φ) + A₂ (cos 2φ, sin 2φ), and p', p''
+    c1, s1 = math.cos(phi), math.sin(phi)
+    c2, s2 = math.cos(2.0 * phi), math.sin(2.0 * phi)
+    a00, a01, a10, a11 = P[PLAN_A1], P[PLAN_A1 + 1], P[PLAN_A1 + 2], P[PLAN_A1 + 3]
+    b00, b01, b10, b11 = P[PLAN_A2], P[PLAN_A2 + 1], P[PLAN_A2 + 2], P[PLAN_A2 + 3]
+    px = P[PLAN_C] + a00 * c1 + a01 * s1 + b00 * c2 + b01 * s2
+    py = P[PLAN_C + 1] + a10 * c1 + a11 * s1 + b10 * c2 + b11 * s2
+    dpx = -a00 * s1 + a01 * c1 + 2.0 * (-b00 * s2 + b01 * c2)
+    dpy = -a10 * s1 + a11 * c1 + 2.0 * (-b10 * s2 + b11 * c2)
+    ddpx = -(a00 * c1 + a01 * s1) - 4.0 * (b00 * c2 + b01 * s2)
+    ddpy = -(a10 * c1 + a11 * s1) - 4.0 * (b10 * c2 + b11 * s2)
+    # chain rule through φ(g) and g(τ)
+    v0, v1 = dpx * phid, dpy * phid
+    w0, w1 = ddpx * phid * phid + dpx * phidd, ddpy * phid * phid + dpy * phidd
+    gd2 = gd * gd
+    return px, py, v0 * gd, v1 * gd, w0 * gd2 + v0 * gdd, w1 * gd2 + v1 * gdd
 
 
 def check_exercise(

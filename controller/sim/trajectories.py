@@ -25,6 +25,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -33,6 +34,7 @@ __all__ = [
     "Circle",
     "Ellipse",
     "FigureEight",
+    "Harmonics",
     "Line",
     "Sample6",
     "Trajectory",
@@ -40,6 +42,7 @@ __all__ = [
     "TrajectorySample",
     "build_trajectory",
     "make_trajectory",
+    "ramped_phase",
     "validate",
 ]
 
@@ -47,6 +50,11 @@ FloatArray = NDArray[np.float64]
 #: One sample as plain floats: ``(x, y, ẋ, ẏ, ẍ, ÿ)`` in m, m/s, m/s² (or, for a path at one
 #: phase, ``p``, ``p'``, ``p''`` in m, m/rad, m/rad²).
 Sample6 = tuple[float, float, float, float, float, float]
+#: A path as ``c + A₁ (cos φ, sin φ) + A₂ (cos 2φ, sin 2φ)`` (:meth:`Trajectory.harmonics`):
+#: ``(c, A₁, A₂)``, m, the matrices row-major.
+Harmonics = tuple[
+    tuple[float, float], tuple[float, float, float, float], tuple[float, float, float, float]
+]
 
 _MAX_SPEED_SAMPLES = 4096  # multiple of 4: phases 0, π/2, π, 3π/2 are sampled exactly
 _VALIDATE_SAMPLES = 4000  # samples per period used by `validate`
@@ -149,6 +157,24 @@ def _as_times(t: ArrayLike) -> FloatArray:
 # --------------------------------------------------------------------------- base class
 
 
+@numba.njit(cache=True)
+def ramped_phase(omega: float, ramp: float, t: float) -> tuple[float, float, float]:
+    """The phase law of the module docstring at one time ``t >= 0`` (s), for the phase rate
+    ``omega`` (rad/s) and the ramp ``ramp`` (s): ``φ, φ̇, φ̈`` (rad, rad/s, rad/s²). Compiled,
+    so the loop's compiled plan and :meth:`Trajectory.phase_at` share it."""
+    if ramp == 0.0:
+        return omega * t, omega, 0.0
+    u = min(1.0, t / ramp)
+    u2 = u * u
+    s = u2 * u * (10.0 + u * (-15.0 + 6.0 * u))
+    ds = 30.0 * u2 * (1.0 - u) ** 2
+    if t < ramp:
+        phi = omega * ramp * (u2 * u2 * (2.5 + u * (-3.0 + u)))
+    else:
+        phi = omega * (t - 0.5 * ramp)
+    return phi, omega * s, omega * ds / ramp
+
+
 class Trajectory(ABC):
     """Closed planar path ``p(φ)`` traversed with a smoothly ramped phase ``φ(t)``.
 
@@ -235,19 +261,7 @@ class Trajectory(ABC):
         the same formulas in plain floats (the control loop's path, no numpy)."""
         if not (0.0 <= t < math.inf):
             raise TrajectoryError(f"t must be a finite time >= 0 s; got {t!r}")
-        omega = self.omega
-        ramp = self.ramp
-        if ramp == 0.0:
-            return omega * t, omega, 0.0
-        u = min(1.0, t / ramp)
-        u2 = u * u
-        s = u2 * u * (10.0 + u * (-15.0 + 6.0 * u))
-        ds = 30.0 * u2 * (1.0 - u) ** 2
-        if t < ramp:
-            phi = omega * ramp * (u2 * u2 * (2.5 + u * (-3.0 + u)))
-        else:
-            phi = omega * (t - 0.5 * ramp)
-        return phi, omega * s, omega * ds / ramp
+        return ramped_phase(self.omega, self.ramp, t)
 
     def path_at(self, phi: float) -> Sample6:
         """Scalar :meth:`path` at one phase (rad): ``p, p', p''`` flattened (m, m/rad,
@@ -278,6 +292,12 @@ class Trajectory(ABC):
             ddpx * phid2 + dpx * phidd,
             ddpy * phid2 + dpy * phidd,
         )
+
+    def harmonics(self) -> Harmonics | None:
+        """The path as ``p(φ) = c + A₁ (cos φ, sin φ) + A₂ (cos 2φ, sin 2φ)``: ``c`` (m) and the
+        2×2 matrices ``A₁``, ``A₂`` (m) row-major, or ``None`` for a path of another form. All
+        built-in paths are such sums, so one compiled sampler evaluates any of them."""
+        return None
 
     def max_speed(self) -> float:
         """Peak hand speed after the ramp (m/s).
@@ -351,6 +371,12 @@ class Circle(Trajectory):
             -sign * r * s,
         )
 
+    def harmonics(self) -> Harmonics:
+        """See :meth:`Trajectory.harmonics`."""
+        r = self.radius
+        sign = -1.0 if self.clockwise else 1.0
+        return self.center, (r, 0.0, 0.0, sign * r), (0.0, 0.0, 0.0, 0.0)
+
 
 @dataclass(frozen=True)
 class Ellipse(Trajectory):
@@ -415,6 +441,12 @@ class Ellipse(Trajectory):
             -(sa * qx + ca * qy),
         )
 
+    def harmonics(self) -> Harmonics:
+        """See :meth:`Trajectory.harmonics`."""
+        a, b = self.semi_axes
+        ca, sa = math.cos(self.angle), math.sin(self.angle)
+        return self.center, (ca * a, -sa * b, sa * a, ca * b), (0.0, 0.0, 0.0, 0.0)
+
 
 @dataclass(frozen=True)
 class Line(Trajectory):
@@ -468,6 +500,12 @@ class Line(Trajectory):
             hx * c,
             hy * c,
         )
+
+    def harmonics(self) -> Harmonics:
+        """See :meth:`Trajectory.harmonics`."""
+        hx, hy = 0.5 * (self.end[0] - self.start[0]), 0.5 * (self.end[1] - self.start[1])
+        middle = (self.start[0] + hx, self.start[1] + hy)
+        return middle, (-hx, 0.0, -hy, 0.0), (0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -528,6 +566,10 @@ class FigureEight(Trajectory):
             -hw * s1,
             -4.0 * hh * s2,
         )
+
+    def harmonics(self) -> Harmonics:
+        """See :meth:`Trajectory.harmonics`."""
+        return self.center, (0.0, 0.5 * self.width, 0.0, 0.0), (0.0, 0.0, 0.0, 0.5 * self.height)
 
 
 # --------------------------------------------------------------------------- feasibility

@@ -4,6 +4,7 @@ time, the reading checks, the record into the frame, the torque written."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,10 +15,11 @@ from controller.law.fast2dof import OUT_R, OUT_X, OUT_XD
 from controller.protocol import Exercise
 from controller.protocol import telemetry as tm
 from controller.runtime.core import State, _largest_generalized_eigenvalue
-from controller.runtime.exercise import ExercisePlan, _minimum_jerk
+from controller.runtime.exercise import ExercisePlan, _minimum_jerk, desired_packed
 from controller.runtime.frames import FrameBuilder
 from controller.runtime.loop import FixedRateLoop, realtime_setup
 from controller.runtime.rig import RigReading
+from controller.sim.trajectories import Circle, Ellipse, FigureEight, Line, Trajectory
 from tests.runtime.test_bumpless import make_core, start
 
 
@@ -52,6 +54,82 @@ def test_plan_desired_equals_the_vectorised_path(
     np.testing.assert_allclose(plan.desired(tau), _reference(plan, tau), rtol=1e-12, atol=1e-12)
     d = plan.at(tau)
     np.testing.assert_array_equal(np.concatenate([d.x, d.xd, d.xdd]), plan.desired(tau))
+
+
+_COORD = st.floats(-0.3, 0.3)
+_SIZE = st.floats(0.01, 0.3)
+_TIMING = {"period": st.floats(1.0, 60.0), "ramp": st.sampled_from([0.0, 0.3, 1.0, 2.5])}
+_PATHS = st.one_of(
+    st.builds(
+        Circle,
+        center=st.tuples(_COORD, _COORD),
+        radius=_SIZE,
+        clockwise=st.booleans(),
+        **_TIMING,
+    ),
+    st.builds(
+        Ellipse,
+        center=st.tuples(_COORD, _COORD),
+        semi_axes=st.tuples(_SIZE, _SIZE),
+        angle=st.floats(-math.pi, math.pi),
+        **_TIMING,
+    ),
+    st.builds(
+        Line,
+        start=st.tuples(_COORD, _COORD),
+        end=st.tuples(st.floats(0.31, 0.6), _COORD),
+        **_TIMING,
+    ),
+    st.builds(FigureEight, center=st.tuples(_COORD, _COORD), width=_SIZE, height=_SIZE, **_TIMING),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    path=_PATHS,
+    length=st.one_of(
+        st.none(),
+        st.floats(2.0, 40.0).map(lambda d: ("duration", d)),
+        st.integers(1, 5).map(lambda n: ("repetitions", n)),
+    ),
+    hand=st.tuples(st.floats(-0.3, 0.3), st.floats(0.2, 0.7)),
+    frac=st.floats(0.0, 1.2),
+)
+def test_the_compiled_plan_equals_the_python_plan_for_every_path(
+    path: Trajectory,
+    length: tuple[str, float] | None,
+    hand: tuple[float, float],
+    frac: float,
+) -> None:
+    """``desired_packed`` (the loop's compiled path, one formula for all paths through their
+    harmonics) against :meth:`ExercisePlan.desired` (plain floats, each path's own
+    formulas) at random times of the approach, the path and its slow-down, for random paths
+    of every kind."""
+    fields: dict[str, Any] = {} if length is None else {length[0]: length[1]}
+    exercise = Exercise.model_construct(**fields)  # only duration / repetitions are read
+    plan = ExercisePlan(exercise, path, np.array(hand))
+    assert plan.packed is not None
+    end = plan.end if math.isfinite(plan.end) else plan.approach + 3.0 * path.period
+    tau = frac * end
+    np.testing.assert_allclose(
+        desired_packed(plan.packed, tau), plan.desired(tau), rtol=1e-9, atol=1e-12
+    )
+
+
+def test_a_time_with_no_point_gives_nan_so_the_law_faults() -> None:
+    """NaN, or an infinite time on an open-ended path: NaN (the law's step then faults and
+    the rig stops), never a made-up point. A finished plan at any later time rests at its
+    end point."""
+    finite = Exercise(kind="circle", duration=10.0)
+    plan = ExercisePlan(finite, finite.path(), np.array([0.05, 0.4]))
+    open_ended = ExercisePlan(Exercise(kind="line"), Exercise(kind="line").path(), np.zeros(2))
+    assert plan.packed is not None and open_ended.packed is not None
+    for packed, tau in ((plan.packed, math.nan), (open_ended.packed, math.nan)):
+        assert all(math.isnan(v) for v in desired_packed(packed, tau))
+    assert all(math.isnan(v) for v in desired_packed(open_ended.packed, math.inf))
+    rest = desired_packed(plan.packed, math.inf)
+    np.testing.assert_allclose(rest, plan.desired(plan.end), atol=1e-12)
+    assert rest[2:] == (0.0, 0.0, 0.0, 0.0)
 
 
 _VALUE = st.one_of(
@@ -237,3 +315,25 @@ def test_a_stopped_idle_tick_records_the_hand_from_the_closed_form_kinematics() 
     np.testing.assert_allclose(out[OUT_X : OUT_X + 2], x, rtol=0, atol=1e-12)
     np.testing.assert_allclose(out[OUT_XD : OUT_XD + 2], xd, rtol=0, atol=1e-12)
     assert out[OUT_R] == pytest.approx(float(np.hypot(*(x - np.array(core._hold_x)))), abs=1e-12)
+
+
+def test_a_session_on_the_compiled_step_follows_the_python_path() -> None:
+    """The same session (noisy sensors, an active patient) run twice: once through
+    ``session_step`` and once through the Python plan and the law's own step (what a path of
+    another form takes). The torques written agree to rounding over approach and path."""
+    from controller.sim import patients as pt
+
+    logs = []
+    for compiled in (True, False):
+        core, rig = make_core(pt.IntentFollowing(), quiet=False, seed=3)
+        start(core)
+        core.tick()
+        assert core.plan is not None and core.plan.packed is not None
+        if not compiled:
+            core.plan.packed = None
+        for _ in range(3000):
+            core.tick()
+        assert core.state is State.RUNNING
+        logs.append(np.array(rig.log))
+    np.testing.assert_allclose(logs[0], logs[1], rtol=1e-6, atol=1e-9)
+    assert np.max(np.abs(logs[0])) > 0.1  # the law did work: not two idle runs
