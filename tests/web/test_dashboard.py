@@ -152,7 +152,7 @@ def test_an_engineer_cannot_open_patient_pages(stack: Stack, tab: Page) -> None:
     expect(tab).to_have_url(stack.url("/engineering"))
     for path in ("/patients", f"/patients/{pid}", f"/patients/{pid}/progress", "/sessions/x"):
         tab.goto(stack.url(path))
-        expect(tab.get_by_role("alert")).to_contain_text("Engineers")
+        expect(tab.get_by_test_id("not-for-engineers")).to_contain_text("for therapists and admins")
         assert "Secret Name" not in tab.content()
     shot(tab, "06-engineer-refused")
     tab.goto(stack.url("/engineering"))

@@ -4,7 +4,7 @@ import type { ComponentChildren } from "preact";
 import { useEffect, useErrorBoundary, useState } from "preact/hooks";
 import { api, auth, data, type Rig, type User } from "./api";
 import { match, navigate, onLink, useLocation } from "./router";
-import { Loading } from "./ui";
+import { Loading, PATIENT_ROLES, rememberRole } from "./ui";
 import { SignIn } from "./pages/signin";
 import { PatientList } from "./pages/patients";
 import { PatientPage } from "./pages/patient";
@@ -164,15 +164,14 @@ function Guard({ children, path }: { children: ComponentChildren; path: string }
 
 const THERAPIST_PAGES = ["/patients", "/sessions"];
 
-function Forbidden({ what }: { what: string }) {
+/** What a user whose role may not read patient records sees on a patient or session page
+ * (the page itself is not mounted, so it requests nothing). */
+function NotForEngineers() {
   return (
     <main>
-      <h1>Not available</h1>
-      <p class="error" role="alert">
-        {what}
-      </p>
-      <p>
-        <a href="/engineering">Go to the engineers' pages</a>
+      <h1>Not available to your role</h1>
+      <p data-testid="not-for-engineers">
+        Patient records are for therapists and admins; engineers see rigs on the <a href="/engineering">Engineering page</a>.
       </p>
     </main>
   );
@@ -199,6 +198,7 @@ function App() {
       .then((r) => {
         const me = data(r);
         auth.signedIn = true;
+        rememberRole(me.role);
         setUser(me);
       })
       .catch(() => setUser(null));
@@ -220,6 +220,7 @@ function App() {
 
   const signedIn = (u: User) => {
     auth.signedIn = true;
+    rememberRole(u.role);
     setUser(u);
     setNotice("");
     const next = query.get("next");
@@ -233,6 +234,7 @@ function App() {
       /* signed out either way */
     }
     auth.signedIn = false;
+    rememberRole(null);
     setUser(null);
     setNotice("You are signed out.");
     navigate("/signin", true);
@@ -242,11 +244,11 @@ function App() {
   if (user === undefined) return <Loading what="your account" />;
   if (user === null) return <Loading what="the sign-in page" />;
 
-  const therapist = user.role !== "engineer";
+  const therapist = PATIENT_ROLES.includes(user.role);
   let page;
   let m: Record<string, string> | null;
   if (!therapist && THERAPIST_PAGES.some((p) => path.startsWith(p))) {
-    page = <Forbidden what="This page shows patient data. Engineers' accounts cannot open patient or session pages." />;
+    page = <NotForEngineers />;
   } else if (path === "/patients") page = <PatientList />;
   else if ((m = match("/patients/:id/progress", path))) page = <Progress patientId={Number(m.id)} />;
   else if ((m = match("/patients/:id", path))) page = <PatientPage key={m.id} patientId={Number(m.id)} />;

@@ -17,6 +17,31 @@ export function Note({ children }: { children: ComponentChildren }) {
   return <p class="note">{children}</p>;
 }
 
+/** Roles that may read patient records (the API's therapist routes: therapists and admins). */
+export const PATIENT_ROLES: readonly string[] = ["admin", "therapist"];
+
+const ROLE_HINT = "rehab.role";
+
+/** The role of the last user signed in on this browser, or null: a hint for starting a
+ * page's requests before the sign-in check answers (the server still decides). */
+export function roleHint(): string | null {
+  try {
+    return localStorage.getItem(ROLE_HINT);
+  } catch {
+    return null;
+  }
+}
+
+/** Keep (or, with null, forget) the signed-in user's role for :func:`roleHint`. */
+export function rememberRole(role: string | null): void {
+  try {
+    if (role === null) localStorage.removeItem(ROLE_HINT);
+    else localStorage.setItem(ROLE_HINT, role);
+  } catch {
+    /* private mode: no hint, nothing is started early */
+  }
+}
+
 export type Loaded<T> = { value: T | undefined; error: unknown; loading: boolean; reload: () => void };
 
 /** Load once (and on `deps`), keeping the error in words. */

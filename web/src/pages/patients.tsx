@@ -5,7 +5,7 @@ import { api, data, type Patient, type Session, type Stage } from "../api";
 import { useRigs } from "../main";
 import { navigate } from "../router";
 import { cm } from "../regions";
-import { ErrorBox, Loading, fmtDate, useLoad } from "../ui";
+import { ErrorBox, Loading, PATIENT_ROLES, fmtDate, roleHint, useLoad } from "../ui";
 
 type Key = "code" | "name" | "stage" | "a_h" | "last" | "trend";
 type Row = { p: Patient; last: Session | undefined; trend: number | null; recent: number[] };
@@ -44,8 +44,11 @@ function Trend({ row }: { row: Row }) {
 }
 
 const loadPatients = async (archived: boolean) => data(await api.GET("/api/patients", { params: { query: { archived } } }));
-/** Started when the bundle loads on /patients, beside the sign-in check: the list paints sooner. */
-let early: Promise<Patient[]> | null = location.pathname === "/patients" ? loadPatients(false) : null;
+/** Started when the bundle loads on /patients, beside the sign-in check, so the list paints
+ * sooner; only when the last user on this browser may read patients (an engineer's browser
+ * never asks: the shell shows it a message instead of this page). */
+const hint = roleHint();
+let early: Promise<Patient[]> | null = location.pathname === "/patients" && hint !== null && PATIENT_ROLES.includes(hint) ? loadPatients(false) : null;
 early?.catch(() => {
   early = null;
 });
