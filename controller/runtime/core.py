@@ -294,6 +294,7 @@ class ControlCore:
         self._server_lost_tick: int | None = None
         self._cancel_in_stop = False
         self._last_reading: RigReading | None = None
+        self._sensed: tuple[RigReading | None, tuple[float, ...]] = (None, ())
         self._last_r = 0.0
         self._hold_x: tuple[float, float] | None = None  # where a stop holds the hand, m
         self._links = (float(rig.arm.l1), float(rig.arm.l2))  # m
@@ -748,6 +749,7 @@ class ControlCore:
         q0, q1 = reading.q.tolist()
         w0, w1 = reading.qd.tolist()
         f0, f1 = reading.f_h.tolist()
+        self._sensed = (reading, (q0, q1, w0, w1, f0, f1))  # for the record of this tick
         if not _finite(q0, q1, w0, w1, f0, f1):
             self._stop(State.STOPPED, "non-finite sensor data", "fault")
             return
@@ -983,10 +985,14 @@ class ControlCore:
         does not fit its float32 column takes the per-field numpy path (numpy's rounding,
         ``inf`` beyond the range)."""
         o = self._out.tolist()
-        xs = self._inp.tolist()
-        q0, q1 = reading.q.tolist()
-        w0, w1 = reading.qd.tolist()
-        f0, f1 = reading.f_h.tolist()
+        x0, x1 = self._inp[6:8].tolist()
+        sensed, floats = self._sensed
+        if sensed is reading:  # this tick's reading, already in floats
+            q0, q1, w0, w1, f0, f1 = floats
+        else:
+            q0, q1 = reading.q.tolist()
+            w0, w1 = reading.qd.tolist()
+            f0, f1 = reading.f_h.tolist()
         t0, t1 = tau.tolist()
         values = (
             self.seq,
@@ -997,8 +1003,8 @@ class ControlCore:
             w1,
             o[OUT_X],
             o[OUT_X + 1],
-            xs[6],
-            xs[7],
+            x0,
+            x1,
             f0,
             f1,
             o[OUT_FALLOWED],

@@ -24,7 +24,7 @@ from controller.protocol import (
 )
 from controller.protocol import telemetry as tm
 from controller.runtime.core import ControlCore, RuntimeLimits, State
-from controller.runtime.exercise import ExercisePlan, check_exercise
+from controller.runtime.exercise import PLAN_C, ExercisePlan, check_exercise
 from controller.runtime.loop import FixedRateLoop
 from controller.sim.trajectories import TrajectoryError
 from tests.runtime.test_bumpless import LoggingRig, make_core, start
@@ -81,17 +81,24 @@ def test_the_rig_refuses_a_sub_second_exercise_on_the_bus_with_its_reason() -> N
     assert core.exercise == Exercise()
 
 
-def test_an_exception_in_the_exercise_latches_a_fault_and_the_ticks_go_on() -> None:
+@pytest.mark.parametrize("where", ["python plan", "compiled step"])
+def test_an_exception_in_the_exercise_latches_a_fault_and_the_ticks_go_on(
+    where: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     core, rig = make_core()
     start(core)
     for _ in range(300):
         core.tick()
     assert core.plan is not None
 
-    def broken(tau: float) -> Any:
+    def broken(*args: Any) -> Any:
         raise TrajectoryError("t must be >= 0 s")
 
-    core.plan.desired = broken  # type: ignore[method-assign]
+    if where == "python plan":  # a path of another form, sampled in Python
+        core.plan.packed = None
+        core.plan.desired = broken  # type: ignore[method-assign,assignment]
+    else:
+        monkeypatch.setattr("controller.runtime.core.session_step", broken)
     ticks, writes = core.ticks, len(rig.log)
     for _ in range(200):
         core.tick()
@@ -179,19 +186,26 @@ def test_a_rig_that_fails_is_switched_off_and_the_ticks_go_on(where: str) -> Non
     assert state(core) is State.IDLE and powered(rig) and not core.torque_off
 
 
-def test_a_law_fault_is_latched_from_the_compiled_step() -> None:
-    """The compiled step's fault code (non-finite input) is read every tick and latched."""
+@pytest.mark.parametrize("where", ["python plan", "compiled step"])
+def test_a_law_fault_is_latched_from_the_compiled_step(where: str) -> None:
+    """The compiled step's fault code (non-finite input) is read every tick and latched,
+    whether the desired point came from the Python plan or the compiled one."""
     core, rig = make_core()
     start(core)
     for _ in range(200):
         core.tick()
-    assert core.plan is not None
-    real = core.plan.desired
+    assert core.plan is not None and core.plan.packed is not None
+    if where == "python plan":
+        real = core.plan.desired
 
-    def nan_point(tau: float) -> Any:
-        return (math.nan, math.nan, *real(tau)[2:])
+        def nan_point(tau: float) -> Any:
+            return (math.nan, math.nan, *real(tau)[2:])
 
-    core.plan.desired = nan_point  # type: ignore[method-assign]
+        core.plan.packed = None
+        core.plan.desired = nan_point  # type: ignore[method-assign]
+    else:  # a corrupted plan: the path's centre is NaN
+        core.plan.packed = core.plan.packed.copy()
+        core.plan.packed[PLAN_C] = math.nan
     core.tick()
     assert state(core) is State.STOPPED and "law fault 1" in core.stop_reason
     for _ in range(50):
