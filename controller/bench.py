@@ -81,7 +81,9 @@ def run_all(runtime_seconds: float = 60.0) -> dict[str, Any]:
     (``runtime_seconds = 0`` skips the runtime). Below 60 s the simulator run and the
     platform figures shrink with it (``--runtime-seconds 10``: about a minute and a half in
     all, for a quick look; 60 s for the figures of record)."""
-    out: dict[str, Any] = {}
+    from controller.runtime.bench import machine_reference
+
+    out: dict[str, Any] = machine_reference()
     out.update(bench_law())
     quick = min(1.0, max(runtime_seconds, 10.0) / 60.0)
     out.update(bench_sim(60.0 * quick))

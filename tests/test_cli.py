@@ -225,11 +225,15 @@ def test_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
         "control_step_us_general",
         "sim_step_us",
         "sim_realtime_factor",
+        "machine_ref_min_us",
+        "tick_work_p99_us",
+        "rig_io_p50_us",
     ):
         value = data[key]
         assert isinstance(value, float)
         assert math.isfinite(value)
         assert value > 0.0
+    assert data["machine_ref_min_us"] <= data["machine_ref_p50_us"]
 
 
 # --- the installed console entry ----------------------------------------------------------

@@ -56,6 +56,23 @@ def platform_jitter(
     }
 
 
+def machine_reference(repeats: int = 300) -> dict[str, float]:
+    """A fixed piece of interpreter work (summing ``range(1000)``, µs) timed ``repeats``
+    times: its fastest run is this machine's speed, its median what the host's other load
+    leaves of it. Figures taken on two days (or two machines) compare through it: a host
+    twice as slow doubles every µs of the tick."""
+    clock = time.perf_counter_ns
+    runs = np.zeros(repeats, dtype=np.int64)
+    for i in range(repeats):
+        t0 = clock()
+        sum(range(1000))
+        runs[i] = clock() - t0
+    return {
+        "machine_ref_min_us": float(np.min(runs)) / 1000.0,
+        "machine_ref_p50_us": float(np.percentile(runs, 50)) / 1000.0,
+    }
+
+
 def spin_sweep(
     seconds: float = 2.0, spins_us: tuple[int, ...] = (0, 20, 50, 100, 250)
 ) -> dict[str, float]:
