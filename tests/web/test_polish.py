@@ -7,11 +7,13 @@ by number and day. Screenshots at 1280 and 768 px under build/screenshots/polish
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from playwright.sync_api import Page, Request, ViewportSize, expect
 
-from tests.web.conftest import Stack, sign_in
+from tests.web.conftest import Stack, sign_in, wait_until
 
 POLISH = Path(__file__).parents[2] / "build" / "screenshots" / "polish"
 WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
@@ -20,12 +22,16 @@ WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
 )
 
 
-def _shots(page: Page, name: str) -> list[Path]:
-    """Full-page screenshots at each width of :data:`WIDTHS` (``<name>-<width>.png``)."""
+def _shots(page: Page, name: str, ready: Callable[[], None]) -> list[Path]:
+    """Full-page screenshots at each width of :data:`WIDTHS` (``<name>-<width>.png``), each
+    of the page loaded afresh at that width (charts are sized when drawn) and brought back
+    to the state to show by ``ready``."""
     POLISH.mkdir(parents=True, exist_ok=True)
     paths = []
     for width, size in WIDTHS:
         page.set_viewport_size(size)
+        page.reload()
+        ready()
         page.evaluate("window.scrollTo(0, 0)")
         path = POLISH / f"{name}-{width}.png"
         page.screenshot(path=str(path), full_page=True, timeout=60_000)
@@ -58,7 +64,7 @@ def test_an_engineer_on_patients_is_told_where_to_go_and_no_patient_data_is_aske
     expect(message).to_contain_text(
         "Patient records are for therapists and admins; engineers see rigs on the Engineering page"
     )
-    _shots(tab, "engineer-patients")
+    _shots(tab, "engineer-patients", lambda: expect(message).to_be_visible())
     # The same on a full load of /patients (the bundle starts no request for the list).
     tab.goto(stack.url("/patients"))
     expect(message).to_be_visible()
@@ -71,3 +77,95 @@ def test_an_engineer_on_patients_is_told_where_to_go_and_no_patient_data_is_aske
     expect(nav.get_by_role("link", name="Patients")).to_have_count(0)
     assert asked == [], asked
     assert failed == [], failed
+
+
+def test_the_live_a_h_form_previews_and_sends_the_same_tenth_of_a_cm(
+    rig_stack: Stack, tab: Page
+) -> None:
+    """2.55 cm is shown, sent and taken as 2.6 cm (rounded half up to 0.1 cm as on the
+    patient's page), not previewed as "2.5" and sent as 0.0255 m."""
+    from tests.web.test_live import _api, _online, _patient
+
+    stack = rig_stack
+    assert stack.rig is not None
+    core: Any = stack.rig.core
+    with _api(stack) as client:
+        pid = _patient(client)
+        _online(client)
+        r = client.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-web"})
+        assert r.status_code == 201, r.text
+    sent: list[dict[str, Any]] = []
+    tab.on(
+        "request",
+        lambda q: (
+            sent.append(json.loads(q.post_data or "{}"))
+            if q.method == "PATCH" and "/api/patients/" in q.url
+            else None
+        ),
+    )
+    sign_in(tab, stack.base, path=f"/sessions/{r.json()['id']}/live")
+
+    def typed() -> None:
+        expect(tab.get_by_test_id("rig-state")).to_have_text("running")
+        tab.get_by_test_id("live-ah-number").fill("2.55")
+        tab.get_by_test_id("live-ah-reason").fill("steadier today")
+        wait_until(lambda: int(tab.get_by_test_id("live-samples").inner_text()) > 100)
+
+    typed()
+    expect(tab.get_by_test_id("live-ah-rounded")).to_contain_text("2.55 cm is sent as 2.6 cm")
+    send = tab.get_by_test_id("live-ah-send")
+    expect(send).to_have_text("Send a_h = 2.6 cm to the rig")
+    expect(tab.get_by_test_id("live-ah-slider")).to_have_value("2.6")
+    _shots(tab, "live-a_h-rounded", typed)
+    send.click()
+    expect(tab.get_by_test_id("live-ah-status")).to_contain_text("took a_h = 2.6 cm")
+    assert [body["a_h"] for body in sent] == [0.026], sent
+    wait_until(lambda: abs(core.params.a_h - 0.026) < 1e-12)
+    expect(tab.get_by_test_id("live-ah")).to_have_text("2.6 cm")
+    # A whole tenth needs no note; what is typed is what is sent.
+    tab.get_by_test_id("live-ah-number").fill("3.1")
+    expect(tab.get_by_test_id("live-ah-rounded")).to_have_count(0)
+    expect(send).to_have_text("Send a_h = 3.1 cm to the rig")
+
+
+def test_the_what_if_says_its_a_h_is_the_one_at_the_end_of_the_session(
+    stack: Stack, tab: Page
+) -> None:
+    from tests.web.test_dashboard import _api, _new_patient, _stored_session
+
+    with _api(stack) as client:
+        pid = _new_patient(client, "W-7")
+    sid = _stored_session(stack, pid, 10.0)
+    sign_in(tab, stack.base, path=f"/sessions/{sid}")
+    expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+    card = tab.get_by_test_id("what-if")
+    expect(card).to_contain_text(
+        "The a_h at the end of this session (after any live change): 3.0 cm."
+    )
+    expect(card).not_to_contain_text("Session a_h")
+    _shots(
+        tab,
+        "review-what-if",
+        lambda: expect(tab.get_by_test_id("review")).to_have_attribute("data-ready", "yes"),
+    )
+
+
+def test_the_recommendation_reads_in_cm_with_sessions_by_number_and_day(
+    stack: Stack, tab: Page
+) -> None:
+    import re
+
+    from tests.server.test_dashboard_api import GOOD, add_finished_sessions
+    from tests.web.test_dashboard import _api, _new_patient
+
+    with _api(stack) as client:
+        pid = _new_patient(client, "R-7")
+    ids = add_finished_sessions(stack.app, pid, [GOOD, GOOD, GOOD])
+    sign_in(tab, stack.base, path=f"/patients/{pid}")
+    reason = tab.get_by_test_id("recommendation-reason")
+    expect(reason).to_contain_text("Widen a_h from 3.0 cm to 3.5 cm")
+    text = reason.inner_text()
+    assert re.search(r"sessions 1 \(\d+ \w{3}\), 2 \(\d+ \w{3}\), 3 \(\d+ \w{3}\)", text), text
+    assert "RMS error 0.4 cm (limit 2.4 cm)" in text, text
+    assert not any(i in text for i in ids) and not re.search(r"\d m\b|\d\.\d{2,}", text), text
+    _shots(tab, "patient-recommendation", lambda: expect(reason).to_be_visible())

@@ -70,6 +70,7 @@ function row(label: string, rec: string, pred: string) {
   );
 }
 
+/** The what-if card of an ended session; ``aH`` is its a_h (m) at the end (the session's params follow its live changes). */
 export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number }) {
   const [value, setValue] = useState((aH * 100).toFixed(1));
   const [tries, setTries] = useState<WhatIf[]>([]);
@@ -108,7 +109,7 @@ export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number })
     <section class="card" data-testid="what-if">
       <h2>What if? Replay this session with another free band</h2>
       <p class="muted">
-        A model of this patient, fitted to this recording, re-runs the exercise in the simulator with the a_h you choose. Session a_h: {cm(aH)}. Read a prediction as a direction and a size, not a promise: a patient may move differently when the band changes.
+        A model of this patient, fitted to this recording, re-runs the exercise in the simulator with the a_h you choose. The a_h at the end of this session (after any live change): <span data-testid="what-if-session-a-h">{cm(aH)}</span>. Read a prediction as a direction and a size, not a promise: a patient may move differently when the band changes.
       </p>
       <form onSubmit={run} class="row">
         <label>
@@ -136,7 +137,7 @@ export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number })
             <thead>
               <tr>
                 <th />
-                <th scope="col">recorded (a_h {cm(w.original.a_h)})</th>
+                <th scope="col">recorded (a_h {cm(w.original.a_h)} at the end)</th>
                 <th scope="col">predicted (a_h {cm(w.params.a_h)})</th>
               </tr>
             </thead>

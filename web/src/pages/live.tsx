@@ -79,9 +79,13 @@ function Live({ session }: { session: SessionDetail }) {
   const [regions, setRegions] = useState<Regions | null>(null);
   const params = session.params as Record<string, number | string>;
   const [aH, setAH] = useState(Number(params.a_h));
-  const [targetText, setTargetText] = useState(String(Math.round(Number(params.a_h) * 1000) / 10));
+  const [targetText, setTargetText] = useState((Math.round(Number(params.a_h) * 1000) / 10).toFixed(1));
   const target = parseAhCm(targetText);
-  const targetCm = target.value ?? 0;
+  // What is shown on the button, sent and reported: the entry rounded to 0.1 cm, as on the
+  // patient's page (cm; the value sent is this in m).
+  const targetCm = target.tenths ?? 0;
+  const targetM = Math.round(targetCm * 10) / 1000;
+  const rounded = target.tenths !== null && target.value !== target.tenths;
   const [reason, setReason] = useState("");
   const [adjust, setAdjust] = useState<Adjust>({ state: "idle", text: "" });
   const [stopResult, setStopResult] = useState("");
@@ -195,11 +199,11 @@ function Live({ session }: { session: SessionDetail }) {
     if (!reason.trim()) return setAdjust({ state: "refused", text: "Say why you change a_h (kept in the audit trail)." });
     setAdjust({ state: "pending", text: `Asking ${session.rig_id} to take a_h = ${targetCm.toFixed(1)} cm…` });
     try {
-      const r = data(await api.PATCH("/api/patients/{patient_id}", { params: { path: { patient_id: session.patient_id } }, body: { a_h: targetCm / 100, reason: reason.trim() } }));
+      const r = data(await api.PATCH("/api/patients/{patient_id}", { params: { path: { patient_id: session.patient_id } }, body: { a_h: targetM, reason: reason.trim() } }));
       const live = r.live_config;
       if (live.sent && live.accepted) {
         setAdjust({ state: "accepted", text: `${session.rig_id} took a_h = ${targetCm.toFixed(1)} cm${live.reason ? ` (${live.reason})` : ""}.` });
-        setAH(targetCm / 100);
+        setAH(targetM);
       } else setAdjust({ state: "refused", text: `Saved, but not applied live: ${live.reason}` });
     } catch (err) {
       setAdjust({ state: "refused", text: err instanceof ApiError ? err.message : String(err) });
@@ -308,7 +312,7 @@ function Live({ session }: { session: SessionDetail }) {
           <div class="ah-inputs">
             <label class="grow">
               a_h (cm)
-              <input type="range" min={0} max={A_H_MAX_CM} step={0.1} value={target.value ?? Math.round(aH * 1000) / 10} onInput={(e) => editTarget(e.currentTarget.value)} data-testid="live-ah-slider" />
+              <input type="range" min={0} max={A_H_MAX_CM} step={0.1} value={target.tenths ?? Math.round(aH * 1000) / 10} onInput={(e) => editTarget(e.currentTarget.value)} aria-valuetext={`${targetCm.toFixed(1)} centimetres`} data-testid="live-ah-slider" />
             </label>
             <label>
               value (cm)
@@ -319,7 +323,12 @@ function Live({ session }: { session: SessionDetail }) {
               <input value={reason} onInput={(e) => setReason(e.currentTarget.value)} data-testid="live-ah-reason" />
             </label>
           </div>
-          <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm.</p>
+          <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm, in steps of 0.1 cm.</p>
+          {rounded && (
+            <p class="muted" data-testid="live-ah-rounded">
+              a_h is set to the nearest 0.1 cm: {targetText.trim()} cm is sent as {targetCm.toFixed(1)} cm.
+            </p>
+          )}
           {target.value === null && (
             <p class="error" role="alert" data-testid="live-ah-error">
               {target.error} Nothing is sent.
