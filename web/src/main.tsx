@@ -224,6 +224,8 @@ function App() {
     setUser(u);
     setNotice("");
     const next = query.get("next");
+    // The 3D view is the server's own page, not one of the dashboard's: load it.
+    if (next && next.startsWith("/viewer/")) return location.assign(next);
     navigate(next && next.startsWith("/") && !next.startsWith("/signin") ? next : u.role === "engineer" ? "/engineering" : "/patients", true);
   };
 
