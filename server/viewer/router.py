@@ -15,7 +15,7 @@ import time
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlsplit
+from urllib.parse import quote, urlsplit
 
 import viser
 import websockets
@@ -30,7 +30,7 @@ from controller.protocol import Exercise
 from controller.protocol.keys import check_rig_id
 from server.auth.models import Role, User
 from server.auth.service import require_role
-from server.deps import DB, Staff, current_user
+from server.deps import DB, current_user
 from server.errors import DomainError
 from server.rigs.models import Rig
 from server.sessions.models import SessionEvent, TherapySession
@@ -56,9 +56,24 @@ def hub_of(app: Any) -> ViewerHub:
     return hub
 
 
+# viser's page is one file whose inline script unpacks the client (eval, blob: scripts,
+# WebAssembly read from data: URLs); every connection it opens stays on this origin (data:
+# and blob: are in the page itself), and only the dashboard may frame it.
+VIEWER_CSP = (
+    "default-src 'self'; script-src 'self' 'unsafe-inline' 'unsafe-eval' "
+    "'wasm-unsafe-eval' blob:; style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
+    "font-src 'self' data:; connect-src 'self' data: blob:; worker-src 'self' blob:; "
+    "frame-ancestors 'self'; base-uri 'self'; form-action 'self'"
+)
+
+
 def _serve_page(request: Request) -> Response:
     raw, packed = _page()
-    headers = {"Cache-Control": "private, max-age=600", "X-Content-Type-Options": "nosniff"}
+    headers = {
+        "Cache-Control": "private, max-age=600",
+        "X-Content-Type-Options": "nosniff",
+        "Content-Security-Policy": VIEWER_CSP,
+    }
     if "gzip" in request.headers.get("accept-encoding", ""):
         headers["Content-Encoding"] = "gzip"
         return Response(packed, media_type="text/html; charset=utf-8", headers=headers)
@@ -90,28 +105,49 @@ def _check_session(db: Any, session_id: str) -> TherapySession:
     return row
 
 
+def _signed_in(request: Request, db: Any) -> bool:
+    """Whether the page's visitor may watch: ``False`` when not signed in (the page then
+    sends them to the dashboard's sign-in, which brings them back); another role is 403."""
+    try:
+        user = current_user(request, db, request.app.state.settings)
+    except DomainError as exc:
+        if exc.status == 401:
+            return False
+        raise
+    require_role(user, Role.THERAPIST, Role.ENGINEER)
+    return True
+
+
+def _to_sign_in(request: Request) -> RedirectResponse:
+    return RedirectResponse(f"/signin?next={quote(request.url.path)}", status_code=303)
+
+
 @router.get("/viewer/session/{session_id}/")
-def session_page(session_id: str, request: Request, _: Staff, db: DB) -> Response:
-    """The replay of a stored session (viser's page)."""
+def session_page(session_id: str, request: Request, db: DB) -> Response:
+    """The replay of a stored session (viser's page); not signed in → the sign-in page."""
+    if not _signed_in(request, db):
+        return _to_sign_in(request)
     _check_session(db, session_id)
     return _serve_page(request)
 
 
 @router.get("/viewer/session/{session_id}")
-def session_page_slash(session_id: str, _: Staff) -> RedirectResponse:
-    return RedirectResponse(f"/viewer/session/{session_id}/", status_code=307)
+def session_page_slash(session_id: str) -> RedirectResponse:
+    return RedirectResponse(f"/viewer/session/{quote(session_id)}/", status_code=307)
 
 
 @router.get("/viewer/{rig_id}/")
-def rig_page(rig_id: str, request: Request, _: Staff, db: DB) -> Response:
-    """The live 3D view of a rig (viser's page)."""
+def rig_page(rig_id: str, request: Request, db: DB) -> Response:
+    """The live 3D view of a rig (viser's page); not signed in → the sign-in page."""
+    if not _signed_in(request, db):
+        return _to_sign_in(request)
     _check_rig(request.app, db, rig_id)
     return _serve_page(request)
 
 
 @router.get("/viewer/{rig_id}")
-def rig_page_slash(rig_id: str, _: Staff) -> RedirectResponse:
-    return RedirectResponse(f"/viewer/{rig_id}/", status_code=307)
+def rig_page_slash(rig_id: str) -> RedirectResponse:
+    return RedirectResponse(f"/viewer/{quote(rig_id)}/", status_code=307)
 
 
 # ---------------------------------------------------------------------- websocket relay

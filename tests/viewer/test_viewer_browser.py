@@ -134,10 +134,27 @@ def test_an_engineer_may_watch_and_sees_no_patient_name(live: Stack) -> None:
         _stop_session(live, session)
 
 
-def test_anonymous_browser_is_refused(live: Stack) -> None:
+def test_anonymous_browser_signs_in_and_comes_back_to_the_view(live: Stack) -> None:
+    """A 3D-view link opened signed out (a bookmark, an expired sign-in) shows the
+    dashboard's sign-in, which names the page and returns to it: the view, not raw JSON."""
     with chromium() as browser:
         context = browser.new_context(base_url=live.url)
         page = context.new_page()
+        problems: list[str] = []
+        page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
         response = page.goto("/viewer/rig-v/")
-        assert response is not None and response.status == 401
+        assert response is not None and response.status == 200
+        assert "/signin?next=" in page.url
+        notice = page.get_by_test_id("signin-notice")
+        notice.wait_for(timeout=30_000)
+        assert "/viewer/rig-v/" in notice.inner_text()
+        page.fill("input[name=username]", "tina")
+        page.fill("input[name=password]", PASSWORD)
+        page.click("button[type=submit]")
+        page.wait_for_url("**/viewer/rig-v/", timeout=30_000)
+        page.wait_for_selector("canvas", state="attached", timeout=120_000)
+        view = wait_for(lambda: live_view(live.app, "rig-v"))
+        wait_for(lambda: view.scene.samples_shown > 5, 30.0)
+        _settled(page, SHOTS / "after-sign-in.png")
+        assert not [p for p in problems if "Content Security Policy" in p], problems
         context.close()

@@ -206,13 +206,21 @@ def test_idle_rig_shows_its_arm(live: Stack) -> None:
 
 
 def test_anonymous_and_unknown_are_refused(live: Stack) -> None:
-    assert httpx.get(live.url + "/viewer/rig-v/").status_code == 401
-    assert httpx.get(live.url + "/viewer/session/x/").status_code == 401
+    # Not signed in: the page sends the browser to the dashboard's sign-in, which brings it
+    # back; nothing of the view (not even whether the rig exists) is served.
+    for path in ("/viewer/rig-v/", "/viewer/session/x/", "/viewer/no-such-rig/"):
+        page = httpx.get(live.url + path)
+        assert page.status_code == 303, path
+        assert page.headers["location"] == "/signin?next=" + path
+    slash = httpx.get(live.url + "/viewer/rig-v")
+    assert slash.status_code == 307 and slash.headers["location"] == "/viewer/rig-v/"
     with live.sign_in("tina") as client:
         assert client.get("/viewer/no-such-rig/").status_code == 404
         assert client.get("/viewer/session/no-such-session/").status_code == 404
         page = client.get("/viewer/rig-v/")
         assert page.status_code == 200 and "<html" in page.text.lower()
+        csp = page.headers["content-security-policy"]
+        assert "connect-src 'self'" in csp and "frame-ancestors 'self'" in csp
     for cookie in (None, "rehab_session=forged"):
         with pytest.raises(websockets.exceptions.InvalidStatus) as refused:
             asyncio.run(_watch(_ws_url(live, "/viewer/rig-v"), cookie, 0.5))
