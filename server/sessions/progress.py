@@ -252,8 +252,12 @@ def recommend_a_h(
         h is not None and h >= HDR_WIDEN_AT and s == 0 and r is not None and r <= lim + _EPS
         for h, s, r, lim in zip(hdrs, stops_list, errors, limits, strict=True)
     )
+    # "within"/"over" said in words: to 0.1 cm an error just over its limit reads as equal
     errors_text = ", ".join(
-        f"{_cm(r)} (limit {_cm(lim)})" for r, lim in zip(errors, limits, strict=True)
+        f"{_cm(r)} (limit {_cm(lim)})"
+        if r is None
+        else f"{_cm(r)} ({'within' if r <= lim + _EPS else 'over'} the {_cm(lim)} limit)"
+        for r, lim in zip(errors, limits, strict=True)
     )
     numbers = (
         f"sessions {', '.join(names)}: H-DR time "

@@ -82,6 +82,13 @@ def test_keep_when_one_of_the_last_three_falls_short(spoiler: dict[str, Any]) ->
     assert "Keep a_h at 2.0 cm" in rec["reason"]
 
 
+def test_an_error_just_over_its_limit_says_over_though_both_read_the_same_to_a_tenth() -> None:
+    history = [session(0.9, rms=0.0161), session(0.9), session(0.95)]  # limit 1.6 cm
+    rec = recommend_a_h(history, 0.020)
+    assert rec["change"] == "keep"
+    assert "RMS error 1.6 cm (over the 1.6 cm limit), 1.0 cm (within" in rec["reason"]
+
+
 def test_a_stop_three_sessions_ago_blocks_widening_but_does_not_narrow() -> None:
     history = [session(0.9, stops=1), session(0.9), session(0.9)]
     rec = recommend_a_h(history, 0.020)
@@ -288,7 +295,7 @@ def test_the_reason_names_sessions_by_number_and_day_never_by_id() -> None:
     assert rec["recommended_a_h"] == pytest.approx(0.029999999)  # the machine value as it was
     assert rec["reason"].startswith("Widen a_h from 2.5 cm to 3.0 cm: ")
     assert "sessions 2 (11 Dec), 3 (12 Dec), 4 (13 Dec)" in rec["reason"]
-    assert "RMS error 1.5 cm (limit 2.0 cm)" in rec["reason"]
+    assert "RMS error 1.5 cm (within the 2.0 cm limit)" in rec["reason"]
     history[-1]["safety_stops"] = 1
     rec = recommend_a_h(history, 0.024999999)
     narrow = "Narrow a_h from 2.5 cm to 2.0 cm: session 4 (13 Dec) had 1 safety stop."

@@ -166,6 +166,6 @@ def test_the_recommendation_reads_in_cm_with_sessions_by_number_and_day(
     expect(reason).to_contain_text("Widen a_h from 3.0 cm to 3.5 cm")
     text = reason.inner_text()
     assert re.search(r"sessions 1 \(\d+ \w{3}\), 2 \(\d+ \w{3}\), 3 \(\d+ \w{3}\)", text), text
-    assert "RMS error 0.4 cm (limit 2.4 cm)" in text, text
+    assert "RMS error 0.4 cm (within the 2.4 cm limit)" in text, text
     assert not any(i in text for i in ids) and not re.search(r"\d m\b|\d\.\d{2,}", text), text
     _shots(tab, "patient-recommendation", lambda: expect(reason).to_be_visible())
