@@ -18,14 +18,7 @@ from numpy.typing import NDArray
 
 from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
 from controller.sim import patients as pt
-from controller.sim.plant import (
-    DriveArrays,
-    PlantParams,
-    hand,
-    hand_velocity,
-    human_force,
-    step_period,
-)
+from controller.sim.plant import PlantParams, drive_table, hand, rig_force, rig_step
 from controller.sim.trajectories import Trajectory
 
 Vec = NDArray[np.float64]
@@ -73,6 +66,10 @@ class SimulatedRig:
     own clock, which starts when the rig is created: the simulated patient knows the task
     but not when the therapist starts the session. Time advances only when the loop writes,
     so the rig is deterministic for a given seed whatever the loop's timing.
+
+    A write is one compiled call (:func:`~controller.sim.plant.rig_step`): it steps the
+    plant and computes the noise-free patient force the next :meth:`read` reports, unless
+    the next step lies in the next window, whose drive that read loads first.
     """
 
     def __init__(
@@ -91,24 +88,30 @@ class SimulatedRig:
         self.patient = patient
         self.exercise = exercise
         self.dt = dt
-        self.window = window
+        self.window = window  # s, fixed at construction
+        self._per = round(window / dt)  # steps per window
         self._packed = plant.pack()
         self._rng = np.random.default_rng(seed)
         self._noise_rng = np.random.default_rng([seed, 1])
-        # sensor noise drawn 1024 readings at a time (the same stream as one draw per read)
-        self._noise: list[list[float]] = []
+        # sensor noise drawn 1024 readings at a time (the same stream as one draw per read),
+        # as rows added to the state: [-0.0 (2; adds nothing, not even to -0.0), joint
+        # velocity rad/s (2), force N (2)]
+        self._noise = np.empty((0, 6))
         self._noise_i = 0
         model = TwoLinkArm(plant.arm)
         x0 = exercise.sample(np.array([0.0])).x[0] if start is None else np.asarray(start)
         q = model.ik(x0)
-        self._y = np.array([q[0], q[1], 0.0, 0.0])
+        # [q rad (2), q̇ rad/s (2), noise-free f_h N (2) at step `_ready`]; _y its joint state
+        self._state = np.array([q[0], q[1], 0.0, 0.0, 0.0, 0.0])
+        self._y = self._state[:4]
+        self._ready = -1  # the step whose f_h is in _state[4:6], -1 for none
         self._k = 0
         self._enabled = False
         self._window_start = -1
+        self._window_end = -1  # first step after the current window
         self._lead = 0
-        self._drive: pt.PatientDrive | None = None
-        self._arrays: DriveArrays = pt.PatientDrive.zero(1).compiled()
-        self._prefetch: dict[int, tuple[int, pt.PatientDrive]] = {}
+        self._table, self._spastic = drive_table(pt.PatientDrive.zero(1).compiled())
+        self._prefetch: dict[int, tuple[int, Vec, Vec]] = {}
         self._prefetching: threading.Thread | None = None
 
     @property
@@ -126,11 +129,13 @@ class SimulatedRig:
         """Rig time, s."""
         return self._k * self.dt
 
-    def _compute_window(self, start: int) -> tuple[int, pt.PatientDrive]:
-        per = round(self.window / self.dt)
+    def _compute_window(self, start: int) -> tuple[int, Vec, Vec]:
+        """``(lead, table, spastic)``: the drive of the window from step ``start``, as a
+        :func:`~controller.sim.plant.drive_table` whose row 0 is step ``start - lead``."""
         lead = min(round(1.0 / self.dt), start)
-        t = np.arange(start - lead, start + per) * self.dt
-        return lead, self.patient.drive(t, self.exercise.sample(t), self._rng)
+        t = np.arange(start - lead, start + self._per) * self.dt
+        drive = self.patient.drive(t, self.exercise.sample(t), self._rng)
+        return (lead, *drive_table(drive.compiled()))
 
     def _prefetch_window(self, start: int) -> None:
         self._prefetch[start] = self._compute_window(start)
@@ -138,76 +143,66 @@ class SimulatedRig:
     def _window_index(self) -> int:
         """Index of the current step in the patient's drive; the next window is computed on
         a helper thread while this one is used, so the loop never waits for it."""
-        per = round(self.window / self.dt)
-        start = (self._k // per) * per
-        if start != self._window_start or self._drive is None:
+        k = self._k
+        if not self._window_start <= k < self._window_end:
+            per = self._per
+            start = (k // per) * per
             worker = self._prefetching
             if worker is not None:
                 worker.join()
                 self._prefetching = None
             ready = self._prefetch.pop(start, None)
-            self._lead, self._drive = ready if ready is not None else self._compute_window(start)
-            self._arrays = self._drive.compiled()
-            self._window_start = start
+            self._lead, self._table, self._spastic = (
+                ready if ready is not None else self._compute_window(start)
+            )
+            self._window_start, self._window_end = start, start + per
             self._prefetching = threading.Thread(
                 target=self._prefetch_window, args=(start + per,), daemon=True
             )
             self._prefetching.start()
-        return self._k - self._window_start + self._lead
-
-    def _force(self, i: int) -> tuple[float, float]:
-        q0, q1, w0, w1 = self._y.tolist()
-        x0, x1 = hand(self._packed, q0, q1)
-        v0, v1 = hand_velocity(self._packed, q0, q1, w0, w1)
-        return human_force(
-            i,
-            x0,
-            x1,
-            v0,
-            v1,
-            self._arrays,
-        )
+        return k - self._window_start + self._lead
 
     def read(self) -> RigReading:
-        i = self._window_index()
-        f0, f1 = self._force(i)
+        y = self._state
+        if self._ready != self._k:  # first read, or the first of a window
+            i = self._window_index()
+            rig_force(self._packed, self._table, self._spastic, y, i)
+            self._ready = self._k
         if self._noise_i >= len(self._noise):
-            self._noise = self._noise_rng.standard_normal((1024, 4)).tolist()
+            self._noise = self._noise_block()
             self._noise_i = 0
-        n0, n1, n2, n3 = self._noise[self._noise_i]
+        r = y + self._noise[self._noise_i]
         self._noise_i += 1
-        fn, vn = self.plant.force_noise, self.plant.velocity_noise
-        q0, q1, w0, w1 = self._y.tolist()
-        return RigReading(
-            stamp=self._k * self.dt,
-            q=np.array([q0, q1]),
-            qd=np.array([w0 + vn * n2, w1 + vn * n3]),
-            f_h=np.array([f0 + fn * n0, f1 + fn * n1]),
-        )
+        return RigReading(stamp=self._k * self.dt, q=r[0:2], qd=r[2:4], f_h=r[4:6])
+
+    def _noise_block(self) -> Vec:
+        """The sensor noise of the next 1024 readings (rows as in ``_noise``)."""
+        draw = self._noise_rng.standard_normal((1024, 4))
+        block = np.empty((1024, 6))
+        block[:, 0:2] = -0.0
+        block[:, 2:4] = draw[:, 2:4] * self.plant.velocity_noise
+        block[:, 4:6] = draw[:, 0:2] * self.plant.force_noise
+        return block
 
     def write(self, tau: Vec) -> None:
         i = self._window_index()
-        lim = self.plant.actuator_limit
         t0, t1 = (float(tau[0]), float(tau[1])) if self._enabled else (0.0, 0.0)
-        if not (math.isfinite(t0) and math.isfinite(t1)):  # before min/max: they eat NaN
-            t0 = t1 = 0.0
-        a0 = min(lim[0], max(-lim[0], t0))
-        a1 = min(lim[1], max(-lim[1], t1))
-        q0, q1, w0, w1 = self._y.tolist()
-        self._y[:] = step_period(
+        k = self._k + 1
+        i_next = i + 1 if k < self._window_end else -1
+        rig_step(
             self._packed,
-            q0,
-            q1,
-            w0,
-            w1,
-            a0,
-            a1,
+            self._table,
+            self._spastic,
+            self._state,
+            t0,
+            t1,
             self.dt,
             self.plant.substeps,
             i,
-            self._arrays,
+            i_next,
         )
-        self._k += 1
+        self._k = k
+        self._ready = k if i_next >= 0 else -1
 
     def hand(self) -> Vec:
         """True hand position (m), for tests and demos."""

@@ -263,3 +263,80 @@ def step_period(
         w0 += h / 6.0 * (k1a0 + 2.0 * k2a0 + 2.0 * k3a0 + k4a0)
         w1 += h / 6.0 * (k1a1 + 2.0 * k2a1 + 2.0 * k3a1 + k4a1)
     return q0, q1, w0, w1
+
+
+#: Columns of a drive table (:func:`drive_table`): ``x_int, xd_int, k_int, d_int, f_ext``.
+DRIVE_COLUMNS = 8
+
+
+def drive_table(drive: DriveArrays) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A compiled drive as one C-contiguous ``(N, 8)`` table (columns ``x_int(2), xd_int(2),
+    k_int, d_int, f_ext(2)``) and its ``(3,)`` spastic/Hill vector: two arrays, which
+    numba's dispatcher types far faster than the six of :data:`DriveArrays`."""
+    x_int, xd_int, k_int, d_int, f_ext, spastic = drive
+    table = np.empty((k_int.shape[0], DRIVE_COLUMNS), dtype=np.float64)
+    table[:, 0:2] = x_int
+    table[:, 2:4] = xd_int
+    table[:, 4] = k_int
+    table[:, 5] = d_int
+    table[:, 6:8] = f_ext
+    return table, np.ascontiguousarray(spastic, dtype=np.float64)
+
+
+@numba.njit(cache=True, inline="always")
+def _table_drive(table: NDArray[np.float64], spastic: NDArray[np.float64]) -> DriveArrays:
+    """A :func:`drive_table` as :data:`DriveArrays` (views of ``table``, no copy)."""
+    return table[:, 0:2], table[:, 2:4], table[:, 4], table[:, 5], table[:, 6:8], spastic
+
+
+@numba.njit(cache=True, inline="always")
+def _force_into(P: NDArray[np.float64], y: NDArray[np.float64], k: int, drive: DriveArrays) -> None:
+    """``y[4:6] =`` the :func:`human_force` (N) of drive step ``k`` at the state ``y[0:4]``."""
+    x0, x1 = hand(P, y[0], y[1])
+    v0, v1 = hand_velocity(P, y[0], y[1], y[2], y[3])
+    y[4], y[5] = human_force(k, x0, x1, v0, v1, drive)
+
+
+@numba.njit(cache=True)
+def rig_force(
+    P: NDArray[np.float64],
+    table: NDArray[np.float64],
+    spastic: NDArray[np.float64],
+    y: NDArray[np.float64],
+    k: int,
+) -> None:
+    """``y[4:6] =`` the noise-free patient force (N) of :func:`drive_table` row ``k`` at the
+    state ``y[0:4] = [q rad (2), q̇ rad/s (2)]``."""
+    _force_into(P, y, k, _table_drive(table, spastic))
+
+
+@numba.njit(cache=True)
+def rig_step(
+    P: NDArray[np.float64],
+    table: NDArray[np.float64],
+    spastic: NDArray[np.float64],
+    y: NDArray[np.float64],
+    t0: float,
+    t1: float,
+    dt: float,
+    substeps: int,
+    k: int,
+    k_next: int,
+) -> None:
+    """One write of the simulated rig in a single compiled call. ``y`` is
+    ``[q(2) rad, q̇(2) rad/s, f_h(2) N]``, updated in place: the commanded torque ``(t0, t1)``
+    (N·m; non-finite → 0, then saturated at ``P[13:15]``) is held for one :func:`step_period`
+    with the patient's force of drive row ``k``; then, if ``k_next >= 0``, ``y[4:6]`` becomes
+    the noise-free :func:`human_force` of row ``k_next`` at the new state (else it is left
+    unchanged, for the caller to compute in another window). ``table, spastic`` are a
+    :func:`drive_table`."""
+    drive = _table_drive(table, spastic)
+    if not (math.isfinite(t0) and math.isfinite(t1)):  # before min/max: they eat NaN
+        t0 = 0.0
+        t1 = 0.0
+    a0 = min(P[13], max(-P[13], t0))
+    a1 = min(P[14], max(-P[14], t1))
+    q0, q1, w0, w1 = step_period(P, y[0], y[1], y[2], y[3], a0, a1, dt, substeps, k, drive)
+    y[0], y[1], y[2], y[3] = q0, q1, w0, w1
+    if k_next >= 0:
+        _force_into(P, y, k_next, drive)
