@@ -59,10 +59,13 @@ def _out(row: TherapySession, user: User, detail: bool = False, db: Any = None) 
     if detail and db is not None:
         assert isinstance(data, SessionDetail)
         data.events = [_event(e) for e in service.events_of(db, row.id)]
+        changes = service.param_changes_of(db, row.id)
         data.param_changes = [
-            ParamChangeOut.model_validate(c, from_attributes=True)
-            for c in service.param_changes_of(db, row.id)
+            ParamChangeOut.model_validate(c, from_attributes=True) for c in changes
         ]
+        around = service.params_around(row.params or {}, changes)
+        for out, (before, after) in zip(data.param_changes, around, strict=True):
+            out.radii_before, out.radii_after = _radii_of(before), _radii_of(after)
         if _sees_patients(user):
             notes = service.notes_of(db, row.id)
             data.notes = [NoteOut.model_validate(n, from_attributes=True) for n in notes]
@@ -452,6 +455,15 @@ def session_overview(
     row = _session(db, session_id)
     body = service.overview(db, row.id, width, trace_points, radii(_law(row.params)).as_dict())
     return Response(body, media_type="application/json")
+
+
+def _radii_of(params: dict[str, Any]) -> dict[str, float] | None:
+    """The region radii (m) of a full parameter set, ``None`` if it is not a valid one (a
+    session recorded before a parameter existed)."""
+    try:
+        return dict(radii(_law(params)).as_dict())
+    except (TypeError, ValueError):
+        return None
 
 
 def _law(params: dict[str, Any]) -> Any:

@@ -64,6 +64,13 @@ class ParamChangeOut(BaseModel):
     params: dict[str, Any]
     user: str
     reason: str
+    radii_before: dict[str, float] | None = Field(
+        default=None,
+        description="a_h, a_i, a_r, a_t (m) in force just before the change (null if unknown)",
+    )
+    radii_after: dict[str, float] | None = Field(
+        default=None, description="a_h, a_i, a_r, a_t (m) from the change on (null if unknown)"
+    )
 
 
 class NoteIn(BaseModel):

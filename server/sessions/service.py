@@ -314,6 +314,21 @@ def param_changes_of(db: Session, session_id: str) -> list[SessionParamChange]:
     )
 
 
+def params_around(
+    end: dict[str, Any], changes: list[SessionParamChange]
+) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+    """The full parameter sets just before and just after each of a session's live
+    ``changes`` (in order), from its parameters at the ``end``: each change undone, newest
+    first (a change stores only the values it changed)."""
+    around: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    current = dict(end)
+    for change in reversed(changes):
+        before = {**current, **dict(change.params or {}).get("before", {})}
+        around.append((before, current))
+        current = before
+    return around[::-1]
+
+
 def notes_of(db: Session, session_id: str) -> list[SessionNote]:
     return list(
         db.scalars(

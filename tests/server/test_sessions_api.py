@@ -181,3 +181,33 @@ def test_a_session_needs_a_known_rig_that_is_free(app: FastAPI, therapist: TestC
     busy = therapist.post("/api/sessions", json={"patient_id": pid, "rig_id": rig, "start": False})
     assert busy.status_code == 409 and "busy with another session" in busy.json()["detail"]
     assert len(therapist.get("/api/sessions").json()) == 1
+
+
+def test_each_live_change_carries_the_radii_before_and_after_it(
+    app: FastAPI, therapist: TestClient
+) -> None:
+    """A change of ``a`` (the bands' stiffness shape) moves a_r and a_t with a_h unchanged:
+    the review page cannot derive that from a_h, so each change carries the radii in force
+    just before and from it on, from the full parameters (the law's own ``radii``)."""
+    from controller.law import LawParams, radii
+    from server.sessions.router import _law
+
+    session = _created(therapist)
+    _run(app, session["id"])
+    with app.state.db.sessions() as db:
+        row = db.get(TherapySession, session["id"])
+        assert row is not None
+        first = dict(row.params)
+        steeper = {**first, "a": float(first.get("a", 30.0)) * 2.0}
+        wider = {**steeper, "a_h": float(first["a_h"]) + 0.01, "h_t": 0.02}
+        service.apply_param_change(db, row, seq=1000, t=1.0, params=steeper)
+        service.apply_param_change(db, row, seq=2000, t=2.0, params=wider)
+        service.close_on_server(row, SessionState.STOPPED, "done")
+        db.commit()
+    changes = therapist.get(f"/api/sessions/{session['id']}").json()["param_changes"]
+    expected = [radii(_law(p)).as_dict() for p in (first, steeper, wider)]
+    for change, before, after in zip(changes, expected[:-1], expected[1:], strict=True):
+        assert change["radii_before"] == pytest.approx(before)
+        assert change["radii_after"] == pytest.approx(after)
+    assert expected[1]["a_h"] == expected[0]["a_h"] and expected[1]["a_r"] < expected[0]["a_r"]
+    assert isinstance(_law(first), LawParams)

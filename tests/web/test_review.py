@@ -22,6 +22,8 @@ SEGMENT_S = 20.0
 #: When the config_applied event that changed nothing comes, s from the first sample (off
 #: the chart's 2 s grid lines, so that a mark drawn there could not hide under one).
 LATE_S = 30.7
+#: The bands' shape parameter a (1/m²) of the sessions, and after the live change of a.
+A_BEFORE, A_AFTER = 3000.0, 1500.0
 
 
 def _patient(stack: Stack, code: str) -> int:
@@ -36,10 +38,14 @@ def _patient(stack: Stack, code: str) -> int:
         return int(r.json()["id"])
 
 
-def _stored(stack: Stack, pid: int, *, change: bool, state: str = "completed") -> str:
+def _stored(
+    stack: Stack, pid: int, *, change: bool, state: str = "completed", change_a: bool = False
+) -> str:
     """A finalised session on rig-r: ``2 × SEGMENT_S`` of simulated telemetry, a_h 2.0 cm then
     (``change``) 3.0 cm from a live change at ``SEGMENT_S``; in both sessions a config_applied
-    event of a request that changed none of their parameters at ``LATE_S``."""
+    event of a request that changed none of their parameters at ``LATE_S``. ``change_a``:
+    instead, a_h stays 2.0 cm and the live change halves ``a`` (A_BEFORE → A_AFTER), which
+    widens R-DR (a_r 5.2 → 7.1 cm)."""
     import numpy as np
 
     from controller.protocol import Exercise
@@ -63,6 +69,7 @@ def _stored(stack: Stack, pid: int, *, change: bool, state: str = "completed") -
     samples["t"] += 100.0  # rig time does not start at 0: the page must subtract t0
     at_seq, at_t = int(second["seq"][0]), float(second["t"][0]) + 100.0
     end_a_h = 0.03 if change else 0.02
+    end = {"a_h": 0.02, "a": A_AFTER} if change_a else {"a_h": end_a_h, "a": A_BEFORE}
     late = int(np.searchsorted(samples["t"] - samples["t"][0], LATE_S))
     sid = str(uuid.uuid4())
     with stack.app.state.db.writer() as db:
@@ -72,7 +79,7 @@ def _stored(stack: Stack, pid: int, *, change: bool, state: str = "completed") -
         db.add(
             TherapySession(
                 id=sid, patient_id=pid, rig_id="rig-r", exercise=Exercise().model_dump(),
-                params={"a_h": end_a_h}, state=state, reason="test", created_at=now,
+                params=end, state=state, reason="test", created_at=now,
                 started_at=now, ended_at=now, first_seq=0, last_seq=int(samples["seq"][-1]),
                 created_by="tina",
             )
@@ -80,9 +87,18 @@ def _stored(stack: Stack, pid: int, *, change: bool, state: str = "completed") -
         db.flush()
         add_chunks(db, sid, samples)
         applied: list[tuple[int, float, dict[str, Any]]] = [
-            (int(samples["seq"][late]), float(samples["t"][late]), {"a_h": end_a_h})
+            (int(samples["seq"][late]), float(samples["t"][late]), end)
         ]
-        if change:
+        if change_a:
+            applied.insert(0, (at_seq, at_t, end))
+            db.add(
+                SessionParamChange(
+                    session_id=sid, seq=at_seq, t=at_t, a_h=0.02,
+                    params={"before": {"a": A_BEFORE}, "after": {"a": A_AFTER}},
+                    user="tina", reason="softer restoring band",
+                )
+            )  # fmt: skip
+        elif change:
             applied.insert(0, (at_seq, at_t, {"a_h": 0.03}))
             db.add(
                 SessionParamChange(
@@ -213,3 +229,28 @@ def test_bands_step_at_a_live_change_and_only_real_changes_count(stack: Stack, t
     expect(tab.get_by_test_id("path-legend")).to_contain_text("(a_h 2.0 cm)")
     shot(tab, "20-review-aborted-no-change-768")
     assert offsite == []
+
+
+def test_a_live_change_of_the_band_shape_steps_the_bands_exactly(stack: Stack, tab: Page) -> None:
+    """A live change of ``a`` (a_h unchanged) widens R-DR: the page shades the bands before
+    the change too (it used to leave them blank, unable to derive them from a_h), with the
+    radii the server computed from the full parameters on each side of the change."""
+    pid = _patient(stack, "R-2")
+    sid = _stored(stack, pid, change=False, change_a=True)
+    sign_in(tab, stack.base)
+    tab.set_viewport_size(DESKTOP)
+    tab.goto(stack.url(f"/sessions/{sid}"))
+    expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+    _drawn(tab)
+    shot(tab, "21-review-live-change-of-a-1280")
+    # Shaded on both sides of the change (the chart's scale shows the H-DR band whole and
+    # the start of R-DR, whose outer edge lies beyond the distances recorded).
+    early, late = _columns(tab, [0.25, LATE_S / (2 * SEGMENT_S)])
+    assert early["green"] > 10 and abs(early["green"] - late["green"]) <= 2, (early, late)
+    assert early["amber"] > 0 and late["amber"] > 0, (early, late)
+    expect(tab.get_by_test_id("param-change")).to_contain_text("a 3000 → 1500")
+    # How far the bands moved, from the server's radii: R-DR reaches 5.2 cm, then 7.1 cm.
+    expect(tab.get_by_test_id("param-change-bands")).to_have_text(
+        " — bands: a_r 5.2 → 7.1 cm, a_t 6.2 → 8.1 cm"
+    )
+    expect(tab.get_by_test_id("review")).not_to_contain_text("The bands are not shaded")

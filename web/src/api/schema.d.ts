@@ -1244,6 +1244,20 @@ export interface components {
             params: {
                 [key: string]: unknown;
             };
+            /**
+             * Radii After
+             * @description a_h, a_i, a_r, a_t (m) from the change on (null if unknown)
+             */
+            radii_after?: {
+                [key: string]: number;
+            } | null;
+            /**
+             * Radii Before
+             * @description a_h, a_i, a_r, a_t (m) in force just before the change (null if unknown)
+             */
+            radii_before?: {
+                [key: string]: number;
+            } | null;
             /** Reason */
             reason: string;
             /** Seq */

@@ -154,18 +154,34 @@ function changeWords(c: ParamChange, arrowOnly = false): string {
   return words.length ? words.join(", ") : "parameters changed";
 }
 
+/** How a change moved the outer bands, in words ("a_r 5.2 → 7.1 cm, a_t 6.2 → 8.1 cm"), from
+ * the radii the server computed on each side of it; "" when they did not move or are unknown. */
+function bandWords(c: ParamChange): string {
+  const b = c.radii_before as Radii | null | undefined;
+  const a = c.radii_after as Radii | null | undefined;
+  if (!b || !a) return "";
+  const moved = (["a_r", "a_t"] as const).filter((k) => Math.abs(a[k] - b[k]) >= 0.0005);
+  return moved.map((k) => `${k} ${(b[k] * 100).toFixed(1)} → ${cm(a[k])}`).join(", ");
+}
+
 /** Parameters the radii depend on (controller/law/constants.py ``derive``). */
 const RADII_INPUTS = ["a_h", "a", "p", "h_t", "a_r_reading"];
 
 /** The bands over the session as steps, from the radii at its end (``end``, m) and its live
- * ``changes`` (rig time, s; ``t0`` the first sample's), each undone newest first. A change of
- * a_h alone keeps ``a_i² − a_h²``, ``a_r² − a_h²`` (ln 3 / a, ln(1/p) / a) and ``a_t − a_r``
- * (h_t); before a change of a, p or h_t the radii are unknown here (``null``). */
+ * ``changes`` (rig time, s; ``t0`` the first sample's), each undone newest first. Each change
+ * carries the radii before and after it (the server's, from the full parameters); for one
+ * that does not, a change of a_h alone keeps ``a_i² − a_h²``, ``a_r² − a_h²`` (ln 3 / a,
+ * ln(1/p) / a) and ``a_t − a_r`` (h_t), and before a change of a, p or h_t the radii are
+ * unknown here (``null``). */
 export function bandSteps(changes: ParamChange[], end: Radii, t0: number): BandStep[] {
   const steps: BandStep[] = [];
   let cur: Radii | null = end;
   for (const c of [...changes].reverse()) {
-    steps.unshift({ from: Math.max(0, c.t - t0), radii: cur });
+    steps.unshift({ from: Math.max(0, c.t - t0), radii: (c.radii_after as Radii | null | undefined) ?? cur });
+    if (c.radii_before) {
+      cur = c.radii_before as Radii;
+      continue;
+    }
     const moved = Object.keys(after(c)).filter((k) => RADII_INPUTS.includes(k));
     if (!cur || !moved.length) continue;
     const b = before(c).a_h;
@@ -305,6 +321,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
                   at {(c.t - t0).toFixed(1)} s: {changeWords(c)}
                   {c.user ? ` by ${c.user}` : ""}
                   {c.reason ? ` (${c.reason})` : ""}
+                  {bandWords(c) ? <span data-testid="param-change-bands"> — bands: {bandWords(c)}</span> : null}
                 </li>
               ))}
             </ul>
