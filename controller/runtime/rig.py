@@ -11,7 +11,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,9 +24,10 @@ from controller.sim.trajectories import Trajectory
 Vec = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class RigReading:
-    """One sensor sample: time stamp (s, monotonic), joints (rad, rad/s), handle force (N)."""
+class RigReading(NamedTuple):
+    """One sensor sample: time stamp (s, monotonic), joints (rad, rad/s), handle force (N).
+    Immutable, and a named tuple rather than a frozen dataclass: it is built every tick, and
+    a frozen dataclass's constructor costs twice as much."""
 
     stamp: float
     q: Vec
