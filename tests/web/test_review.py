@@ -254,3 +254,28 @@ def test_a_live_change_of_the_band_shape_steps_the_bands_exactly(stack: Stack, t
         " — bands: a_r 5.2 → 7.1 cm, a_t 6.2 → 8.1 cm"
     )
     expect(tab.get_by_test_id("review")).not_to_contain_text("The bands are not shaded")
+
+
+def test_the_charts_follow_the_window_when_it_narrows(stack: Stack, tab: Page) -> None:
+    """A tablet turned from landscape to portrait: the review's charts shrink with the window
+    (no sideways scrolling, no chart wider than the page) and grow back."""
+    pid = _patient(stack, "R-3")
+    sid = _stored(stack, pid, change=True)
+    sign_in(tab, stack.base)
+    tab.set_viewport_size(DESKTOP)
+    tab.goto(stack.url(f"/sessions/{sid}"))
+    expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+    _drawn(tab)
+    widest = (
+        "() => Math.max(...[...document.querySelectorAll('canvas')]"
+        ".map((c) => c.getBoundingClientRect().right))"
+    )
+    assert tab.evaluate(widest) > TABLET["width"]
+    tab.set_viewport_size(TABLET)
+    narrow = TABLET["width"]
+    tab.wait_for_function(
+        f"() => ({widest})() <= {narrow} && document.documentElement.scrollWidth <= {narrow}"
+    )
+    shot(tab, "22-review-turned-to-portrait-768")
+    tab.set_viewport_size(DESKTOP)
+    tab.wait_for_function(f"() => ({widest})() > {TABLET['width'] + 100}")

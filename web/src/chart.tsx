@@ -141,7 +141,7 @@ export function Chart(props: ChartProps) {
   return (
     <figure class="chart" data-testid={props.testId} aria-label={props.title}>
       <figcaption>{props.title}</figcaption>
-      <div ref={host} />
+      <div ref={host} class="chart-host" />
     </figure>
   );
 }
