@@ -139,9 +139,7 @@ def test_the_what_if_says_its_a_h_is_the_one_at_the_end_of_the_session(
     sign_in(tab, stack.base, path=f"/sessions/{sid}")
     expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
     card = tab.get_by_test_id("what-if")
-    expect(card).to_contain_text(
-        "The a_h at the end of this session (after any live change): 3.0 cm."
-    )
+    expect(card).to_contain_text("This session ran with a_h 3.0 cm throughout.")
     expect(card).not_to_contain_text("Session a_h")
     _shots(
         tab,

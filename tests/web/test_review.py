@@ -215,6 +215,9 @@ def test_bands_step_at_a_live_change_and_only_real_changes_count(stack: Stack, t
         expect(tab.get_by_test_id("path-legend")).to_contain_text(
             "at the end of the session (a_h 3.0 cm; 2.0 cm at the start)"
         )
+        expect(tab.get_by_test_id("what-if")).to_contain_text(
+            "This session ran with a_h 2.0 cm at the start and 3.0 cm at the end (changed live)"
+        )
     # The aborted session's only config_applied event changed nothing: no change, no mark, and
     # one band height over its whole time.
     tab.goto(stack.url(f"/sessions/{aborted}"))

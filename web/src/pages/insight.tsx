@@ -70,8 +70,9 @@ function row(label: string, rec: string, pred: string) {
   );
 }
 
-/** The what-if card of an ended session; ``aH`` is its a_h (m) at the end (the session's params follow its live changes). */
-export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number }) {
+/** The what-if card of an ended session; ``aH`` is its a_h (m) at the end (the session's params follow its live changes),
+ * ``startAH`` the one at its start when a live change moved it (else ``null``). */
+export function WhatIfCard({ sessionId, aH, startAH = null }: { sessionId: string; aH: number; startAH?: number | null }) {
   const [value, setValue] = useState((aH * 100).toFixed(1));
   const [tries, setTries] = useState<WhatIf[]>([]);
   const [busy, setBusy] = useState(false);
@@ -109,7 +110,15 @@ export function WhatIfCard({ sessionId, aH }: { sessionId: string; aH: number })
     <section class="card" data-testid="what-if">
       <h2>What if? Replay this session with another free band</h2>
       <p class="muted">
-        A model of this patient, fitted to this recording, re-runs the exercise in the simulator with the a_h you choose. The a_h at the end of this session (after any live change): <span data-testid="what-if-session-a-h">{cm(aH)}</span>. Read a prediction as a direction and a size, not a promise: a patient may move differently when the band changes.
+        A model of this patient, fitted to this recording, re-runs the exercise in the simulator with the a_h you choose. {startAH != null && startAH !== aH ? (
+          <>
+            This session ran with a_h {cm(startAH)} at the start and <span data-testid="what-if-session-a-h">{cm(aH)}</span> at the end (changed live); the recording compared below is the whole session.
+          </>
+        ) : (
+          <>
+            This session ran with a_h <span data-testid="what-if-session-a-h">{cm(aH)}</span> throughout.
+          </>
+        )} Read a prediction as a direction and a size, not a promise: a patient may move differently when the band changes.
       </p>
       <form onSubmit={run} class="row">
         <label>

@@ -346,7 +346,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
         )}
         {stops.length > 0 && <StopRecords sessionId={s.id} t0={t0} />}
       </section>
-      {["completed", "stopped", "aborted"].includes(s.state) && <WhatIfCard sessionId={s.id} aH={Number((s.params as Record<string, number>).a_h ?? 0)} />}
+      {["completed", "stopped", "aborted"].includes(s.state) && <WhatIfCard sessionId={s.id} aH={Number((s.params as Record<string, number>).a_h ?? 0)} startAH={startAh} />}
       <section class="card">
         <h2>Notes</h2>
         <Notes sessionId={s.id} />
