@@ -58,6 +58,8 @@ services:
       REHAB_ZENOH_MODE: client
       REHAB_ZENOH_CONNECT: '["tls/zenoh:7447"]'
       REHAB_PKI_DIR: /pki
+      # the clinic's time zone (IANA name) for recommendations and reports
+      REHAB_TIMEZONE: ${REHAB_TIMEZONE:-UTC}
     volumes:
       - ./deploy/pki/server:/pki:ro
     ports:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from datetime import UTC, datetime, tzinfo
 from functools import lru_cache
 from typing import Literal
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 #: The secret used in demo mode only; refused otherwise.
@@ -46,6 +48,10 @@ class Settings(BaseSettings):
     #: before it finalises the session with what is stored (and audits the loss), s.
     rig_journal_wait_s: float = Field(default=600.0, gt=0.0, le=7 * 86400.0)
     web_dir: str = ""
+    #: The clinic's time zone (an IANA name such as ``Australia/Sydney``) for the days and
+    #: times the server writes out in words: recommendations and reports. Empty: the server
+    #: machine's own. Stored times stay UTC; the dashboard shows them in the browser's zone.
+    timezone: str = ""
 
     # --- input --------------------------------------------------------------------------
     #: Largest request body, bytes; refused with 413 before it is read.
@@ -76,6 +82,26 @@ class Settings(BaseSettings):
     #: most this often, s (reads do not write on every request).
     session_touch_s: float = Field(default=60.0, ge=0.0, le=3600.0)
     token_touch_s: float = Field(default=300.0, ge=0.0, le=86400.0)
+
+    @field_validator("timezone")
+    @classmethod
+    def _known_zone(cls, value: str) -> str:
+        if value:
+            try:
+                ZoneInfo(value)
+            except (ZoneInfoNotFoundError, ValueError) as exc:
+                raise ValueError(
+                    f"REHAB_TIMEZONE={value!r} is not a time zone: use an IANA name such as "
+                    "Europe/Rome or UTC, or leave it empty for the machine's own"
+                ) from exc
+        return value
+
+    @property
+    def zone(self) -> tzinfo:
+        """The clinic's time zone (:attr:`timezone`, else the machine's)."""
+        if self.timezone:
+            return ZoneInfo(self.timezone)
+        return datetime.now().astimezone().tzinfo or UTC
 
     def checked(self) -> Settings:
         """``self`` if safe to run; :class:`SettingsError` otherwise."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Sequence
-from datetime import datetime
+from datetime import UTC, datetime, tzinfo
 from typing import Any
 
 import matplotlib
@@ -291,12 +291,16 @@ def _table(rows: list[list[Any]], widths: Sequence[float], header: bool = True) 
     return table
 
 
-def _when(value: datetime | None) -> str:
-    return value.strftime("%Y-%m-%d %H:%M UTC") if value else "n/a"
+def _when(value: datetime | None, zone: tzinfo) -> str:
+    """A stored time (UTC) in the clinic's ``zone``, with the zone's name."""
+    if value is None:
+        return "n/a"
+    local = (value if value.tzinfo else value.replace(tzinfo=UTC)).astimezone(zone)
+    return local.strftime("%Y-%m-%d %H:%M ") + (local.tzname() or "")
 
 
-def session_report(db: Session, row: TherapySession) -> bytes:
-    """The PDF bytes of the session's report."""
+def session_report(db: Session, row: TherapySession, zone: tzinfo = UTC) -> bytes:
+    """The PDF bytes of the session's report; times in the clinic's ``zone``."""
     styles = getSampleStyleSheet()
     small = ParagraphStyle("small", parent=styles["BodyText"], fontSize=8, leading=10)
     h2 = styles["Heading2"]
@@ -325,10 +329,11 @@ def session_report(db: Session, row: TherapySession) -> bytes:
         ["Date of birth", patient.date_of_birth.isoformat() if patient.date_of_birth else "n/a"],
         ["Affected side", patient.affected_side or "n/a"],
         ["Therapist", therapist_name or "n/a"],
-        ["Date", _when(row.started_at or row.created_at)],
+        ["Date", _when(row.started_at or row.created_at, zone)],
         [
             "Ended",
-            f"{_when(row.ended_at)} — {row.state}" + (f" ({row.reason})" if row.reason else ""),
+            f"{_when(row.ended_at, zone)} — {row.state}"
+            + (f" ({row.reason})" if row.reason else ""),
         ],
         ["Rig", row.rig_id],
         ["Exercise", exercise],
@@ -404,7 +409,8 @@ def session_report(db: Session, row: TherapySession) -> bytes:
         story.append(Paragraph("No notes.", small))
     for note in notes:
         text = note.text.replace("&", "&amp;").replace("<", "&lt;").replace("\n", "<br/>")
-        story.append(Paragraph(f"<b>{note.author}</b>, {_when(note.created_at)}: {text}", small))
+        when = _when(note.created_at, zone)
+        story.append(Paragraph(f"<b>{note.author}</b>, {when}: {text}", small))
     story.append(Paragraph("Progress against earlier sessions", h2))
     history = [
         r
@@ -420,7 +426,7 @@ def session_report(db: Session, row: TherapySession) -> bytes:
         m = r.metrics or {}
         mark = " (this)" if r.id == row.id else ""
         hrows.append([
-            _when(r.started_at or r.created_at)[:16] + mark,
+            _when(r.started_at or r.created_at, zone)[:16] + mark,
             _fmt("rms_error_m", (r.params or {}).get("a_h")),
             _fmt("time_fraction.H-DR", _get(m, "time_fraction.H-DR")),
             _fmt("rms_error_m", m.get("rms_error_m")),

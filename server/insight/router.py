@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
 from controller.law import LawParams
-from server.deps import DB, PathId, SessionIdPath, Staff, Therapist
+from server.deps import DB, AppSettings, PathId, SessionIdPath, Staff, Therapist
 from server.errors import DomainError, not_found
 from server.inputs import Id, Line, Number
 from server.insight import forensics
@@ -232,14 +232,16 @@ def patient_stops(patient_id: PathId, user: Therapist, db: DB) -> dict[str, Any]
     response_class=Response,
     responses={200: {"content": {"application/pdf": {}}}},
 )
-def report_pdf(session_id: SessionIdPath, user: Therapist, db: DB) -> Response:
+def report_pdf(
+    session_id: SessionIdPath, user: Therapist, db: DB, settings: AppSettings
+) -> Response:
     """The session report for the patient's file (PDF; therapists and admins)."""
     from server.insight.report import session_report
 
     row = _session(db, session_id)
     if row.state in (SessionState.CREATED.value, SessionState.CANCELLED.value):
         raise DomainError(409, f"session is {row.state}; it has nothing to report")
-    pdf = session_report(db, row)
+    pdf = session_report(db, row, settings.zone)
     headers = {"Content-Disposition": f'attachment; filename="session-{row.id}.pdf"'}
     return Response(pdf, media_type="application/pdf", headers=headers)
 

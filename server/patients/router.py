@@ -8,7 +8,7 @@ from typing import Any
 from fastapi import APIRouter, Query, Request
 
 from server.audit.service import record
-from server.deps import DB, PathId, Therapist
+from server.deps import DB, AppSettings, PathId, Therapist
 from server.errors import DomainError, conflict
 from server.patients import service
 from server.patients.models import Patient
@@ -146,11 +146,13 @@ def unarchive_patient(patient_id: PathId, user: Therapist, db: DB) -> PatientOut
     return _out(service.set_archived(db, user, patient, False))
 
 
-def _current(db: DB, patient: Patient, body: RecommendationAnswer) -> dict[str, Any]:
+def _current(
+    db: DB, patient: Patient, body: RecommendationAnswer, settings: AppSettings
+) -> dict[str, Any]:
     """The patient's recommendation now, which must be the one the client answers."""
     from server.sessions.service import recommendation
 
-    _, rec, current = recommendation(db, patient)
+    _, rec, current = recommendation(db, patient, settings.zone)
     if rec["change"] == "keep":
         raise conflict(f"there is nothing to answer: the recommendation is to keep a_h at "
                        f"{current * 100:.1f} cm")  # fmt: skip
@@ -164,7 +166,11 @@ def _current(db: DB, patient: Patient, body: RecommendationAnswer) -> dict[str, 
 
 @router.post("/{patient_id}/recommendation/dismiss", response_model=RecommendationOut)
 def dismiss_recommendation(
-    patient_id: PathId, body: RecommendationAnswer, user: Therapist, db: DB
+    patient_id: PathId,
+    body: RecommendationAnswer,
+    user: Therapist,
+    db: DB,
+    settings: AppSettings,
 ) -> RecommendationOut:
     """Dismiss the recommended next ``a_h`` (audited ``recommendation_dismissed``: who, when,
     which recommendation, the optional reason). It stays dismissed until a new one differs
@@ -174,7 +180,7 @@ def dismiss_recommendation(
     patient = service.get_patient(db, patient_id)
     if patient.archived:
         raise conflict(f"patient {patient.code!r} is archived")
-    rec = _current(db, patient, body)
+    rec = _current(db, patient, body, settings)
     record(db, user, DISMISSED, entity="patient", entity_id=patient.id,
            new=recommendation_key(rec), reason=body.reason)  # fmt: skip
     db.flush()
@@ -186,13 +192,18 @@ def dismiss_recommendation(
 
 @router.post("/{patient_id}/recommendation/approve", response_model=RecommendationOut)
 def approve_recommendation(
-    patient_id: PathId, body: RecommendationAnswer, request: Request, user: Therapist, db: DB
+    patient_id: PathId,
+    body: RecommendationAnswer,
+    request: Request,
+    user: Therapist,
+    db: DB,
+    settings: AppSettings,
 ) -> RecommendationOut:
     """Approve the recommended next ``a_h``: one change of the patient's ``a_h``, audited as
     ``parameter_changed`` with the reason ``recommendation approved (…)`` and sent to a
     running session's rig like any change (409 with nothing changed if the rig refuses)."""
     patient = service.get_patient(db, patient_id)
-    rec = _current(db, patient, body)
+    rec = _current(db, patient, body, settings)
     before = service.effective_params(patient).a_h
     why = (f"recommendation approved ({rec['change']} {before * 100:.1f} → "
            f"{rec['recommended_a_h'] * 100:.1f} cm)")  # fmt: skip

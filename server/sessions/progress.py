@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from datetime import datetime
+from datetime import UTC, datetime, tzinfo
 from typing import Any, Literal
 
 __all__ = [
@@ -101,14 +101,17 @@ def _label(entry: Mapping[str, Any], index: int) -> Any:
 _MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
 
 
-def _name(entry: Mapping[str, Any], index: int) -> str:
+def _name(entry: Mapping[str, Any], index: int, zone: tzinfo) -> str:
     """The session as a therapist reads it: its number in ``history`` (1 = oldest, the
-    progress chart's "session number") and its day (``started_at``, e.g. ``"14 Dec"``)."""
+    progress chart's "session number") and its day in the clinic's ``zone`` (``started_at``,
+    e.g. ``"14 Dec"``; a time without a zone is taken as UTC)."""
     started = entry.get("started_at")
     try:
         day = datetime.fromisoformat(str(started)) if started else None
     except ValueError:
         day = None
+    if day is not None:
+        day = (day if day.tzinfo else day.replace(tzinfo=UTC)).astimezone(zone)
     when = f" ({day.day} {_MONTHS[day.month - 1]})" if day is not None else ""
     return f"{index + 1}{when}"
 
@@ -145,6 +148,7 @@ def recommend_a_h(
     step: float = 0.005,
     lo: float = 0.0,
     hi: float = 0.3,
+    zone: tzinfo = UTC,
 ) -> dict[str, Any]:
     """Recommend the next free-band radius ``a_h`` (m) by the rule of the module docstring.
 
@@ -158,6 +162,8 @@ def recommend_a_h(
         Change per recommendation (m), ≥ 0.
     lo, hi
         Limits of the recommendation (m), ``lo ≤ hi``.
+    zone
+        The clinic's time zone, for the day a session is named by.
 
     Returns
     -------
@@ -178,7 +184,7 @@ def recommend_a_h(
     if lo > hi:
         raise ValueError(f"lo = {lo!r} must not exceed hi = {hi!r}")
 
-    flat = [(_label(e, i), _name(e, i), _flat(e)) for i, e in enumerate(history)]
+    flat = [(_label(e, i), _name(e, i, zone), _flat(e)) for i, e in enumerate(history)]
     finished = [(label, name, e) for label, name, e in flat if _finished(e)]
 
     def result(rule: Change, why: str, based_on: list[Any]) -> dict[str, Any]:

@@ -17,7 +17,16 @@ from controller.law import radii
 from controller.protocol import RegionParams
 from server.audit.service import record
 from server.auth.models import Role, User
-from server.deps import DB, MAX_ID, PathId, RigIdPath, SessionIdPath, Staff, Therapist
+from server.deps import (
+    DB,
+    MAX_ID,
+    AppSettings,
+    PathId,
+    RigIdPath,
+    SessionIdPath,
+    Staff,
+    Therapist,
+)
 from server.errors import DomainError, not_found
 from server.patients.models import Patient
 from server.sessions import service
@@ -583,7 +592,7 @@ def state_of_flags(flags: int) -> str:
 
 
 @router.get("/patients/{patient_id}/progress")
-def progress(patient_id: PathId, user: Therapist, db: DB) -> dict[str, Any]:
+def progress(patient_id: PathId, user: Therapist, db: DB, settings: AppSettings) -> dict[str, Any]:
     """Metrics across a patient's sessions and the recommended next ``a_h`` (approved or
     dismissed by the therapist: ``POST /api/patients/{id}/recommendation/approve|dismiss``);
     ``dismissed`` says who dismissed this very recommendation, when and why (else null)."""
@@ -592,7 +601,7 @@ def progress(patient_id: PathId, user: Therapist, db: DB) -> dict[str, Any]:
     patient = db.get(Patient, patient_id)
     if patient is None:
         raise not_found("patient")
-    history, rec, current = service.recommendation(db, patient)
+    history, rec, current = service.recommendation(db, patient, settings.zone)
     return {
         "patient_id": patient_id,
         "sessions": [

@@ -7,6 +7,7 @@ import threading
 import uuid
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
+from datetime import UTC, tzinfo
 from typing import Any
 
 import numpy as np
@@ -451,10 +452,11 @@ def history_entry(db: Session, row: TherapySession) -> dict[str, Any]:
 
 
 def recommendation(
-    db: Session, patient: Patient
+    db: Session, patient: Patient, zone: tzinfo = UTC
 ) -> tuple[list[dict[str, Any]], dict[str, Any], float]:
     """``(history, recommendation, current a_h in m)`` of a patient: the finished sessions
-    oldest first and :func:`server.sessions.progress.recommend_a_h` over them."""
+    oldest first and :func:`server.sessions.progress.recommend_a_h` over them (sessions
+    named by their day in the clinic's ``zone``)."""
     from server.patients.service import effective_params
     from server.sessions.progress import recommend_a_h
 
@@ -465,7 +467,7 @@ def recommendation(
     )
     history = [history_entry(db, r) for r in rows if r.metrics is not None]
     current = effective_params(patient).a_h
-    return history, recommend_a_h(history, current), current
+    return history, recommend_a_h(history, current, zone=zone), current
 
 
 def recommendation_key(rec: dict[str, Any]) -> dict[str, Any]:

@@ -105,3 +105,31 @@ def test_the_report_is_for_therapists_of_an_ended_session(
 @pytest.fixture(autouse=True)
 def _poppler() -> None:
     assert shutil.which("pdftotext"), POPPLER
+
+
+def test_the_report_gives_times_in_the_clinics_time_zone(
+    app: FastAPI, therapist: TestClient, tmp_path: Path
+) -> None:
+    """``REHAB_TIMEZONE``: the report's times in the clinic's zone, named (a Sydney clinic's
+    9 am session is not "22:00 UTC" of the day before)."""
+    from datetime import UTC, datetime
+    from zoneinfo import ZoneInfo
+
+    db = app.state.db
+    sid = store_session(db, add_patient(db), EDGE_RIDER, duration=6.0)
+    started = datetime(2026, 12, 13, 22, 30, tzinfo=UTC)  # 09:30 on the 14th in Sydney
+    with db.sessions() as s:
+        row = s.get(TherapySession, sid)
+        assert row is not None
+        row.started_at = started
+        s.commit()
+    app.state.settings = app.state.settings.model_copy(update={"timezone": "Australia/Sydney"})
+    r = therapist.get(f"/api/sessions/{sid}/report.pdf")
+    assert r.status_code == 200, r.text
+    pdf = tmp_path / "report.pdf"
+    pdf.write_bytes(r.content)
+    text = _text(pdf)
+    local = started.astimezone(ZoneInfo("Australia/Sydney"))
+    assert local.strftime("%Y-%m-%d %H:%M") == "2026-12-14 09:30"
+    assert "2026-12-14 09:30 AEDT" in text, text[:600]
+    assert "UTC" not in text

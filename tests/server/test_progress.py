@@ -330,3 +330,18 @@ def test_property_the_reason_has_no_id_no_metres_and_lengths_to_a_tenth_of_a_cm(
     assert not any(entry["id"] in reason for entry in history), reason
     assert not re.search(r"\d m\b|mm\b|\d\.\d{2,}", reason), reason
     assert all(re.fullmatch(r"-?\d+\.\d", x) for x in re.findall(r"(\S+) cm\b", reason)), reason
+
+
+def test_a_session_is_named_by_its_day_in_the_clinics_time_zone() -> None:
+    """A session at 09:30 in Sydney is stored as 22:30 UTC of the day before: the reason
+    names it by the clinic's day (the day the therapist saw the patient)."""
+    from zoneinfo import ZoneInfo
+
+    history = [
+        {**session(0.9, ident=f"s{i}"), "started_at": f"2026-12-1{i}T22:30:00+00:00"}
+        for i in range(3)
+    ]
+    utc = recommend_a_h(history, 0.02)["reason"]
+    sydney = recommend_a_h(history, 0.02, zone=ZoneInfo("Australia/Sydney"))["reason"]
+    assert "sessions 1 (10 Dec), 2 (11 Dec), 3 (12 Dec)" in utc
+    assert "sessions 1 (11 Dec), 2 (12 Dec), 3 (13 Dec)" in sydney
