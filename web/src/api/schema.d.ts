@@ -534,7 +534,17 @@ export interface paths {
         };
         /**
          * Export Csv
-         * @description Every stored sample at full rate, as CSV.
+         * @description Every stored sample at full rate, as CSV, one row per control period, in SI units:
+         *     ``seq`` (sample number), ``t`` (s since the rig's process started, exact), ``q_0, q_1``
+         *     (joint angles, rad), ``qd_0, qd_1`` (rad/s), ``x_0, x_1`` (hand position in the rig's
+         *     base frame, m), ``x_des_0, x_des_1`` (the path's desired point, m), ``f_h_0, f_h_1``
+         *     (the patient's measured force, N), ``f_allowed_0, f_allowed_1`` (the part of it the law
+         *     lets act, N), ``tau_0, tau_1`` (commanded joint torques, N·m), ``region`` (0 H-DR, 1
+         *     R-DR, 2 TS-SR, 3 SS-SR), ``sector`` (0 RR, 1 PR, 2 CR: the interaction controller's
+         *     sector), ``k_p`` (restoring stiffness applied, N/m), ``w`` (the path's clock rate, 0–1)
+         *     and ``flags`` (bits: 1 guard, 2 torque limit, 4 force limit, 8 stopped, 16 emergency
+         *     stop, 32 fault, 64 in a session, 128 parameter change fading in). About 170 bytes per
+         *     row: a 30-minute session is about 300 MB.
          */
         get: operations["export_csv_api_sessions__session_id__export_csv_get"];
         put?: never;
