@@ -252,6 +252,8 @@ def test_a_live_change_of_the_band_shape_steps_the_bands_exactly(stack: Stack, t
     assert early["green"] > 10 and abs(early["green"] - late["green"]) <= 2, (early, late)
     assert early["amber"] > 0 and late["amber"] > 0, (early, late)
     expect(tab.get_by_test_id("param-change")).to_contain_text("a 3000 → 1500")
+    # 40 000 samples of about 170 bytes: the export says what it will weigh.
+    expect(tab.get_by_test_id("csv")).to_have_text("Export CSV (every sample, about 6.8 MB)")
     # How far the bands moved, from the server's radii: R-DR reaches 5.2 cm, then 7.1 cm.
     expect(tab.get_by_test_id("param-change-bands")).to_have_text(
         " — bands: a_r 5.2 → 7.1 cm, a_t 6.2 → 8.1 cm"

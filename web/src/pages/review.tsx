@@ -121,6 +121,12 @@ function Notes({ sessionId }: { sessionId: string }) {
   );
 }
 
+/** The CSV export's size for ``samples`` rows (about 170 bytes each, see the API), in words. */
+function csvSize(samples: number): string {
+  const mb = (samples * 170) / 1e6;
+  return mb < 1 ? `${Math.max(1, Math.round(mb * 1000))} kB` : `${mb < 10 ? mb.toFixed(1) : Math.round(mb)} MB`;
+}
+
 type ParamChange = Schemas["ParamChangeOut"];
 type Radii = { a_h: number; a_i: number; a_r: number; a_t: number };
 /** The radii (m) in force from ``from`` (s from the session's first sample) on; ``null`` where
@@ -263,7 +269,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
         </h1>
         <div class="row">
           <a class="button secondary" href={`/api/sessions/${s.id}/export.csv`} download data-testid="csv">
-            Export CSV (every sample)
+            Export CSV (every sample{s.samples_stored ? `, about ${csvSize(s.samples_stored)}` : ""})
           </a>
           {["completed", "stopped", "aborted"].includes(s.state) && <ReportLink sessionId={s.id} />}
           <a class="button secondary" href={`/patients/${s.patient_id}`}>
