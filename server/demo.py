@@ -80,8 +80,9 @@ DEMO_HISTORY: dict[str, tuple[DemoSession, ...]] = {
         DemoSession("intent", "S2"),
     ),
 }
-#: Simulated length of each seeded session (s at 1 kHz): a short exercise block.
-DEMO_SESSION_S = 30.0
+#: Simulated length of each seeded session (s at 1 kHz): a short exercise block, as long as
+#: the shortest session the recommendation counts (``progress.MIN_SESSION_S``).
+DEMO_SESSION_S = 60.0
 DEMO_RIG = "rig-1"
 #: ``sessions.reason`` of the seeded sessions (so they can be told from recorded ones).
 DEMO_REASON = "demo history, simulated"

@@ -49,7 +49,7 @@ def test_demo_history_is_simulated_stored_and_finalised_once(tmp_path: Path) -> 
     from server.patients.models import Patient
     from server.patients.service import effective_params
     from server.sessions.models import TherapySession
-    from server.sessions.service import load_samples
+    from server.sessions.service import load_samples, recommendation
 
     url = f"sqlite:///{tmp_path / 'demo.db'}"
     upgrade(url)
@@ -73,6 +73,7 @@ def test_demo_history_is_simulated_stored_and_finalised_once(tmp_path: Path) -> 
         stages = {row.patient.stage_id for row in rows}
         assert len(stages) == len(DEMO_HISTORY)  # patients at different stages now
 
+        changes_seen: set[str] = set()
         for patient in session.scalars(select(Patient)):
             history = list(
                 session.scalars(
@@ -100,9 +101,15 @@ def test_demo_history_is_simulated_stored_and_finalised_once(tmp_path: Path) -> 
                 i for i in range(1, len(history)) if history[i].params != history[i - 1].params
             ]
             assert len(changes) == len(moved), patient.code
+            # each patient's seeded history is long enough for a recommendation in words
+            # (seeded sessions shorter than a minute all read "not enough sessions")
+            _, rec, _ = recommendation(session, patient)
+            assert "not enough sessions" not in rec["reason"], (patient.code, rec["reason"])
+            changes_seen.add(rec["change"])
             for entry, i in zip(changes, moved, strict=True):
                 before, after = history[i - 1].started_at, history[i].started_at
                 assert before is not None and after is not None
                 assert before < entry.at < after
                 assert entry.reason
+        assert changes_seen == {"keep", "widen", "narrow"}  # the demo shows all three
     db.engine.dispose()

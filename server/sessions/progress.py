@@ -53,8 +53,10 @@ __all__ = [
 
 #: Session states whose metrics count.
 FINISHED_STATES = frozenset({"completed", "stopped"})
-#: Sessions shorter than this (s) do not count.
+#: Sessions shorter than this (s) do not count. A minute's exercise recorded at 1 kHz spans
+#: 59.999 s from its first sample to its last: the comparison allows a second for that.
 MIN_SESSION_S = 60.0
+_LENGTH_TOLERANCE_S = 1.0
 #: Widen needs at least this fraction of time in H-DR in each of the last 3 sessions.
 HDR_WIDEN_AT = 0.8
 #: Narrow when either of the last 2 sessions spent less than this fraction in H-DR.
@@ -122,7 +124,7 @@ def _finished(entry: Mapping[str, Any]) -> bool:
     return (
         (state is None or str(state) in FINISHED_STATES)
         and isinstance(entry.get("time_fraction"), Mapping)
-        and (duration is None or duration >= MIN_SESSION_S)
+        and (duration is None or duration >= MIN_SESSION_S - _LENGTH_TOLERANCE_S)
     )
 
 
@@ -224,7 +226,8 @@ def recommend_a_h(
     if len(finished) < _WIDEN_WINDOW:
         return result(
             "keep",
-            f"not enough sessions ({len(finished)} finished, {_WIDEN_WINDOW} needed)",
+            f"not enough sessions of at least a minute yet ({len(finished)} of the "
+            f"{_WIDEN_WINDOW} needed; shorter or unfinished ones are not counted)",
             [label for label, _, _ in finished],
         )
 
@@ -265,26 +268,27 @@ def recommend_a_h(
         else f"{_cm(r)} ({'within' if r <= lim + _EPS else 'over'} the {_cm(lim)} limit)"
         for r, lim in zip(errors, limits, strict=True)
     )
+    stops_text = ", ".join("n/a" if c is None else str(c) for c in stops_list)
     numbers = (
-        f"sessions {', '.join(names)}: H-DR time "
-        f"{', '.join(_pct(h) for h in hdrs)}; safety stops "
-        f"{', '.join('n/a' if c is None else str(c) for c in stops_list)}; RMS error {errors_text}"
+        f"sessions {', '.join(names)} had {', '.join(_pct(h) for h in hdrs)} of the time in "
+        f"H-DR; safety stops {stops_text}; RMS error {errors_text} (the typical distance "
+        "from the path)"
+    )
+    wanted = (
+        f"at least {_pct(HDR_WIDEN_AT)} of the time in H-DR (the free band), no safety stop "
+        f"and an RMS error within {RMS_WIDEN_FACTOR:g} × a_h"
     )
     if widen:
         return result(
             "widen",
-            f"in each of the last {_WIDEN_WINDOW} sessions the hand spent at least "
-            f"{_pct(HDR_WIDEN_AT)} of the time in H-DR, with no safety stop and an RMS error "
-            f"within {RMS_WIDEN_FACTOR:g}·a_h ({numbers})",
+            f"each of the last {_WIDEN_WINDOW} sessions had {wanted}: {numbers}",
             labels,
         )
     return result(
         "keep",
-        f"widening needs at least {_pct(HDR_WIDEN_AT)} of the time in H-DR, no safety stop "
-        f"and an RMS error within {RMS_WIDEN_FACTOR:g}·a_h in each of the last "
-        f"{_WIDEN_WINDOW} sessions, narrowing a safety stop or less than "
-        f"{_pct(HDR_NARROW_BELOW)} of the time in H-DR in one of the last {_NARROW_WINDOW}; "
-        f"neither holds ({numbers})",
+        f"widening needs, in each of the last {_WIDEN_WINDOW} sessions, {wanted}; narrowing "
+        f"needs a safety stop, or under {_pct(HDR_NARROW_BELOW)} of the time in H-DR, in one "
+        f"of the last {_NARROW_WINDOW}. Neither holds: {numbers}",
         labels,
     )
 
