@@ -9,6 +9,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gzip
+import hashlib
+import html
 import logging
 import socket
 import time
@@ -20,7 +22,7 @@ from urllib.parse import quote, urlsplit
 import viser
 import websockets
 from fastapi import APIRouter, Request, WebSocket, WebSocketDisconnect
-from fastapi.responses import RedirectResponse, Response
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import HTTPConnection
@@ -43,9 +45,18 @@ _CLIENT = Path(viser.__file__).resolve().parent / "client" / "build" / "index.ht
 
 
 @lru_cache(maxsize=1)
-def _page() -> tuple[bytes, bytes]:
+def _page() -> tuple[bytes, bytes, str]:
+    """viser's page, gzipped, and its entity tag."""
     raw = _CLIENT.read_bytes()
-    return raw, gzip.compress(raw, 6)
+    return raw, gzip.compress(raw, 6), '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
+
+
+_MISSING = """<!doctype html><html lang="en"><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>rehab — no such 3D view</title>
+<body style="font-family: system-ui, sans-serif; margin: 2rem; color: #111827">
+<h1>No such 3D view</h1><p>{what}</p>
+<p><a href="/">Back to the dashboard</a></p></body></html>"""
 
 
 def hub_of(app: Any) -> ViewerHub:
@@ -68,12 +79,18 @@ VIEWER_CSP = (
 
 
 def _serve_page(request: Request) -> Response:
-    raw, packed = _page()
+    """viser's page. The browser keeps it but asks every time (``no-cache`` + ETag: a 304
+    of a few bytes), so a signed-out visitor is always sent to the sign-in instead of a
+    saved page whose view the server then refuses."""
+    raw, packed, etag = _page()
     headers = {
-        "Cache-Control": "private, max-age=600",
+        "Cache-Control": "private, no-cache",
+        "ETag": etag,
         "X-Content-Type-Options": "nosniff",
         "Content-Security-Policy": VIEWER_CSP,
     }
+    if etag in request.headers.get("if-none-match", ""):
+        return Response(status_code=304, headers=headers)
     if "gzip" in request.headers.get("accept-encoding", ""):
         headers["Content-Encoding"] = "gzip"
         return Response(packed, media_type="text/html; charset=utf-8", headers=headers)
@@ -94,6 +111,15 @@ def _rig_known(app: Any, db: Any, rig_id: str) -> bool:
 def _check_rig(app: Any, db: Any, rig_id: str) -> None:
     if not _rig_known(app, db, rig_id):
         raise DomainError(404, f"no rig {rig_id!r}")
+
+
+def _missing(what: str) -> HTMLResponse:
+    """A page a person can read (the browser opened a link), not a problem document."""
+    return HTMLResponse(
+        _MISSING.format(what=html.escape(what, quote=False)),
+        status_code=404,
+        headers={"Content-Security-Policy": VIEWER_CSP, "Cache-Control": "no-store"},
+    )
 
 
 def _check_session(db: Any, session_id: str) -> TherapySession:
@@ -127,7 +153,10 @@ def session_page(session_id: str, request: Request, db: DB) -> Response:
     """The replay of a stored session (viser's page); not signed in → the sign-in page."""
     if not _signed_in(request, db):
         return _to_sign_in(request)
-    _check_session(db, session_id)
+    try:
+        _check_session(db, session_id)
+    except DomainError:
+        return _missing(f"There is no stored session {session_id!r} to replay.")
     return _serve_page(request)
 
 
@@ -141,7 +170,8 @@ def rig_page(rig_id: str, request: Request, db: DB) -> Response:
     """The live 3D view of a rig (viser's page); not signed in → the sign-in page."""
     if not _signed_in(request, db):
         return _to_sign_in(request)
-    _check_rig(request.app, db, rig_id)
+    if not _rig_known(request.app, db, rig_id):
+        return _missing(f"There is no rig {rig_id!r}: the Rigs page lists the clinic's rigs.")
     return _serve_page(request)
 
 

@@ -215,12 +215,25 @@ def test_anonymous_and_unknown_are_refused(live: Stack) -> None:
     slash = httpx.get(live.url + "/viewer/rig-v")
     assert slash.status_code == 307 and slash.headers["location"] == "/viewer/rig-v/"
     with live.sign_in("tina") as client:
-        assert client.get("/viewer/no-such-rig/").status_code == 404
-        assert client.get("/viewer/session/no-such-session/").status_code == 404
+        for path, words in (
+            ("/viewer/no-such-rig/", "There is no rig 'no-such-rig'"),
+            ("/viewer/session/no-such-session/", "no stored session 'no-such-session'"),
+        ):
+            missing = client.get(path)
+            assert missing.status_code == 404 and "text/html" in missing.headers["content-type"]
+            assert words in missing.text and 'href="/"' in missing.text
         page = client.get("/viewer/rig-v/")
         assert page.status_code == 200 and "<html" in page.text.lower()
         csp = page.headers["content-security-policy"]
         assert "connect-src 'self'" in csp and "frame-ancestors 'self'" in csp
+        # Kept by the browser but asked for every time: a 304 while signed in ...
+        assert "no-cache" in page.headers["cache-control"]
+        tag = page.headers["etag"]
+        again = client.get("/viewer/rig-v/", headers={"If-None-Match": tag})
+        assert again.status_code == 304 and not again.content
+    # ... and the sign-in once signed out, never the saved page (whose view would be refused)
+    stale = httpx.get(live.url + "/viewer/rig-v/", headers={"If-None-Match": tag})
+    assert stale.status_code == 303 and stale.headers["location"].startswith("/signin?next=")
     for cookie in (None, "rehab_session=forged"):
         with pytest.raises(websockets.exceptions.InvalidStatus) as refused:
             asyncio.run(_watch(_ws_url(live, "/viewer/rig-v"), cookie, 0.5))
