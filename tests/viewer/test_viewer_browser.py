@@ -147,7 +147,7 @@ def test_anonymous_browser_signs_in_and_comes_back_to_the_view(live: Stack) -> N
         assert "/signin?next=" in page.url
         notice = page.get_by_test_id("signin-notice")
         notice.wait_for(timeout=30_000)
-        assert "/viewer/rig-v/" in notice.inner_text()
+        assert "Please sign in to open the 3D view of rig-v." in notice.inner_text()
         page.fill("input[name=username]", "tina")
         page.fill("input[name=password]", PASSWORD)
         page.click("button[type=submit]")

@@ -13,6 +13,7 @@ from typing import Any
 
 from playwright.sync_api import Page, Request, ViewportSize, expect
 
+from tests.server.conftest import PASSWORD
 from tests.web.conftest import Stack, sign_in, wait_until
 
 POLISH = Path(__file__).parents[2] / "build" / "screenshots" / "polish"
@@ -62,13 +63,13 @@ def test_an_engineer_on_patients_is_told_where_to_go_and_no_patient_data_is_aske
     expect(tab).to_have_url(stack.url("/patients"))
     message = tab.get_by_test_id("not-for-engineers")
     expect(message).to_contain_text(
-        "Patient records are for therapists and admins; engineers see rigs on the Engineering page"
+        "Patient records are for therapists and admins; engineers see rigs on the Rigs page"
     )
     _shots(tab, "engineer-patients", lambda: expect(message).to_be_visible())
     # The same on a full load of /patients (the bundle starts no request for the list).
     tab.goto(stack.url("/patients"))
     expect(message).to_be_visible()
-    link = message.get_by_role("link", name="Engineering page")
+    link = message.get_by_role("link", name="Rigs page")
     link.click()
     expect(tab).to_have_url(stack.url("/engineering"))
     expect(tab.get_by_test_id("rig-table")).to_be_visible()
@@ -167,3 +168,15 @@ def test_the_recommendation_reads_in_cm_with_sessions_by_number_and_day(
     assert "RMS error 0.4 cm (within the 2.4 cm limit)" in text, text
     assert not any(i in text for i in ids) and not re.search(r"\d m\b|\d\.\d{2,}", text), text
     _shots(tab, "patient-recommendation", lambda: expect(reason).to_be_visible())
+
+
+def test_a_next_that_names_another_site_signs_in_to_the_usual_page(stack: Stack, tab: Page) -> None:
+    """``/signin?next=//example.com/x`` (a crafted link): signing in goes to the patients, never
+    to the other site and never stuck on the sign-in with a browser error."""
+    tab.goto(stack.url("/signin?next=//example.com/x"))
+    tab.fill("input[name=username]", "tina")
+    tab.fill("input[name=password]", PASSWORD)
+    tab.click("button[type=submit]")
+    tab.wait_for_url("**/patients", timeout=30_000)
+    assert tab.url.startswith(stack.base)
+    expect(tab.locator("body")).not_to_contain_text("replaceState")

@@ -22,6 +22,8 @@ SEGMENT_S = 20.0
 #: When the config_applied event that changed nothing comes, s from the first sample (off
 #: the chart's 2 s grid lines, so that a mark drawn there could not hide under one).
 LATE_S = 30.7
+#: When the second live change of a ``back`` session brings a_h back, s from the first sample.
+BACK_S = 35.0
 #: The bands' shape parameter a (1/m²) of the sessions, and after the live change of a.
 A_BEFORE, A_AFTER = 3000.0, 1500.0
 
@@ -39,13 +41,20 @@ def _patient(stack: Stack, code: str) -> int:
 
 
 def _stored(
-    stack: Stack, pid: int, *, change: bool, state: str = "completed", change_a: bool = False
+    stack: Stack,
+    pid: int,
+    *,
+    change: bool,
+    state: str = "completed",
+    change_a: bool = False,
+    back: bool = False,
 ) -> str:
     """A finalised session on rig-r: ``2 × SEGMENT_S`` of simulated telemetry, a_h 2.0 cm then
     (``change``) 3.0 cm from a live change at ``SEGMENT_S``; in both sessions a config_applied
     event of a request that changed none of their parameters at ``LATE_S``. ``change_a``:
     instead, a_h stays 2.0 cm and the live change halves ``a`` (A_BEFORE → A_AFTER), which
-    widens R-DR (a_r 5.2 → 7.1 cm)."""
+    widens R-DR (a_r 5.2 → 7.1 cm). ``back`` (with ``change``): a second live change at
+    ``BACK_S`` brings a_h back to 2.0 cm, where the session began."""
     import numpy as np
 
     from controller.protocol import Exercise
@@ -68,7 +77,7 @@ def _stored(
     samples = np.concatenate([first, second])
     samples["t"] += 100.0  # rig time does not start at 0: the page must subtract t0
     at_seq, at_t = int(second["seq"][0]), float(second["t"][0]) + 100.0
-    end_a_h = 0.03 if change else 0.02
+    end_a_h = 0.03 if change and not back else 0.02
     end = {"a_h": 0.02, "a": A_AFTER} if change_a else {"a_h": end_a_h, "a": A_BEFORE}
     late = int(np.searchsorted(samples["t"] - samples["t"][0], LATE_S))
     sid = str(uuid.uuid4())
@@ -107,6 +116,15 @@ def _stored(
                     user="tina", reason="moving well",
                 )
             )  # fmt: skip
+            if back:
+                i = int(np.searchsorted(samples["t"] - samples["t"][0], BACK_S))
+                db.add(
+                    SessionParamChange(
+                        session_id=sid, seq=int(samples["seq"][i]), t=float(samples["t"][i]),
+                        a_h=0.02, params={"before": {"a_h": 0.03}, "after": {"a_h": 0.02}},
+                        user="tina", reason="tired again",
+                    )
+                )  # fmt: skip
         for seq, t, params in applied:
             db.add(
                 SessionEvent(
@@ -216,7 +234,7 @@ def test_bands_step_at_a_live_change_and_only_real_changes_count(stack: Stack, t
             "at the end of the session (a_h 3.0 cm; 2.0 cm at the start)"
         )
         expect(tab.get_by_test_id("what-if")).to_contain_text(
-            "This session ran with a_h 2.0 cm at the start and 3.0 cm at the end (changed live)"
+            "This session's a_h changed live: 2.0 cm at the start, 3.0 cm at the end"
         )
     # The aborted session's only config_applied event changed nothing: no change, no mark, and
     # one band height over its whole time.
@@ -284,3 +302,18 @@ def test_the_charts_follow_the_window_when_it_narrows(stack: Stack, tab: Page) -
     shot(tab, "22-review-turned-to-portrait-768")
     tab.set_viewport_size(DESKTOP)
     tab.wait_for_function(f"() => ({widest})() > {TABLET['width'] + 100}")
+
+
+def test_the_what_if_names_live_changes_that_came_back_to_the_start(
+    stack: Stack, tab: Page
+) -> None:
+    """a_h 2 → 3 → 2 cm: the session did not run at 2 cm "throughout" (the audit saw that)."""
+    pid = _patient(stack, "R-4")
+    sid = _stored(stack, pid, change=True, back=True)
+    sign_in(tab, stack.base)
+    tab.goto(stack.url(f"/sessions/{sid}"))
+    expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+    expect(tab.get_by_test_id("param-change")).to_have_count(2)
+    card = tab.get_by_test_id("what-if")
+    expect(card).to_contain_text("This session's a_h changed live: 2.0 cm at the start, 2.0 cm")
+    expect(card).not_to_contain_text("throughout")

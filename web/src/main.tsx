@@ -171,7 +171,7 @@ function NotForEngineers() {
     <main>
       <h1>Not available to your role</h1>
       <p data-testid="not-for-engineers">
-        Patient records are for therapists and admins; engineers see rigs on the <a href="/engineering">Engineering page</a>.
+        Patient records are for therapists and admins; engineers see rigs on the <a href="/engineering">Rigs page</a>.
       </p>
     </main>
   );
@@ -223,10 +223,12 @@ function App() {
     rememberRole(u.role);
     setUser(u);
     setNotice("");
-    const next = query.get("next");
+    const asked = query.get("next");
+    // Only a page of this site ("/…", never "//host/…", which names another site).
+    const next = asked && asked.startsWith("/") && !asked.startsWith("//") && !asked.startsWith("/\\") ? asked : null;
     // The 3D view is the server's own page, not one of the dashboard's: load it.
     if (next && next.startsWith("/viewer/")) return location.assign(next);
-    navigate(next && next.startsWith("/") && !next.startsWith("/signin") ? next : u.role === "engineer" ? "/engineering" : "/patients", true);
+    navigate(next && !next.startsWith("/signin") ? next : u.role === "engineer" ? "/engineering" : "/patients", true);
   };
 
   const signOut = async () => {

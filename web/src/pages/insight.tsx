@@ -71,7 +71,7 @@ function row(label: string, rec: string, pred: string) {
 }
 
 /** The what-if card of an ended session; ``aH`` is its a_h (m) at the end (the session's params follow its live changes),
- * ``startAH`` the one at its start when a live change moved it (else ``null``). */
+ * ``startAH`` the one at its start when a live change moved it, even back to where it began (else ``null``). */
 export function WhatIfCard({ sessionId, aH, startAH = null }: { sessionId: string; aH: number; startAH?: number | null }) {
   const [value, setValue] = useState((aH * 100).toFixed(1));
   const [tries, setTries] = useState<WhatIf[]>([]);
@@ -110,9 +110,9 @@ export function WhatIfCard({ sessionId, aH, startAH = null }: { sessionId: strin
     <section class="card" data-testid="what-if">
       <h2>What if? Replay this session with another free band</h2>
       <p class="muted">
-        A model of this patient, fitted to this recording, re-runs the exercise in the simulator with the a_h you choose. {startAH != null && startAH !== aH ? (
+        A model of this patient, fitted to this recording, re-runs the exercise in the simulator with the a_h you choose. {startAH != null ? (
           <>
-            This session ran with a_h {cm(startAH)} at the start and <span data-testid="what-if-session-a-h">{cm(aH)}</span> at the end (changed live); the recording compared below is the whole session.
+            This session's a_h changed live: {cm(startAH)} at the start, <span data-testid="what-if-session-a-h">{cm(aH)}</span> at the end (the changes are listed above); the recording compared below is the whole session.
           </>
         ) : (
           <>

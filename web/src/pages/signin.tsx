@@ -3,6 +3,14 @@ import { useState } from "preact/hooks";
 import { api, data, type User } from "../api";
 import { ErrorBox } from "../ui";
 
+/** A path as a person names the page: "the 3D view of rig-1", else the path itself. */
+function pageName(path: string): string {
+  const live = /^\/viewer\/([^/?#]+)\/?$/.exec(path);
+  if (live && live[1] !== "session") return `the 3D view of ${decodeURIComponent(live[1])}`;
+  if (/^\/viewer\/session\/[^/?#]+\/?$/.test(path)) return "the 3D replay of a session";
+  return path;
+}
+
 export function SignIn({ notice, onSignedIn }: { notice: string; onSignedIn: (u: User) => void }) {
   const [username, setUsername] = useState("");
   const [password, setPassword] = useState("");
@@ -35,7 +43,7 @@ export function SignIn({ notice, onSignedIn }: { notice: string; onSignedIn: (u:
       )}
       {!notice && next && next !== "/" && (
         <p class="notice" role="status" data-testid="signin-notice">
-          Please sign in to open {next}.
+          Please sign in to open {pageName(next)}.
         </p>
       )}
       <form onSubmit={submit} aria-label="Sign in">
