@@ -365,8 +365,9 @@ def summarise_stops(
 def _summary_sentence(total: int, sessions: int, causes: Counter[str]) -> str:
     if sessions == 0:
         return "No sessions yet."
+    in_sessions = f"{sessions} session" + ("" if sessions == 1 else "s")
     if total == 0:
-        return f"No safety stop in {sessions} session(s)."
+        return f"No safety stop in {in_sessions}."
     words = {
         "region": "pushed off the path",
         "speed": "moved too fast",
@@ -375,4 +376,5 @@ def _summary_sentence(total: int, sessions: int, causes: Counter[str]) -> str:
         "emergency stop": "emergency stops",
     }
     parts = ", ".join(f"{n} {words.get(c, c)}" for c, n in causes.most_common())
-    return f"{total} stop(s) in {sessions} session(s): {parts}."
+    stops = f"{total} stop" + ("" if total == 1 else "s")
+    return f"{stops} in {in_sessions}: {parts}."

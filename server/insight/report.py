@@ -333,7 +333,7 @@ def session_report(db: Session, row: TherapySession, zone: tzinfo = UTC) -> byte
         [
             "Ended",
             f"{_when(row.ended_at, zone)} — {row.state}"
-            + (f" ({row.reason})" if row.reason else ""),
+            + (f" ({row.reason})" if row.reason and row.reason != row.state else ""),
         ],
         ["Rig", row.rig_id],
         ["Exercise", exercise],

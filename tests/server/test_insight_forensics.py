@@ -103,3 +103,18 @@ def test_one_emergency_stop_gets_one_record() -> None:
              "emergency_stop", "config_applied", "emergency_stop"]  # fmt: skip
     events = [SimpleNamespace(kind=k, n=i) for i, k in enumerate(kinds)]
     assert [e.n for e in _stop_events(events)] == [1, 3, 5]
+
+
+def test_the_summary_counts_in_words() -> None:
+    """ "1 stop in 1 session", "2 stops in 6 sessions": never "stop(s)" or "session(s)"."""
+    from collections import Counter
+
+    from server.insight.forensics import _summary_sentence
+
+    assert _summary_sentence(0, 1, Counter()) == "No safety stop in 1 session."
+    assert _summary_sentence(0, 6, Counter()) == "No safety stop in 6 sessions."
+    assert (
+        _summary_sentence(1, 1, Counter({"force": 1})) == "1 stop in 1 session: 1 pushed too hard."
+    )
+    two = _summary_sentence(2, 6, Counter({"region": 2}))
+    assert two == "2 stops in 6 sessions: 2 pushed off the path."
