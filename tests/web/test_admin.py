@@ -132,6 +132,17 @@ def test_an_admin_reads_a_parameter_change_filters_and_pages(stack: Stack, tab: 
     expect(rows).to_have_count(2)
     tab.set_viewport_size(TABLET)
     shot(tab, "30-audit-parameter-changes-768")
+    # Every kind of entry at tablet width: long values wrap, the reason column stays in view.
+    tab.get_by_label("Action", exact=True).select_option("")
+    expect(rows.first).to_be_visible()
+    reason = tab.locator("[data-testid=audit-table] th", has_text="Reason")
+    tab.wait_for_function(
+        "() => { const w = document.querySelector('.table-wrap');"
+        " return w.scrollWidth <= w.clientWidth + 2; }"
+    )
+    box = reason.bounding_box()
+    assert box is not None and box["x"] + box["width"] <= TABLET["width"], box
+    shot(tab, "30-audit-all-768")
 
 
 def test_an_admin_lists_and_creates_users(stack: Stack, tab: Page) -> None:
