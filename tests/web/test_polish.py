@@ -127,6 +127,11 @@ def test_the_live_a_h_form_previews_and_sends_the_same_tenth_of_a_cm(
     tab.get_by_test_id("live-ah-number").fill("3.1")
     expect(tab.get_by_test_id("live-ah-rounded")).to_have_count(0)
     expect(send).to_have_text("Send a_h = 3.1 cm to the rig")
+    # The range holds for the value that is set: 30.04 cm is set as 30.0 cm, 30.05 is too wide.
+    tab.get_by_test_id("live-ah-number").fill("30.04")
+    expect(send).to_have_text("Send a_h = 30.0 cm to the rig")
+    tab.get_by_test_id("live-ah-number").fill("30.05")
+    expect(send).to_be_disabled()
 
 
 def test_the_what_if_says_its_a_h_is_the_one_at_the_end_of_the_session(

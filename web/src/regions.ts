@@ -45,9 +45,11 @@ export function parseAhCm(text: string): { value: number | null; tenths: number 
   if (!t) return { value: null, tenths: null, error: "Enter a_h in centimetres (a number from 0 to 30)." };
   if (!/^[-+]?(\d+\.?\d*|\.\d+)$/.test(t)) return { value: null, tenths: null, error: `"${text.trim()}" is not a number: enter a_h in centimetres, from 0 to ${A_H_MAX_CM}.` };
   const v = Number(t);
-  if (v < 0 || v > A_H_MAX_CM) return { value: null, tenths: null, error: `a_h must be from 0 to ${A_H_MAX_CM} cm; ${v} cm is out of range.` };
   // Shift the decimal text, not the binary value: 2.55 * 10 is 25.499… but "2.55e1" is 25.5.
-  return { value: v, tenths: Math.round(Number(`${t}e1`)) / 10, error: "" };
+  const tenths = Math.round(Number(`${t}e1`)) / 10;
+  // The range holds for the value that is set: 30.04 is set as 30.0 and allowed.
+  if (v < 0 || tenths > A_H_MAX_CM) return { value: null, tenths: null, error: `a_h must be from 0 to ${A_H_MAX_CM} cm; ${v} cm is out of range.` };
+  return { value: v, tenths, error: "" };
 }
 
 /** a_h (m) in cm as a therapist reads it: one decimal, two when it is not a whole mm. */
