@@ -63,7 +63,7 @@ METRIC_MEANINGS: tuple[tuple[str, str, str], ...] = (
     ("rms_error_m", "RMS distance to the path", "typical distance of the hand from the target"),
     ("max_error_m", "Largest distance to the path", "the furthest the hand strayed"),
     ("smoothness_sparc", "Smoothness (SPARC)",
-     "closer to 0 is smoother; -1.4 for one smooth reach"),
+     "closer to 0 is smoother movement (about -1.5 is smooth, -3 jerky)"),
     ("work_patient_J", "Patient's useful work", "work of the force the robot let through"),
     ("speed_tracking_rms_m_s", "Speed tracking error", "how far the hand's speed was off the pace"),
     ("repetitions_completed", "Repetitions completed", "laps of the exercise path"),
