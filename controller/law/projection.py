@@ -234,5 +234,3 @@ def project_cone(
     if not np.isfinite(x).all():
         x = _solve(u0, u1, u2, d, lo)
     return float(x[0]), float(x[1]), float(x[2])
-
-

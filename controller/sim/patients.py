@@ -81,6 +81,7 @@ def hill_factor(speed_along: float, v_max: float, curvature: float = HILL_CURVAT
     u = speed_along / v_max
     return 0.0 if u >= 1.0 else (1.0 - u) / (1.0 + u / curvature)
 
+
 _PUSH_FADE_TIME = 0.5  # s, fade-in duration of `Push`
 _UNIT_TOL = 1e-6  # tolerance on ‖axis‖ = 1
 _TINY_SPEED = 1e-12  # m/s, below this a desired velocity has no usable direction
