@@ -191,15 +191,22 @@ def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
     assert errors == [], errors
 
 
-def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Page) -> None:
-    stack = rig_stack
-    assert stack.rig is not None
-    offsite = watch_origin(tab, stack.base)
+def running_session(stack: Stack) -> dict[str, Any]:
+    """A new patient's session started on rig-web (put online first), as the API made it."""
     with _api(stack) as client:
         pid = _patient(client)
         _online(client)
         r = client.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-web"})
         assert r.status_code == 201, r.text
+        created: dict[str, Any] = r.json()
+        return created
+
+
+def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Page) -> None:
+    stack = rig_stack
+    assert stack.rig is not None
+    offsite = watch_origin(tab, stack.base)
+    session = running_session(stack)
     sign_in(tab, stack.base, path="/patients")
     button = tab.get_by_test_id("estop-rig-web")
     expect(button).to_be_visible()
@@ -216,7 +223,7 @@ def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Pag
     assert signout["height"] < 56 and abs(signout["y"] - brand["y"]) < 24, (signout, brand)
     # Scrolled down, the e-stop stays in view; a control above that gets the keyboard focus
     # is scrolled to below the bar, not under it.
-    tab.goto(stack.url(f"/patients/{pid}"))
+    tab.goto(stack.url(f"/patients/{session['patient_id']}"))
     first = tab.locator("main button").first
     expect(first).to_be_visible()
     tab.evaluate("window.scrollTo(0, document.body.scrollHeight)")
@@ -272,7 +279,7 @@ def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Pag
     expect(tab.get_by_test_id("patient-table")).not_to_contain_text("running now")
     shot(tab, "15-estop-done")
     # The session's live page says what happened and where to go (not a green "live").
-    tab.goto(stack.url(f"/sessions/{r.json()['id']}/live"))
+    tab.goto(stack.url(f"/sessions/{session['id']}/live"))
     expect(tab.get_by_test_id("stopped-notice")).to_contain_text("ended by an emergency stop")
     expect(tab.get_by_test_id("connection")).not_to_have_text("● live")
     expect(tab.get_by_test_id("live-ah-permanent")).to_contain_text("next sessions")
@@ -292,11 +299,7 @@ def test_an_engineer_sees_the_rig_and_its_raw_stream_without_names(
 ) -> None:
     stack = rig_stack
     offsite = watch_origin(tab, stack.base)
-    with _api(stack) as client:
-        pid = _patient(client)
-        _online(client)
-        r = client.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-web"})
-        assert r.status_code == 201, r.text
+    running_session(stack)
     sign_in(tab, stack.base, username="erin")
     expect(tab.get_by_test_id("rig-table")).to_contain_text("rig-web")
     tab.get_by_role("link", name="rig-web").click()
@@ -316,12 +319,8 @@ def test_alt_e_presses_the_emergency_stop_wherever_the_focus_is(
     stack = rig_stack
     assert stack.rig is not None
     core: Any = stack.rig.core
-    with _api(stack) as client:
-        pid = _patient(client)
-        _online(client)
-        r = client.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-web"})
-        assert r.status_code == 201, r.text
-    sign_in(tab, stack.base, path=f"/sessions/{r.json()['id']}/live")
+    session = running_session(stack)
+    sign_in(tab, stack.base, path=f"/sessions/{session['id']}/live")
     expect(tab.get_by_test_id("estop-rig-web")).to_be_visible()
     tab.get_by_test_id("live-ah-reason").focus()
     tab.keyboard.press("Alt+KeyE")

@@ -85,16 +85,12 @@ def test_the_live_a_h_form_previews_and_sends_the_same_tenth_of_a_cm(
 ) -> None:
     """2.55 cm is shown, sent and taken as 2.6 cm (rounded half up to 0.1 cm as on the
     patient's page), not previewed as "2.5" and sent as 0.0255 m."""
-    from tests.web.test_live import _api, _online, _patient
+    from tests.web.test_live import running_session
 
     stack = rig_stack
     assert stack.rig is not None
     core: Any = stack.rig.core
-    with _api(stack) as client:
-        pid = _patient(client)
-        _online(client)
-        r = client.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-web"})
-        assert r.status_code == 201, r.text
+    session = running_session(stack)
     sent: list[dict[str, Any]] = []
     tab.on(
         "request",
@@ -104,7 +100,7 @@ def test_the_live_a_h_form_previews_and_sends_the_same_tenth_of_a_cm(
             else None
         ),
     )
-    sign_in(tab, stack.base, path=f"/sessions/{r.json()['id']}/live")
+    sign_in(tab, stack.base, path=f"/sessions/{session['id']}/live")
 
     def typed() -> None:
         expect(tab.get_by_test_id("rig-state")).to_have_text("running")
