@@ -276,6 +276,14 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_rig_check(args: argparse.Namespace) -> int:
+    from controller.hardware.check import check
+
+    code, text = check(args.file)
+    print(text, file=sys.stdout if code == 0 else sys.stderr)
+    return code
+
+
 def _bus_identity(args: argparse.Namespace, name: str) -> tuple[Any, Any]:
     """The bus certificate of ``name`` from ``--pki`` (or ``REHAB_PKI_DIR``) and the ACL's rig
     list; plain TCP only with ``REHAB_DEMO=1`` (controller.protocol.transport)."""
@@ -388,6 +396,12 @@ def build_parser() -> argparse.ArgumentParser:
         "required unless REHAB_DEMO=1",
     )
     p.set_defaults(func=_cmd_controller)
+
+    p = sub.add_parser("rig", help="rig files: check one without power")
+    rig_sub = p.add_subparsers(dest="rig_command", required=True)
+    q = rig_sub.add_parser("check", help="validate a rig file and print what it configures")
+    q.add_argument("file", help="the rig file (TOML)")
+    q.set_defaults(func=_cmd_rig_check)
 
     p = sub.add_parser("router", help="run a Zenoh router (stands in for zenohd)")
     p.add_argument(
