@@ -101,9 +101,17 @@ class RuntimeLimits:
     stop_grace_s : s after a stop from which a hand still faster than ``speed`` faults to
         torque off, if the robot is feeding it energy or the damping has been at its
         maximum for as long.
-    estop_rest_speed, estop_brake_s : the emergency stop brakes until the hand is slower
-        than ``estop_rest_speed`` (m/s) for 20 ms, or for ``estop_brake_s`` at most, then
-        removes motor power.
+    torque_step : N·m, the most any fade (configuration, stop, emergency stop, release)
+        or a stop's damping moves a joint's torque in one tick, at any loop rate: a fade
+        lasts at least ``15‖Δ‖/(8·torque_step)`` ticks whatever its length in seconds.
+    estop_fade_s : s, shortest fade into an emergency stop (longer when ``stop_torque_rate``
+        or ``torque_step`` asks, at most the longest stop fade).
+    estop_rest_speed, estop_release_force, estop_brake_s, estop_release_s : the emergency
+        stop brakes and holds (damping, model compensation, the human force cancelled)
+        until the hand has been slower than ``estop_rest_speed`` (m/s) for 20 ms with the
+        person's force below ``estop_release_force`` (N), or for ``estop_brake_s`` at most;
+        then its torque fades to zero over ``estop_release_s`` at least (and as many ticks
+        as ``torque_step`` asks), and motor power is removed with no torque applied.
     watchdog_s : s without a tick before the process's watchdog removes motor power.
     """
 
@@ -123,8 +131,12 @@ class RuntimeLimits:
     stop_torque_rate: float = 1000.0
     brake_tau_s: float = 0.05
     stop_grace_s: float = 0.3
+    torque_step: float = 1.5
+    estop_fade_s: float = 0.005
     estop_rest_speed: float = 0.02
-    estop_brake_s: float = 0.5
+    estop_release_force: float = 10.0
+    estop_brake_s: float = 1.0
+    estop_release_s: float = 0.2
     watchdog_s: float = 0.25
     #: Accept a ``start`` only for the session the last accepted configuration was for
     #: (the server configures, then starts, in one exchange); ``rehab controller`` sets it.
@@ -153,6 +165,11 @@ class RuntimeLimits:
             "brake_tau_s": self.brake_tau_s,
             "watchdog_s": self.watchdog_s,
             "estop_rest_speed": self.estop_rest_speed,
+            "torque_step": self.torque_step,
+            "estop_fade_s": self.estop_fade_s,
+            "estop_release_force": self.estop_release_force,
+            "estop_brake_s": self.estop_brake_s,
+            "estop_release_s": self.estop_release_s,
         }
         for name, value in positive.items():
             if not (math.isfinite(value) and value > 0.0):
@@ -196,10 +213,12 @@ class _Blend:
 @dataclass(frozen=True)
 class _Pending:
     """A change of torque source waiting for the next torque: ``config`` fades over at least
-    ``ramp_s`` (and what the torque rate asks), ``stop`` within ``stop_blend_s``,
-    ``transition`` (start, end, reset) as long as the torque rate asks."""
+    ``ramp_s`` (and what the torque rate asks), ``stop`` within ``stop_blend_s``, ``estop``
+    from ``estop_fade_s`` as fast as ``stop_torque_rate`` allows, ``transition`` (start,
+    end, reset) as long as the torque rate asks; every fade at least as many ticks as
+    ``torque_step`` asks."""
 
-    kind: Literal["config", "stop", "transition"]
+    kind: Literal["config", "stop", "estop", "transition"]
     ramp_s: float = 0.0
 
 
@@ -287,6 +306,7 @@ class ControlCore:
         self._damping = 0.0  # N·s/m, the escalated task-space damping of a stop
         self._saturated_since = 0
         self._rest_ticks = 0
+        self._release: _Blend | None = None  # the emergency stop's fade to zero torque
         self._last_stamp = -math.inf
         self._stale_since: float | None = None
         self._force_streak = 0
@@ -670,6 +690,7 @@ class ControlCore:
             self._torque_off = False
         self.state, self.stop_reason, self.fault_detail = State.IDLE, "", ""
         self._damping = 0.0
+        self._release = None
         self._pending = _Pending("transition")
         self._event("reset", "latched stop cleared")
 
@@ -710,15 +731,20 @@ class ControlCore:
         self._hold_x = None
 
     def _enter_estop(self) -> None:
-        """Emergency stop, IEC 60204-1 category 1: from the very next torque, damping only
-        (no fade; the operator asked for it), escalating while the hand moves; once the
-        hand is at rest, or after ``estop_brake_s``, motor power is removed. A session's
-        last desired point stays the reference of the recorded distance (not the hand)."""
+        """Emergency stop, IEC 60204-1 category 1, a controlled stop: from the very next tick
+        the torque fades (within ``estop_fade_s``–``stop_blend_s``, at most ``torque_step``
+        a tick) into braking: damping escalating while the hand moves, model compensation,
+        and the person's force cancelled (unless a sensor fault is latched), so a push
+        cannot accelerate the hand. Once the hand is at rest and the push has eased, or
+        after ``estop_brake_s``, the torque fades to zero and motor power is removed. A
+        session's last desired point stays the reference of the recorded distance."""
         if self.state is State.RUNNING and self.plan is not None:
             self._hold_x = (float(self._inp[6]), float(self._inp[7]))
+        if self.state is not State.STOPPED:  # a latched stop keeps its own choice
+            self._cancel_in_stop = not self.fault_detail
         self.state, self.stop_reason = State.ESTOP, "emergency stop"
-        self._cancel_in_stop = False
-        self._blend = self._pending = None
+        self._release = None
+        self._pending = None if self._torque_off else _Pending("estop")
         self._stop_tick = self.ticks
         self._rest_ticks = 0
         self._event("emergency_stop", "emergency stop (category 1)")
@@ -788,12 +814,19 @@ class ControlCore:
             if np.all(np.isfinite(offset)):
                 size = float(np.max(np.abs(offset)))
                 seconds = SMOOTHSTEP_SLOPE * size / self.limits.torque_rate
+                lim = self.limits
                 if pending.kind == "config":
                     seconds = max(seconds, pending.ramp_s)
                 elif pending.kind == "stop":
-                    lo, hi = self.limits.stop_blend_s
+                    lo, hi = lim.stop_blend_s
                     seconds = min(hi, max(lo, seconds))
-                ticks = math.ceil(seconds / self.dt)
+                elif pending.kind == "estop":
+                    fast = SMOOTHSTEP_SLOPE * size / lim.stop_torque_rate
+                    seconds = min(lim.stop_blend_s[1], max(lim.estop_fade_s, fast))
+                ticks = max(
+                    math.ceil(seconds / self.dt - 1e-9),
+                    math.ceil(SMOOTHSTEP_SLOPE * size / lim.torque_step - 1e-9),
+                )
                 self._blend = _Blend(offset, self.ticks, ticks) if ticks > 0 else None
         blend = self._blend
         if blend is not None:
@@ -849,8 +882,8 @@ class ControlCore:
         else:
             inp[0:2], inp[2:4], inp[4:6] = reading.q, reading.qd, reading.f_h
         # Idle, stopped, estop: damping plus model compensation; the human force is cancelled
-        # only in a safety stop with healthy sensors (what the law does in S-SR).
-        return self._hold(self.state is State.STOPPED and self._cancel_in_stop)
+        # only in a safety or emergency stop with healthy sensors (what the law does in S-SR).
+        return self._hold(self.state is not State.IDLE and self._cancel_in_stop)
 
     def _hold(self, cancel: bool) -> Vec:
         """The torque with no session running (idle, stopped, emergency stop), in plain
@@ -889,7 +922,40 @@ class ControlCore:
         if state is State.STOPPED or state is State.ESTOP:
             e0, e1 = self._hold_slow(jac, v0, v1, q1, w0, w1)
             t0, t1 = t0 + e0, t1 + e1
+            if state is State.ESTOP:
+                gain = self._estop_gain(math.hypot(v0, v1), math.hypot(f0, f1), t0, t1)
+                t0, t1 = gain * t0, gain * t1
         return np.array([t0, t1])
+
+    def _estop_gain(self, speed: float, force: float, t0: float, t1: float) -> float:
+        """The emergency stop's factor on its braking torque ``(t0, t1)`` (N·m): 1 while it
+        brakes and holds; once the hand (``speed``, m/s) has rested 20 ms with the person's
+        ``force`` (N) below ``estop_release_force``, or after ``estop_brake_s``, a quintic
+        fade to 0 over ``estop_release_s`` (and as many ticks as ``torque_step`` asks); at 0
+        motor power is removed, with no torque applied."""
+        if self._torque_off:
+            return 0.0
+        lim = self.limits
+        release = self._release
+        if release is None:
+            resting = speed < lim.estop_rest_speed and force < lim.estop_release_force
+            self._rest_ticks = self._rest_ticks + 1 if resting else 0
+            since = (self.ticks - self._stop_tick) * self.dt
+            if self._blend is not None or (
+                self._rest_ticks * self.dt < 0.02 and since < lim.estop_brake_s
+            ):
+                return 1.0
+            size = max(abs(t0), abs(t1)) if math.isfinite(t0 + t1) else 0.0
+            ticks = max(
+                math.ceil(lim.estop_release_s / self.dt - 1e-9),
+                math.ceil(SMOOTHSTEP_SLOPE * size / lim.torque_step - 1e-9),
+            )
+            release = self._release = _Blend(np.zeros(2), self.ticks, ticks)
+        u = min(1.0, (self.ticks - release.start_tick) / release.ticks)
+        if u >= 1.0:
+            self._power_off_after_estop(speed)
+            return 0.0
+        return 1.0 - u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
 
     def _hold_slow(
         self,
@@ -928,7 +994,8 @@ class ControlCore:
             lim.damping_max if lam <= 0.0 else min(lim.damping_max, 1.0 / (lim.brake_tau_s * lam))
         )
         if speed > lim.hold_speed:
-            grow = lim.stop_torque_rate * self.dt / max(per_b, 1e-6)
+            step = min(lim.stop_torque_rate * self.dt, lim.torque_step)
+            grow = step / max(per_b, 1e-6)
             self._damping = min(ceiling, self._damping + grow)
         else:
             self._damping = max(0.0, self._damping - lim.damping_rate * self.dt)
@@ -942,10 +1009,6 @@ class ControlCore:
             saturated = (self.ticks - self._saturated_since) * self.dt >= lim.stop_grace_s
             if speed > lim.speed and since >= lim.stop_grace_s and (feeding or saturated):
                 self._fault_off(f"hand at {speed:.2f} m/s in the stop, above {lim.speed:g} m/s")
-            elif self.state is State.ESTOP:
-                self._rest_ticks = self._rest_ticks + 1 if speed < lim.estop_rest_speed else 0
-                if self._rest_ticks * self.dt >= 0.02 or since >= lim.estop_brake_s:
-                    self._power_off_after_estop(speed)
         b = self._damping
         return -b * p0, -b * p1
 

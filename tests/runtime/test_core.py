@@ -93,7 +93,10 @@ def test_start_is_refused_while_latched_and_reset_clears() -> None:
     assert state_of(core) is State.RUNNING
 
 
-def test_emergency_stop_acts_on_the_next_tick_with_damping_only() -> None:
+def test_emergency_stop_acts_on_the_next_tick_and_fades_into_braking() -> None:
+    """The very next tick is in the emergency stop (flagged, an event out) and applies the
+    torque of the tick before; the fade then ends in the braking torque: damping, model
+    compensation and the person's force cancelled, plus the stop's escalated damping."""
     core, rig = make_core()
     start(core)
     for _ in range(1500):
@@ -101,12 +104,23 @@ def test_emergency_stop_acts_on_the_next_tick_with_damping_only() -> None:
     core.submit_command(Command(command_id="e", kind="estop"))
     core.tick()
     assert state_of(core) is State.ESTOP
-    last = frames(core)[-1]
+    blend = core._blend
+    assert blend is not None and blend.ticks >= round(core.limits.estop_fade_s / core.dt)
+    for _ in range(blend.ticks):
+        core.tick()
+    assert core._blend is None and core._release is None
+    samples = frames(core)
+    estop = samples[samples["flags"] & tm.FLAG_ESTOP != 0]
+    assert len(estop) == blend.ticks + 1
+    first = int(np.flatnonzero(samples["flags"] & tm.FLAG_ESTOP)[0])
+    np.testing.assert_allclose(samples["tau"][first], samples["tau"][first - 1], atol=1e-5)
+    last = estop[-1]
     inp = np.zeros(12)
-    inp[0:2], inp[2:4] = last["q"], last["qd"]
-    expected = damping2(pack(PARAMS, rig.arm), inp, core.theta, False)
-    assert last["flags"] & tm.FLAG_ESTOP
-    assert np.allclose(last["tau"], expected, atol=1e-4)
+    inp[0:2], inp[2:4], inp[4:6] = last["q"], last["qd"], last["f_h"]
+    b0, b1 = damping2(pack(PARAMS, rig.arm), inp, core.theta, True)
+    jac = core.arm.jacobian(np.asarray(last["q"], dtype=float))
+    extra = -core._damping * jac.T @ (jac @ np.asarray(last["qd"], dtype=float))
+    np.testing.assert_allclose(last["tau"], np.array([b0, b1]) + extra, atol=1e-3)
     events = [m for m in outbox(core) if isinstance(m, Event)]
     assert any(e.kind == "emergency_stop" for e in events)
 

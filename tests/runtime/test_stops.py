@@ -191,8 +191,9 @@ def _running(plant: PlantParams, ticks: int) -> tuple[ControlCore, LoggingRig]:
 
 
 def test_the_emergency_stop_brakes_then_removes_power() -> None:
-    """Category 1: damping from the very next tick, then motor power off once the hand is
-    at rest (or after ``estop_brake_s``); a reset powers the rig again."""
+    """Category 1: braking from the very next tick, then the torque faded to zero and motor
+    power off once the hand is at rest (or after ``estop_brake_s``); a reset powers the rig
+    again."""
     core, rig = _running(PlantParams(arm=TRUE_ARM, force_noise=0.0, velocity_noise=0.0), 3000)
     core.submit_command(Command(command_id="e", kind="estop"))
     core.tick()
@@ -202,7 +203,10 @@ def test_the_emergency_stop_brakes_then_removes_power() -> None:
         core.tick()
         ticks += 1
     assert not _powered(rig) and core.torque_off
-    assert ticks * core.dt <= core.limits.estop_brake_s + 0.002
+    release = core._release
+    assert release is not None  # power went off at the end of the release, not before
+    assert ticks * core.dt <= core.limits.estop_brake_s + release.ticks * core.dt + 0.002
+    assert np.abs(rig.log[-2]).max() <= core.limits.torque_step  # faded before power off
     details = [e.detail for e in _events(core) if e.kind == "emergency_stop"]
     assert details[0].startswith("emergency stop") and "motor power removed" in details[-1]
     core.submit_command(Command(command_id="r", kind="reset"))
@@ -248,3 +252,124 @@ def test_the_distance_recorded_in_an_emergency_stop_is_to_the_last_desired_point
     np.testing.assert_allclose(core._inp[6:8], desired)
     hand = core.arm.fk(core._last_reading.q)  # type: ignore[union-attr]
     assert core._out[OUT_R] == pytest.approx(float(np.hypot(*(hand - desired))), abs=1e-9)
+
+
+@dataclass(frozen=True)
+class Push(pt.PatientModel):
+    """A person pushing ``force`` N along ``direction`` from ``onset`` (quintic rise over
+    ``rise`` s), easing off from ``ease_at`` over ``ease`` s (``inf``: held), Hill ``v_max``
+    ``hill`` m/s (issue 19's audit: 60 N against the law, 150 N)."""
+
+    name: ClassVar[str] = "push"
+    force: float = 60.0
+    onset: float = 2.0
+    rise: float = 0.1
+    ease_at: float = math.inf
+    ease: float = 0.2
+    hill: float = 2.5
+    direction: tuple[float, float] = (-1.0, 0.0)
+
+    def _drive(
+        self, t: np.ndarray, desired: TrajectorySample, rng: np.random.Generator
+    ) -> pt.PatientDrive:
+        def smooth(u: np.ndarray) -> np.ndarray:
+            u = np.clip(u, 0.0, 1.0)
+            out: np.ndarray = u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
+            return out
+
+        f = self.force * smooth((t - self.onset) / self.rise)
+        if math.isfinite(self.ease_at):
+            f = f * (1.0 - smooth((t - self.ease_at) / self.ease))
+        n = len(t)
+        return pt.PatientDrive(
+            x_int=desired.x.copy(),
+            xd_int=desired.xd.copy(),
+            k_int=np.zeros(n),
+            d_int=np.zeros(n),
+            f_ext=f[:, None] * np.array(self.direction),
+            hill_speed=self.hill,
+        )
+
+
+@dataclass
+class EstopRun:
+    step: float  # N·m, largest per-tick torque change from the press to power off
+    speed_held: float  # m/s, largest hand speed from the press until the release begins
+    release_s: float  # s from the press to the start of the release
+    off_s: float  # s from the press to power off
+    speed_at_off: float  # m/s
+    torque_before_off: float  # N·m, the last torque written before power off
+    before_step: float  # N·m, largest per-tick change in the 0.5 s before the press
+
+
+def run_estop(patient: pt.PatientModel, dt: float = 1e-3, press: float = 3.0) -> EstopRun:
+    """A session on the noise-free simulated rig, the emergency stop pressed at ``press``."""
+    plant = PlantParams(arm=TRUE_ARM, force_noise=0.0, velocity_noise=0.0)
+    exercise = Exercise()
+    rig = LoggingRig(plant, patient, build_trajectory(exercise), dt=dt)
+    core = ControlCore("rig-e", rig, PARAMS, exercise, dt=dt)
+    core.warm_up()
+    rig.enable()
+    core.submit_command(Command(command_id="s", kind="start", session_id="s-1"))
+    pressed = round(press / dt)
+    speeds: list[float] = []
+    release = off = None
+    for i in range(pressed + round(2.0 / dt)):
+        if i == pressed:
+            core.submit_command(Command(command_id="e", kind="estop"))
+        core.tick()
+        speeds.append(math.hypot(*hand_velocity(rig._packed, *rig._y)))
+        if release is None and core._release is not None:
+            release = i
+        if off is None and not rig.enabled:
+            off = i
+            break
+    assert release is not None and off is not None, "power was never removed"
+    tau = np.array(rig.log)
+    steps = np.max(np.abs(np.diff(tau, axis=0)), axis=1)
+    return EstopRun(
+        step=float(steps[pressed - 1 :].max()),
+        speed_held=max(speeds[pressed:release]),
+        release_s=(release - pressed) * dt,
+        off_s=(off - pressed) * dt,
+        speed_at_off=speeds[off],
+        torque_before_off=float(np.abs(tau[off - 1]).max()),
+        before_step=float(steps[pressed - round(0.5 / dt) : pressed - 1].max()),
+    )
+
+
+@pytest.mark.parametrize(
+    "patient",
+    [
+        Push(force=60.0, ease_at=3.3),
+        Push(force=150.0, onset=2.95, rise=0.05, ease_at=3.2, ease=0.1),
+    ],
+    ids=["60N", "150N"],
+)
+def test_the_emergency_stop_is_a_controlled_stop_under_a_push(patient: Push) -> None:
+    """Issue 19, item 1: before, the press stepped the torque by 20 N·m (29.5 N·m here) on
+    the next tick, stopped cancelling the push so the hand ran to 1.3 m/s, and removed power
+    at 0.5 s with the hand still moving. Now the torque fades in, the push is cancelled while
+    the stop brakes and holds, and once the push eases and the hand rests the torque fades
+    to zero before power goes."""
+    run = run_estop(patient)
+    print(f"e-stop under a {patient.force:g} N push: {run}")
+    assert run.step <= 2.0  # N·m per tick at 1 kHz, the press and the power-off included
+    assert run.speed_held <= 0.5
+    assert run.speed_at_off < 0.02  # power removed at rest
+    assert run.torque_before_off <= 1.5  # ... with no torque applied
+    assert run.release_s < 1.0  # at rest, not at the time limit
+
+
+def test_a_push_held_through_the_emergency_stop_is_released_gently_at_its_time_limit() -> None:
+    """A person who keeps pushing 60 N: the stop holds the hand still for ``estop_brake_s``
+    (the push cancelled), then fades its torque to zero over ``estop_release_s`` and removes
+    power with none applied, so the hand yields to the push instead of being let go at once
+    (the patient's own force, Hill-limited, moves it from then on)."""
+    run = run_estop(Push(force=60.0))
+    limits = RuntimeLimits()
+    print(f"e-stop with a held 60 N push: {run}")
+    assert run.step <= 2.0 and run.speed_held <= 0.5
+    assert run.release_s == pytest.approx(limits.estop_brake_s, abs=2e-3)
+    assert run.off_s >= limits.estop_brake_s + limits.estop_release_s - 2e-3
+    assert run.torque_before_off <= 1.5
