@@ -115,6 +115,8 @@ class SessionTrack:
     backoff: float = 0.0  # s before the next replay after a failed one (busy, timeout, away)
     retry_at: float = 0.0  # monotonic time the next replay may be asked
     replay_failures: int = 0  # replays in a row that did not get a complete answer
+    #: Samples received twice, the second copy different from the first (the first is kept).
+    conflicts: int = 0
 
     @property
     def ended(self) -> bool:
@@ -169,7 +171,12 @@ class SessionTrack:
         seq = samples["seq"]
         if seq.size > 1 and not bool(np.all(seq[1:] > seq[:-1])):  # out of order, repeats
             samples = samples[np.argsort(seq, kind="stable")]
-            _, unique = np.unique(samples["seq"], return_index=True)  # the first received
+            ordered = samples["seq"]
+            twice = np.flatnonzero(ordered[1:] == ordered[:-1])
+            if twice.size:  # a copy that differs from the first one received is a violation
+                raw = samples.view(np.dtype((np.void, samples.dtype.itemsize)))
+                self.conflicts += int(np.count_nonzero(raw[twice] != raw[twice + 1]))
+            _, unique = np.unique(ordered, return_index=True)  # the first received
             samples = samples[unique]
         seq = samples["seq"].astype(np.int64)
         ranges = list(self.stored)

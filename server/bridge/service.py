@@ -40,7 +40,6 @@ from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
 from controller.protocol import (
-    ALL_RIGS_ALIVE,
     SERVER_ALIVE,
     Command,
     CommandAck,
@@ -63,7 +62,11 @@ from controller.protocol.telemetry import SAMPLE_DTYPE
 from controller.protocol.transport import require_identity, zenoh_config
 from server.audit.service import record
 from server.bridge import guard
+from server.bridge.collector import BridgeCollector
+from server.bridge.guard import SequenceClock
 from server.bridge.ingest import SessionTrack, merge, subtract
+from server.bridge.presence import RigPresence
+from server.bridge.tracker import Action, Claim, Outcome, Phase, RigView, SessionTracker
 from server.db import Database, utcnow
 from server.rigs.models import Rig
 from server.sessions import service
@@ -75,7 +78,7 @@ log = logging.getLogger("rehab.bridge")
 LIVE_STRIDE = 20  # live views keep the samples whose seq is a multiple of 20 (50 Hz at 1 kHz)
 LIVE_SECONDS = 30.0  # of live history per rig, rig time
 LIVE_FRAMES = 2400  # frames of live history per rig at most (30 s at 4 kHz)
-LOST_GRACE_S = 15.0  # s without a rig's liveliness before its running session is aborted
+LOST_GRACE_S = 15.0  # s without a rig's status or telemetry before its session is aborted
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.2, 5.0  # retry delays of failed database writes
 MAX_PENDING_SAMPLES = 600_000  # per session in memory (10 min at 1 kHz); the rest by replay
 MAX_DEFERRED = 200_000  # messages waiting for the database
@@ -125,6 +128,17 @@ class LiveRig:
     online: bool = False
 
 
+@dataclass(frozen=True)
+class ConfigRecord:
+    """A configuration request the server sent: to which rig, for whom and why (the audit
+    trail's), and the values it asked for (``RegionParams.changes()``)."""
+
+    rig_id: str
+    user: str
+    reason: str
+    changes: dict[str, Any]
+
+
 class Waiter:
     """One request waiting for its acknowledgement."""
 
@@ -154,14 +168,21 @@ class Bridge:
         self._deferred: deque[tuple[str, str, Any]] = deque()
         self._backoff = 0.0
         self._retry_at = 0.0
-        self._lost: dict[str, float] = {}  # rig → monotonic time its liveliness went away
         self._unknown: set[str] = set()  # session ids of frames that are not ours
-        self._reasons: dict[str, tuple[str, str]] = {}  # config request → (user, reason)
+        self._requests: dict[str, ConfigRecord] = {}  # configuration requests sent, by id
+        self._issued: dict[str, str] = {}  # command id → rig, of the commands sent
         self._orphans: dict[str, set[str]] = {}  # rig → sessions aborted for lost contact
-        self._newest: dict[str, int] = {}  # rig → newest seq it has shown (server.bridge.guard)
-        self._away: dict[str, float] = {}  # rig → since when it is gone (liveliness, status)
+        self._clocks: dict[str, SequenceClock] = {}  # rig → its sequence (server.bridge.guard)
         self._queriers: dict[str, Any] = {}  # rig → its replay querier (matching status)
         self._started = time.monotonic()
+        grace = float(getattr(settings, "rig_lost_grace_s", LOST_GRACE_S))
+        self.presence = RigPresence(settings.rig_offline_s, grace, self._started)
+        self.tracker = SessionTracker()  # the rig is the authority (server.bridge.tracker)
+        #: s between checks that a session a rig's status runs is running on the server too
+        #: (``None``: never; a test of the therapist's Stop turns it off).
+        self.reconcile_s: float | None = 2.0
+        self._checked: dict[str, float] = {}  # session → when its record was last checked
+        self._stopping: dict[str, float] = {}  # session → when the rig was last told to stop
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -176,7 +197,7 @@ class Bridge:
             )
         )
         self._load_open_sessions()
-        with self.db.writer() as db:  # online again only when their liveliness says so
+        with self.db.writer() as db:  # online again once their status or telemetry comes
             for row in db.scalars(select(Rig).where(Rig.online.is_(True))):
                 row.online = False
             db.commit()
@@ -187,7 +208,6 @@ class Bridge:
             z.declare_subscriber("rehab/rig/*/event", self._on_sample),
             z.declare_subscriber("rehab/rig/*/config/ack", self._on_sample),
             z.declare_subscriber("rehab/rig/*/command/ack", self._on_sample),
-            z.liveliness().declare_subscriber(ALL_RIGS_ALIVE, self._on_alive, history=True),
             z.liveliness().declare_token(SERVER_ALIVE),
         ]
         self._worker = threading.Thread(target=self._run, name="bridge-worker", daemon=True)
@@ -227,6 +247,13 @@ class Bridge:
             )
             for row in rows:
                 self.tracks[row.id] = _stored_track(db, row)
+                running = row.state == SessionState.RUNNING.value
+                self.tracker.follow(
+                    row.id,
+                    row.rig_id,
+                    Phase.RUNNING if running else Phase.ENDED,
+                    end_seq=row.last_seq,
+                )
 
     # ------------------------------------------------------------------ zenoh callbacks
 
@@ -253,14 +280,6 @@ class Bridge:
                 waiter.done.set()
         self._queue.put((kind, rig, message))
 
-    def _on_alive(self, sample: zenoh.Sample) -> None:
-        try:
-            rig, _ = parse_key(str(sample.key_expr))
-        except ValueError:
-            self.counters.malformed += 1
-            return
-        self._queue.put(("alive", rig, sample.kind == zenoh.SampleKind.PUT))
-
     # ------------------------------------------------------------------ requests
 
     def _request(self, key: str, message: Command | ConfigRequest, rid: str, timeout: float) -> Any:
@@ -282,6 +301,10 @@ class Bridge:
     ) -> CommandAck:
         """Send a command and wait for its acknowledgement (``TimeoutError`` if none)."""
         cid = uuid.uuid4().hex[:16]
+        with self._lock:  # only the acknowledgements of commands sent are taken
+            self._issued[cid] = rig_id
+            while len(self._issued) > 1000:
+                self._issued.pop(next(iter(self._issued)))
         command = Command(command_id=cid, kind=kind, session_id=session_id)  # type: ignore[arg-type]
         ack: CommandAck = self._request(RigKeys(rig_id).command, command, cid, timeout)
         return ack
@@ -301,10 +324,11 @@ class Bridge:
         """Send a configuration request and wait for the rig's acknowledgement. ``reason``
         is for the caller's audit trail only: the bus carries ids and parameters, never it."""
         rid = uuid.uuid4().hex[:16]
-        with self._lock:  # the live change's reason, for the session's record of it
-            self._reasons[rid] = (user[:100], reason[:500])
-            while len(self._reasons) > 1000:
-                self._reasons.pop(next(iter(self._reasons)))
+        changes = params.changes() if params is not None else {}
+        with self._lock:  # what was asked, by whom and why: the only source of a change
+            self._requests[rid] = ConfigRecord(rig_id, user[:100], reason[:500], changes)
+            while len(self._requests) > 1000:
+                self._requests.pop(next(iter(self._requests)))
         request = ConfigRequest(
             request_id=rid,
             session_id=session_id,  # the session a start will name (RuntimeLimits)
@@ -411,8 +435,6 @@ class Bridge:
             self._on_status(rig, message)
         elif kind == "event":
             self._on_event(rig, message)
-        elif kind == "alive":
-            self._on_liveliness(rig, bool(message))
         elif kind == "command_ack":
             self._on_command_ack(rig, message)
         elif kind == "track":
@@ -420,12 +442,16 @@ class Bridge:
             new = self.tracks.setdefault(session_id, SessionTrack(session_id, rig))
             if first_seq is not None:
                 new.first_seq = first_seq
+            self.tracker.follow(session_id, rig)
         elif kind == "abandon":
             gone = self.tracks.get(message)
             if gone is not None and (gone.last_seq is None or gone.last_seq < 0):
                 gone.last_seq = gone.max_seen
+            self.tracker.ended(message, gone.max_seen if gone is not None else None)
         elif kind == "replayed":
             self._on_replayed(*message)
+        elif kind == "disputed":
+            self._on_disputed(rig, *message)
 
     # ------------------------------------------------------------------ messages
 
@@ -442,17 +468,17 @@ class Bridge:
         log.warning("refused from rig %s (%s): %s", rig, kind, what)
 
     def _on_frame(self, rig: str, frame: TelemetryFrame) -> None:
-        track = self.tracks.get(frame.session) if frame.session else None
-        # Sequence numbers are checked once the rig has been heard live (a status comes 5
+        # Sequence numbers are checked once the rig's status has been heard (it comes 5
         # times a second), so a server back after a long absence does not refuse the stream.
-        known: tuple[int | None, ...] = ()
-        if rig in self._newest:
-            known = (self._newest[rig], *((track.max_seen, track.first_seq) if track else ()))
-        violation = guard.frame_violation(rig, frame.rig, frame.first_seq, known)
+        now = time.monotonic()
+        clock = self._clocks.get(rig)
+        violation = guard.frame_violation(rig, frame.rig, frame.first_seq, clock, now)
         if violation is not None:
             self._refused(rig, violation, f"frame {frame.rig!r} seq {frame.first_seq}+{len(frame)}")
             return
-        self._newest[rig] = max(self._newest.get(rig, -1), frame.last_seq)
+        if clock is not None:
+            clock.saw(frame.last_seq, now)
+        self._heard(rig, now)
         self.counters.frames += 1
         self.counters.samples += len(frame)
         live = self._live(rig)
@@ -491,24 +517,34 @@ class Bridge:
         if track.add(frame.samples) is not None:
             self._rig_stopped(track)
 
+    def _heard(self, rig: str, now: float) -> None:
+        """The rig spoke (an accepted status or frame): it is alive (server.bridge.presence)."""
+        self.presence.heard(rig, now)
+        self._live(rig).online = True
+
     def _on_status(self, rig: str, status: Status) -> None:
+        now = time.monotonic()
         live = self._live(rig)
         previous = live.status
-        live.status = status
-        live.online = True
-        now = time.monotonic()
-        live.last_status = now
-        self._away.pop(rig, None)
-        self._newest[rig] = max(self._newest.get(rig, -1), status.seq)
         restarted = previous is not None and status.seq < previous.seq
+        clock = self._clocks.get(rig)
+        if clock is not None and not restarted and clock.ahead(status.seq, now):
+            self._refused(rig, "seq-ahead", f"status at seq {status.seq}")
+            return
+        if clock is None or restarted:  # a new controller process counts from 0 again
+            clock = self._clocks[rig] = SequenceClock(status.seq, now)
+        clock.rate_hz = status.loop.rate_hz
+        clock.saw(status.seq, now)
+        live.status = status
+        live.last_status = now
+        self._heard(rig, now)
         if rig in self._orphans:
             self._rig_back(rig, status)
+        view = RigView(status.session_id, status.state, status.seq)
+        self._reconcile(rig, status, now)
+        for sid, outcome in self.tracker.status(rig, view):
+            self._carry_out(rig, sid, outcome, status)
         for track in list(self.tracks.values()):
-            if track.rig_id == rig and track.reason_pending:
-                mine = status.session_id == track.session_id
-                self._close_stopped(
-                    track, status.stop_reason if mine and status.stop_reason else "the rig stopped"
-                )
             if track.rig_id != rig or track.ended:
                 continue
             if status.session_id == track.session_id:
@@ -557,22 +593,140 @@ class Bridge:
                 self._end(db, row, state, why)
             db.commit()
 
-    def _on_liveliness(self, rig: str, present: bool) -> None:
-        self._live(rig).online = present
-        if present:
-            self._lost.pop(rig, None)
-            self._away.pop(rig, None)
-        else:
-            self._lost.setdefault(rig, time.monotonic())
-            self._away.setdefault(rig, time.monotonic())
+    def _reconcile(self, rig: str, status: Status, now: float) -> None:
+        """A status that runs a session the server may have ended (a stop that no rig
+        answered, a server that was told otherwise): checked against the session's record
+        every :attr:`reconcile_s`; if the record says it ended, the tracker disputes it."""
+        sid = status.session_id
+        if status.state != "running" or not sid or self.reconcile_s is None:
+            return
+        if self.tracker.phase(sid) in (Phase.ENDED, Phase.DISPUTED):
+            return
+        if now - self._checked.get(sid, -1e18) < self.reconcile_s:
+            return
+        self._checked[sid] = now
+        while len(self._checked) > 1000:
+            self._checked.pop(next(iter(self._checked)))
+        with self.db.sessions() as db:
+            row = db.get(TherapySession, sid)
+            ended = (
+                row is not None
+                and row.rig_id == rig
+                and row.state not in (SessionState.RUNNING.value, SessionState.CREATED.value)
+            )
+            last = row.last_seq if row is not None else None
+        if ended:
+            self.tracker.follow(sid, rig, Phase.ENDED, end_seq=last)
+            self.tracker.ended(sid, last)
+
+    def _carry_out(self, rig: str, sid: str, outcome: Outcome, status: Status | None) -> None:
+        """Do what the tracker decided about held claims or a dispute."""
+        if outcome.action is Action.STOP_RIG:
+            self._stop_disputed(rig, sid, status)
+            return
+        for claim in outcome.claims:
+            what, payload = claim.payload
+            if outcome.action is Action.APPLY:
+                if what == "event":
+                    self._apply_event(rig, payload)
+                else:
+                    track = self.tracks.get(sid)
+                    if track is not None:
+                        mine = status is not None and status.session_id == sid
+                        why = status.stop_reason if status is not None and mine else ""
+                        self._close_stopped(track, why or "the rig stopped")
+            elif outcome.action is Action.REFUSE_CONTRADICTED:
+                if what == "event":
+                    self._refused(
+                        rig, "event-contradicts-status", f"{payload.kind} at seq {payload.seq}"
+                    )
+                else:
+                    self._refused(rig, "event-contradicts-status", f"stop flag at seq {claim.seq}")
+                    track = self.tracks.get(sid)
+                    if track is not None and track.stop_seq == claim.seq:
+                        track.reason_pending = False
+                        track.stop_seq = None
+                        if track.last_seq == claim.seq:
+                            track.last_seq = None
+
+    def _stop_disputed(self, rig: str, sid: str, status: Status | None) -> None:
+        """The rig runs a session the server has ended: stop the rig (on a short thread, the
+        worker never waits on a rig) and tell the therapist in the session's record."""
+        now = time.monotonic()
+        if now - self._stopping.get(sid, -1e18) < 3.0:
+            return  # asked already; asked again if the rig still runs it 3 s later
+        first = sid not in self._stopping
+        self._stopping[sid] = now
+        seq = status.seq if status is not None else -1
+
+        def run() -> None:
+            try:
+                ack: CommandAck | None = self.command(rig, "stop", sid)
+                error = ""
+            except Exception as exc:  # no answer: said in the record, asked again later
+                ack, error = None, str(exc)[:200]
+            self._queue.put(("disputed", rig, (sid, seq, first, ack, error)))
+
+        threading.Thread(target=run, daemon=True, name="bridge-dispute").start()
+
+    def _on_disputed(
+        self, rig: str, sid: str, seq: int, first: bool, ack: CommandAck | None, error: str
+    ) -> None:
+        """The answer to a dispute's stop, recorded in words in the session's record."""
+        stopped = ack is not None and ack.accepted
+        if not first and stopped:
+            return
         with self.db.writer() as db:
-            row = db.get(Rig, rig) or Rig(id=rig)
-            row.online = present
-            row.last_seen = utcnow()
-            db.add(row)
+            row = db.get(TherapySession, sid)
+            if row is None:
+                db.commit()
+                return
+            ended = f"{row.state}" + (f" ({row.reason})" if row.reason else "")
+            words = (
+                f"Rig {rig} was still running this session after the server had recorded it "
+                f"as {ended}. "
+            )
+            if stopped:
+                words += "The server stopped the rig."
+            else:
+                why = error or (ack.reason if ack is not None else "")
+                words += (
+                    f"The server asked the rig to stop; it did not confirm ({why}). "
+                    "Use the emergency stop."
+                )
+            t = 0.0
+            live = self.live.get(rig)
+            if live is not None and live.status is not None:
+                t = live.status.t
+            db.add(
+                SessionEvent(
+                    session_id=sid,
+                    rig_id=rig,
+                    kind="server_notice",
+                    seq=seq,
+                    t=t,
+                    detail=words[:500],
+                    snapshot={"accepted": stopped, "state": ack.state if ack else ""},
+                )
+            )
+            record(
+                db,
+                None,
+                "rig_stopped_by_server",
+                entity="session",
+                entity_id=sid,
+                new={"rig_id": rig, "accepted": stopped, "by": "bridge"},
+                reason=words[:500],
+            )
             db.commit()
+        log.warning("session %s: %s", sid, words)
 
     def _on_command_ack(self, rig: str, ack: CommandAck) -> None:
+        with self._lock:
+            issued = self._issued.get(ack.command_id)
+        if issued != rig:  # not an answer to a command this server sent this rig
+            self._refused(rig, "unknown-ack", f"{ack.kind} ack {ack.command_id[:16]!r}")
+            return
         if ack.kind in ("stop", "estop") and ack.accepted and ack.session_id:
             track = self.tracks.get(ack.session_id)
             if track is not None and ack.last_seq is not None and ack.last_seq >= 0:
@@ -582,12 +736,64 @@ class Bridge:
                     track.end_at(ack.last_seq + 1)  # the first sample under the estop
 
     def _on_event(self, rig: str, event: Event) -> None:
-        status = self.live[rig].status if rig in self.live else None
-        if status is not None and guard.event_contradicted(
-            event.kind, event.session_id, event.seq, status.session_id, status.state, status.seq
-        ):
-            self._refused(rig, "event-contradicts-status", f"{event.kind} at seq {event.seq}")
+        """An event of the rig: checked against its sequence; one that ends or stops a
+        session the tracker follows is a claim the rig's status must confirm first
+        (:mod:`server.bridge.tracker`); a ``config_applied`` must answer a request this
+        server sent (:meth:`_config_violation`)."""
+        clock = self._clocks.get(rig)
+        ahead = clock is not None and clock.ahead(event.seq, time.monotonic())
+        if event.kind in guard.STATE_EVENTS and event.session_id:
+            live = self.live.get(rig)
+            status = live.status if live is not None else None
+            view = RigView(status.session_id, status.state, status.seq) if status else None
+            outcome = self.tracker.claim(
+                event.session_id, Claim(event.seq, ("event", event)), ahead, view
+            )
+            if outcome.action is not Action.NONE:
+                if outcome.action is Action.REFUSE_AHEAD:
+                    self._refused(rig, "seq-ahead", f"{event.kind} at seq {event.seq}")
+                elif outcome.action is not Action.HOLD:
+                    self._carry_out(rig, event.session_id, outcome, status)
+                return
+        if ahead:
+            self._refused(rig, "seq-ahead", f"{event.kind} at seq {event.seq}")
             return
+        self._apply_event(rig, event)
+
+    def _config_violation(self, rig: str, event: Event) -> tuple[str, ConfigRecord | None]:
+        """Why a ``config_applied`` is not the rig's answer to a request of this server
+        (``""`` if it is) and the server's record of that request: its id must be one the
+        server sent this rig, the parameters valid for the law and the ones asked for."""
+        words = event.detail.split()
+        rid = words[1].rstrip(":") if len(words) > 1 and words[0] == "request" else ""
+        with self._lock:
+            asked = self._requests.pop(rid, None)
+        if asked is None or asked.rig_id != rig:
+            return "config-unknown-request", None
+        params = event.snapshot.get("params")
+        if not isinstance(params, dict) or _law_problem(params):
+            return "config-invalid", asked
+        for name, value in asked.changes.items():
+            got = params.get(name)
+            same = got == value or (
+                isinstance(got, int | float)
+                and isinstance(value, int | float)
+                and abs(float(got) - float(value)) <= 1e-9 * max(1.0, abs(float(value)))
+            )
+            if not same:
+                return "config-mismatch", asked
+        return "", asked
+
+    def _apply_event(self, rig: str, event: Event) -> None:
+        asked: ConfigRecord | None = None
+        if event.kind == "config_applied":
+            violation, asked = self._config_violation(rig, event)
+            if violation:
+                self._refused(rig, violation, f"{event.detail[:40]!r} at seq {event.seq}")
+                return
+            # The user is the server's record of the request, never what the rig says.
+            snapshot = {k: v for k, v in event.snapshot.items() if k != "user"}
+            event = event.model_copy(update={"snapshot": snapshot | {"user": asked.user}})  # type: ignore[union-attr]
         offer = event.kind == "session_ended" and bool(event.snapshot.get("journal"))
         with self.db.writer() as db:
             session = db.get(TherapySession, event.session_id) if event.session_id else None
@@ -616,11 +822,17 @@ class Bridge:
             if event.kind == "fault":
                 _metric_loop_fault(rig, event.detail)
             if session is not None:
-                self._session_event(db, session, event, running, offer)
+                self._session_event(db, session, event, running, offer, asked)
             db.commit()
 
     def _session_event(
-        self, db: Session, session: TherapySession, event: Event, running: bool, offer: bool
+        self,
+        db: Session,
+        session: TherapySession,
+        event: Event,
+        running: bool,
+        offer: bool,
+        asked: ConfigRecord | None = None,
     ) -> None:
         track = self.tracks.get(session.id)
         if event.kind == "session_started" and track is not None:
@@ -628,17 +840,17 @@ class Bridge:
             if isinstance(first, int):
                 track.first_seq = first
                 session.first_seq = first
-        if event.kind == "config_applied" and running:
+        if event.kind == "config_applied" and running and asked is not None:
             params = event.snapshot.get("params")
             if isinstance(params, dict):
-                words = event.detail.split()
-                rid = words[1].rstrip(":") if len(words) > 1 and words[0] == "request" else ""
-                with self._lock:
-                    user, reason = self._reasons.pop(rid, ("", ""))
-                if not user and isinstance(event.snapshot.get("user"), str):
-                    user = event.snapshot["user"]
                 service.apply_param_change(
-                    db, session, seq=event.seq, t=event.t, params=params, user=user, reason=reason
+                    db,
+                    session,
+                    seq=event.seq,
+                    t=event.t,
+                    params=params,
+                    user=asked.user,
+                    reason=asked.reason,
                 )
         if event.kind in ("safety_stop", "emergency_stop", "fault") and running:
             state, why = _stop_outcome(event.detail, event.kind)
@@ -675,6 +887,10 @@ class Bridge:
     ) -> None:
         """Close a running session on the server's side and audit it (the rig's reason)."""
         track = self.tracks.get(row.id)
+        self.tracker.ended(
+            row.id,
+            last_seq if last_seq is not None else (track.max_seen if track is not None else None),
+        )
         if last_seq is not None and track is not None:
             track.end_at(last_seq)
         earlier = last_seq is not None and (
@@ -707,12 +923,15 @@ class Bridge:
         event was lost, the rig's status gives it."""
         live = self.live.get(track.rig_id)
         status = live.status if live is not None else None
-        known = status is not None and status.session_id == track.session_id
-        reason = status.stop_reason if status is not None and known else ""
-        if not reason:  # the next status of the rig gives it (or the rig's event)
+        view = RigView(status.session_id, status.state, status.seq) if status else None
+        seq = track.stop_seq if track.stop_seq is not None else track.max_seen
+        outcome = self.tracker.claim(track.session_id, Claim(seq, ("samples", seq)), False, view)
+        if outcome.action is Action.NONE:  # not followed (cannot happen): as before
+            outcome = Outcome(Action.APPLY, [Claim(seq, ("samples", seq))])
+        if outcome.action is Action.HOLD:  # the next status of the rig says (and why)
             track.reason_pending = True
             return
-        self._close_stopped(track, reason)
+        self._carry_out(track.rig_id, track.session_id, outcome, status)
 
     def _close_stopped(self, track: SessionTrack, reason: str) -> None:
         track.reason_pending = False
@@ -774,23 +993,30 @@ class Bridge:
         _metric_backlog(sum(t.pending_count() for t in self.tracks.values()))
 
     def _expire_lost_rigs(self, now: float) -> None:
-        """A rig whose liveliness has been gone for longer than the grace period: its
-        running sessions end, ``aborted``, at the last sample received."""
-        grace = float(getattr(self.settings, "rig_lost_grace_s", LOST_GRACE_S))
-        expired = [rig for rig, since in self._lost.items() if now - since > grace]
-        for rig in expired:
-            tracks = [t for t in self.tracks.values() if t.rig_id == rig and not t.ended]
-            if tracks:
-                with self.db.writer() as db:
-                    for track in tracks:
-                        row = db.get(TherapySession, track.session_id)
-                        track.last_seq = track.max_seen
-                        if row is not None:
-                            why = f"lost contact with rig {rig} for more than {grace:g} s"
-                            self._end(db, row, SessionState.ABORTED, why, last_seq=track.max_seen)
-                            self._orphans.setdefault(rig, set()).add(row.id)
-                    db.commit()
-            del self._lost[rig]
+        """A rig silent (no status, no telemetry) for longer than the grace period: its
+        running sessions end, ``aborted``, at the last sample received. A liveliness token
+        keeps nothing running (server.bridge.presence)."""
+        grace = self.presence.grace_s
+        lost = [
+            t for t in self.tracks.values() if not t.ended and self.presence.lost(t.rig_id, now)
+        ]
+        if not lost:
+            return
+        with self.db.writer() as db:
+            for track in lost:
+                rig = track.rig_id
+                self.tracker.lost(track.session_id)
+                row = db.get(TherapySession, track.session_id)
+                track.last_seq = track.max_seen
+                if row is not None:
+                    silent = self.presence.silent_for(rig, now)
+                    why = (
+                        f"lost contact with rig {rig} for more than {grace:g} s "
+                        f"(no status or telemetry for {silent:.0f} s)"
+                    )
+                    self._end(db, row, SessionState.ABORTED, why, last_seq=track.max_seen)
+                    self._orphans.setdefault(rig, set()).add(row.id)
+            db.commit()
 
     def _rig_back(self, rig: str, status: Status) -> None:
         """A rig whose sessions were aborted for lost contact answers again. A session it
@@ -810,6 +1036,7 @@ class Bridge:
                 row.metrics, row.last_seq = None, None
                 if still:
                     track.last_seq = None  # recording goes on; the outage is a gap to fill
+                    self.tracker.follow(row.id, rig, Phase.RUNNING)
                     row.state, row.ended_at = SessionState.RUNNING.value, None
                     row.reason = ""
                     action, why = "session_resumed", f"rig {rig} is back and still runs it"
@@ -827,20 +1054,17 @@ class Bridge:
                 self._replay(track, (track.max_seen + 1, track.max_seen + 10_000_000))
 
     def _mark_silent_rigs(self, now: float) -> None:
-        """A rig whose status has not arrived for ``rig_offline_s`` is offline."""
+        """A rig neither status nor telemetry came from for ``rig_offline_s`` is offline."""
         silent = [
             rig
             for rig, live in self.live.items()
-            if live.online
-            and live.last_status
-            and now - live.last_status > self.settings.rig_offline_s
+            if live.online and not self.presence.online(rig, now)
         ]
         if not silent:
             return
         with self.db.writer() as db:
             for rig in silent:
                 self.live[rig].online = False
-                self._away.setdefault(rig, now)
                 row = db.get(Rig, rig)
                 if row is not None:
                     row.online = False
@@ -866,7 +1090,15 @@ class Bridge:
             due = force or track.ended or track.pending_count() >= size or age >= 0.5
             if not track.pending or not (due or self.storage_error):
                 continue
+            conflicts = track.conflicts
             chunks = track.peek_chunks(size, MAX_PENDING_SAMPLES)
+            if track.conflicts > conflicts:  # a second, different copy of a sample: dropped
+                self._refused(
+                    track.rig_id,
+                    "seq-conflict",
+                    f"{track.conflicts - conflicts} samples of {track.session_id} "
+                    "came twice, differently (the first copy is kept)",
+                )
             kept = 0
             for n, chunk in enumerate(chunks):
                 if kept + int(chunk.size) > FLUSH_MAX_SAMPLES and n > 0:
@@ -1072,11 +1304,8 @@ class Bridge:
             )  # fmt: skip
 
     def _away_for(self, rig: str, now: float) -> float:
-        """s the rig has been gone (no liveliness; never seen: since the bridge started)."""
-        live = self.live.get(rig)
-        if live is not None and live.online:
-            return 0.0
-        return now - self._away.get(rig, self._started)
+        """s the rig has been silent (never heard: since the bridge started)."""
+        return self.presence.silent_for(rig, now)
 
     def _finalise(self, track: SessionTrack) -> None:
         from server.sessions.service import finalise_session
@@ -1097,6 +1326,7 @@ class Bridge:
                     )
                 )
             finalise_session(db, track.session_id, missing=track.missing())
+            self.tracker.ended(track.session_id, track.last_seq)
             self._audit_loss(db, track)
             db.commit()
         if self.session is not None and track.last_seq is not None:
@@ -1133,49 +1363,9 @@ class Bridge:
         ages = [now - t.pending_since for t in self.tracks.values() if t.pending_since]
         return max(ages, default=0.0)
 
-    def prometheus_lines(self) -> list[str]:
-        c = self.counters
-        elapsed = max(1e-9, time.monotonic() - c.started)
-        online = sum(1 for live in self.live.values() if live.online)
-        rows = [
-            ("rehab_ingest_frames_total", "counter", "Telemetry frames received.", c.frames),
-            ("rehab_ingest_samples_total", "counter", "Telemetry samples received.", c.samples),
-            ("rehab_ingest_samples_stored_total", "counter", "Samples written.", c.samples_stored),
-            ("rehab_ingest_samples_per_second", "gauge", "Mean ingest rate.", c.samples / elapsed),
-            ("rehab_ingest_lag_seconds", "gauge", "Oldest unstored sample.", self.ingest_lag()),
-            ("rehab_ingest_chunks_total", "counter", "Chunks written.", c.chunks),
-            ("rehab_ingest_gaps_total", "counter", "Gaps detected.", c.gaps_detected),
-            (
-                "rehab_ingest_gap_samples_filled_total",
-                "counter",
-                "Samples from replays.",
-                c.gap_samples_filled,
-            ),
-            ("rehab_replay_requests_total", "counter", "Replay queries sent.", c.replay_requests),
-            (
-                "rehab_replay_failures_total",
-                "counter",
-                "Replays without a complete answer (asked again).",
-                c.replay_failures,
-            ),
-            ("rehab_messages_malformed_total", "counter", "Dropped messages.", c.malformed),
-            (
-                "rehab_db_write_seconds_total",
-                "counter",
-                "Time spent writing chunks.",
-                c.db_write_seconds,
-            ),
-            ("rehab_rigs_online", "gauge", "Rigs with a liveliness token.", online),
-            ("rehab_sessions_recording", "gauge", "Sessions being ingested.", len(self.tracks)),
-        ]
-        lines = []
-        for name, kind, text, value in rows:
-            lines += [
-                f"# HELP {name} {text}",
-                f"# TYPE {name} {kind}",
-                f"{name} {float(value):.6g}",
-            ]
-        return lines
+    def collector(self) -> BridgeCollector:
+        """This bridge's figures for ``/metrics`` (server.ops.metrics)."""
+        return BridgeCollector(self)
 
 
 def _stored_track(db: Session, row: TherapySession) -> SessionTrack:
@@ -1248,3 +1438,17 @@ def _metric_backlog(samples: int) -> None:
     m = _metrics()
     if m is not None and hasattr(m, "BRIDGE_QUEUE_BACKLOG"):
         m.BRIDGE_QUEUE_BACKLOG.set(samples)
+
+
+def _law_problem(params: dict[str, Any]) -> str:
+    """Why ``params`` (a rig's parameters in force) are not a valid ``LawParams``, or ``""``."""
+    from controller.law import LawParams
+
+    known = {
+        k: v for k, v in params.items() if k in LawParams.__dataclass_fields__ and k != "_derived"
+    }
+    try:
+        LawParams(**known)
+    except (TypeError, ValueError) as exc:
+        return str(exc)[:200]
+    return ""

@@ -3,7 +3,8 @@ exposes with ``prometheus-client``.
 
 Anything in the process may feed them: the Zenoh bridge sets the queue backlog and counts
 storage failures, retries and protocol violations; the bridge counts the loop faults that
-rigs report; sign-in counts failures and throttling. Per-rig labels go through
+rigs report; sign-in counts failures and throttling. The bridge's own figures come from its
+collector (``server.bridge.collector``) at each scrape. Per-rig labels go through
 :func:`rig_label`, so a flood of made-up rig ids cannot grow the label set without bound.
 
 Counters are process-wide (a test compares before and after, never absolute values).
@@ -18,7 +19,6 @@ from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
 from prometheus_client.metrics_core import GaugeMetricFamily, Metric
-from prometheus_client.parser import text_string_to_metric_families
 from prometheus_client.registry import Collector
 
 REGISTRY = CollectorRegistry(auto_describe=True)
@@ -116,25 +116,26 @@ def loop_fault(rig: object, fault: str) -> None:
 
 
 class _Snapshot(Collector):
-    """The process registry, plus one scrape's own gauges and the bridge's text lines."""
+    """The process registry plus one scrape's own collectors."""
 
-    def __init__(self, extra: Iterable[Metric]) -> None:
+    def __init__(self, extra: Iterable[Metric], collectors: Iterable[Collector]) -> None:
         self.extra = list(extra)
+        self.collectors = list(collectors)
 
     def collect(self) -> Iterator[Metric]:
         yield from REGISTRY.collect()
         yield from self.extra
+        for collector in self.collectors:
+            yield from collector.collect()
 
 
 def exposition(db_latency_s: float, bridge: Any | None) -> bytes:
     """The Prometheus text of :data:`REGISTRY`, the database round trip of this scrape and
-    what ``bridge.prometheus_lines()`` reports (while the bridge still writes its own)."""
+    the bridge's figures (its ``collector()``, ``server.bridge.collector``)."""
     latency = GaugeMetricFamily("rehab_db_latency_seconds", "Round trip of SELECT 1.")
     latency.add_metric([], db_latency_s)
-    extra: list[Metric] = [latency]
-    lines = getattr(bridge, "prometheus_lines", None)
-    if callable(lines):
-        extra.extend(text_string_to_metric_families("\n".join(lines()) + "\n"))
+    make = getattr(bridge, "collector", None)
+    collectors: list[Collector] = [make()] if callable(make) else []
     registry = CollectorRegistry(auto_describe=False)
-    registry.register(_Snapshot(extra))
+    registry.register(_Snapshot([latency], collectors))
     return generate_latest(registry)

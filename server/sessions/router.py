@@ -230,14 +230,16 @@ def start_session(
     return _out(row, user)
 
 
-def _answers(bridge: Any, rig_id: str, session_id: str) -> bool:
-    """The rig's latest status is recent and still names this session."""
+def _answers(bridge: Any, rig_id: str, session_id: str, running: bool = False) -> bool:
+    """The rig's latest status is recent and still names this session (and runs it)."""
     import time
 
     live = bridge.live.get(rig_id) if bridge is not None else None
     status = getattr(live, "status", None)
     recent = live is not None and time.monotonic() - live.last_status < 2.0
-    return bool(recent and status is not None and status.session_id == session_id)
+    if not recent or status is None or status.session_id != session_id:
+        return False
+    return not running or status.state == "running"
 
 
 def _running_on(db: DB, rig_id: str) -> TherapySession | None:
@@ -337,9 +339,12 @@ def _command(
 def stop_session(
     session_id: SessionIdPath, request: Request, user: Therapist, db: DB, body: Reason | None = None
 ) -> CommandResult:
-    """Stop a running session (the body, with a ``reason`` for the audit trail, is optional)."""
+    """Stop a running session (the body, with a ``reason`` for the audit trail, is optional).
+    The rig is the authority: while its status runs the session, the stop is sent whatever
+    the server's record says (a session the server closed early)."""
     row = _session(db, session_id)
-    if row.state != SessionState.RUNNING.value:
+    runs = _answers(request.app.state.bridge, row.rig_id, row.id, running=True)
+    if row.state != SessionState.RUNNING.value and not runs:
         raise DomainError(409, f"session is {row.state}, not running")
     return _command(request, db, user, row.rig_id, "stop", row, _why(body))
 

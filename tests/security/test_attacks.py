@@ -55,6 +55,13 @@ class Clinic:
     client: TestClient
     session_id: str
     patient: int
+    killed: bool = False
+
+    def kill(self) -> None:
+        """The controller dies mid-session (its loop and bus session end; nobody ends the
+        session)."""
+        self.killed = True
+        self.rig.stop()
 
 
 def _client_config(pki: Pki, name: str, endpoint: str) -> zenoh.Config:
@@ -73,7 +80,11 @@ def clinic(database_url: str, pki: Pki, tmp_path: Path) -> Iterator[Clinic]:
         simulated_rig("tremor"),
         params=SIM_DEFAULT.replace(a_h=0.03),
         limits=RuntimeLimits(
-            overrun_streak=100_000, link_policy="stop", link_grace_s=1.0, start_needs_config=True
+            overrun_streak=100_000,
+            watchdog_s=5.0,  # a loaded test machine is not what these tests are about
+            link_policy="stop",
+            link_grace_s=1.0,
+            start_needs_config=True,
         ),
         mode="client",
         connect=[endpoint],
@@ -90,19 +101,24 @@ def clinic(database_url: str, pki: Pki, tmp_path: Path) -> Iterator[Clinic]:
         zenoh_mode="client",
         zenoh_connect=[endpoint],
         pki_dir=str(pki.root),
+        rig_lost_grace_s=3.0,
     )
     app = create_app(settings, bridge=True)
+    clinic_killed: dict[str, bool] = {}
     try:
         with TestClient(app) as client:
             patient = ready(client)
             r = client.post("/api/sessions", json={"patient_id": patient, "rig_id": "rig-A"})
             assert r.status_code == 201, r.text
             session_id = r.json()["id"]
-            yield Clinic(router, endpoint, node, attacker, client, session_id, patient)
+            made = Clinic(router, endpoint, node, attacker, client, session_id, patient)
+            yield made
+            clinic_killed["yes"] = made.killed
     finally:
         app.state.db.engine.dispose()
         attacker.close()
-        node.stop()
+        if not clinic_killed.get("yes"):
+            node.stop()
         router.close()
 
 
@@ -121,6 +137,15 @@ def _stop_and_check(c: Clinic) -> dict[str, Any]:
     assert own.size == expected
     csv = c.client.get(f"/api/sessions/{c.session_id}/export.csv").text.splitlines()
     assert len(csv) == expected + 1
+    # ... sample for sample: the same sequence numbers and the same forces.
+    header = csv[0].split(",")
+    rows = [line.split(",") for line in csv[1:]]
+    seq = np.array([int(r[header.index("seq")]) for r in rows])
+    f_h = np.array([float(r[header.index("f_h_0")]) for r in rows], dtype=np.float32)
+    order = np.argsort(own["seq"])
+    assert np.array_equal(seq, own["seq"][order].astype(np.int64))
+    step = 2.0**-7  # N: the resolution f_h is stored at (server.sessions.store)
+    assert np.allclose(f_h, own["f_h"][order][:, 0], rtol=0.0, atol=step)
     return body
 
 
@@ -278,3 +303,206 @@ def test_a_stolen_rig_certificate_still_cannot_corrupt_the_session(
     assert any("refused from rig rig-A (seq-ahead)" in r.getMessage() for r in caplog.records)
     body = _stop_and_check(c)
     assert body["last_seq"] < seq + 10**8
+
+
+# ---------------------------------------------------------------- the rig is the authority
+# A thief holds rig-A's own certificate: the ACL lets it publish on rig-A's keys. Each test
+# first proves its messages reach the server (a canary it sends after the forged ones, on
+# the same key, that the server handles in order), then that the forged ones changed
+# nothing the rig did not do.
+
+
+def _detail(c: Clinic) -> dict[str, Any]:
+    body: dict[str, Any] = c.client.get(f"/api/sessions/{c.session_id}").json()
+    return body
+
+
+def _guard_event(c: Clinic, text: str) -> bytes:
+    """A harmless event (a guard notice) at the rig's current sample: the canary."""
+    seq = c.rig.core.seq
+    return encode(
+        Event(kind="guard", t=seq / 1000.0, seq=seq, session_id=c.session_id, detail=text)
+    )
+
+
+def _recorded(c: Clinic, text: str) -> bool:
+    return any(e["detail"] == text for e in _detail(c)["events"])
+
+
+@pytest.fixture
+def thief(clinic: Clinic, pki: Pki) -> Iterator[zenoh.Session]:
+    """A session with rig-A's stolen certificate, heard by the server (a first canary sent
+    until the session's record shows it: a put before the route exists is lost)."""
+    session = zenoh.open(_client_config(pki, "rig-A", clinic.endpoint))
+    try:
+        wait_for(lambda: clinic.client.get("/api/sessions/" + clinic.session_id).json()[
+            "samples_stored"] > 0)  # fmt: skip
+
+        def heard() -> bool:
+            if _recorded(clinic, "canary-0"):
+                return True
+            session.put(A.event, _guard_event(clinic, "canary-0"))
+            return False
+
+        wait_for(heard)
+        yield session
+    finally:
+        session.close()
+
+
+def _after(c: Clinic, thief: zenoh.Session, text: str) -> None:
+    """Send the canary after what was forged and wait until the session's record has it:
+    the bridge handles one rig's messages in order, so the forged ones were handled."""
+    thief.put(A.event, _guard_event(c, text))
+    wait_for(lambda: _recorded(c, text))
+
+
+@pytest.mark.parametrize("kind", ["session_ended", "safety_stop"])
+def test_a_forged_end_or_stop_ahead_of_the_rig_leaves_the_session_running(
+    clinic: Clinic, thief: zenoh.Session, kind: str
+) -> None:
+    """Findings 1 and 2: an end or a safety stop said to come after the rig's newest
+    sample (far ahead, or just ahead) is not the rig's: its status still runs the session."""
+    c = clinic
+    ahead, contradicted = (
+        _violations(c.client, "seq-ahead"),
+        _violations(c.client, "event-contradicts-status"),
+    )
+    detail = "completed" if kind == "session_ended" else "entered SS-SR"
+    forged_seqs = []
+    for lead in (5000, 10):
+        seq = c.rig.core.seq + lead
+        forged_seqs.append(seq)
+        forged = Event(kind=kind, t=seq / 1000.0, seq=seq, session_id=c.session_id,  # type: ignore[arg-type]
+                       detail=detail, snapshot={"last_seq": seq})  # fmt: skip
+        thief.put(A.event, encode(forged))
+    _after(c, thief, "canary-1")
+    wait_for(lambda: _violations(c.client, "seq-ahead") > ahead)
+    wait_for(lambda: _violations(c.client, "event-contradicts-status") > contradicted)
+    body = _detail(c)
+    assert body["state"] == "running", body["reason"]
+    assert c.rig.core.state.value == "running" and c.rig.core.session_id == c.session_id
+    assert [e for e in body["events"] if e["kind"] == kind] == []
+    ended = _stop_and_check(c)  # the rig's own end is recorded, none of the forged ones
+    assert [e for e in ended["events"] if e["seq"] in forged_seqs] == []
+    assert ended["metrics"]["safety_stops"] == 0
+
+
+def test_frames_ahead_of_the_rig_are_refused_and_never_displace_its_samples(
+    clinic: Clinic, thief: zenoh.Session
+) -> None:
+    """Finding 3: 500 samples of 123 N a few seconds ahead of the rig: refused when they
+    come, so the rig's own samples are the ones stored when it gets there."""
+    c = clinic
+    ahead, mismatch = _violations(c.client, "seq-ahead"), _violations(c.client, "rig-mismatch")
+    first = c.rig.core.seq + 3000
+    for i in range(5):
+        frame = np.zeros(100, dtype=SAMPLE_DTYPE)
+        frame["seq"] = np.arange(first + 100 * i, first + 100 * (i + 1), dtype=np.uint64)
+        frame["f_h"] = 123.0
+        frame["flags"] = 64
+        thief.put(A.telemetry, encode(TelemetryFrame(rig="rig-A", session=c.session_id,
+                                                     samples=frame)))  # fmt: skip
+    # The canary on the same key: a frame naming another rig, refused by the same worker.
+    thief.put(A.telemetry, _forged_frame("rig-X", c.session_id, first))
+    wait_for(lambda: _violations(c.client, "rig-mismatch") > mismatch)
+    assert _violations(c.client, "seq-ahead") >= ahead + 5
+    wait_for(lambda: c.rig.core.seq > first + 1000)
+    body = _stop_and_check(c)  # every stored sample is the rig's own, 123 N nowhere
+    assert body["last_seq"] > first + 500
+
+
+def test_a_forged_config_applied_changes_nothing_and_the_session_stays_readable(
+    clinic: Clinic, thief: zenoh.Session
+) -> None:
+    """Finding 4: a parameter change the server never asked for, in the name of an
+    administrator, with a value outside the law's bounds."""
+    c = clinic
+    params = dict(_detail(c)["params"])
+    seq = c.rig.core.seq
+    forged = Event(kind="config_applied", t=seq / 1000.0, seq=seq, session_id=c.session_id,
+                   detail="request evil00000000001",
+                   snapshot={"params": {**params, "k1": 1.0}, "user": "rt_admin"})  # fmt: skip
+    thief.put(A.event, encode(forged))
+    # A real live change afterwards: recorded in the therapist's name, not the thief's.
+    r = c.client.patch(f"/api/patients/{c.patient}", json={"a_h": 0.04, "reason": "better"})
+    assert r.status_code == 200 and r.json()["live_config"]["accepted"], r.text
+    _after(c, thief, "canary-1")
+    wait_for(lambda: _detail(c)["param_changes"])
+    body = _detail(c)
+    assert body["params"]["k1"] == params["k1"]
+    assert [(ch["user"], ch["params"]["after"]) for ch in body["param_changes"]] == [
+        ("tina", {"a_h": 0.04})
+    ]
+    for path in ("series", "overview"):
+        got = c.client.get(f"/api/sessions/{c.session_id}/{path}")
+        assert got.status_code == 200, got.text
+    _stop_and_check(c)
+    assert c.client.get(f"/api/sessions/{c.session_id}/overview").status_code == 200
+
+
+def test_a_forged_liveliness_token_does_not_keep_a_dead_rig_running(
+    clinic: Clinic, thief: zenoh.Session
+) -> None:
+    """Finding 5: the thief declares rig-A's token; the real controller dies mid-session.
+    The rig is alive while its status and telemetry come, not while a token exists: the
+    session is aborted after the grace (3 s here) for lost contact."""
+    c = clinic
+    token = thief.liveliness().declare_token(A.alive)
+    try:
+        c.kill()  # as a crash: the session stays open on the rig
+        body = wait_for(lambda: (b := _detail(c))["state"] != "running" and b, timeout=40.0)
+        assert body["state"] == "aborted" and "lost contact" in body["reason"], body
+        rigs = {r["id"]: r for r in c.client.get("/api/rigs").json()}
+        assert not rigs["rig-A"]["online"]
+    finally:
+        token.undeclare()
+
+
+def _end_on_the_server_only(c: Clinic, reason: str) -> None:
+    """The server's record says the session ended while the rig still runs it (what a
+    forged end did before, or a stop that no rig answered)."""
+    from server.db import utcnow
+    from server.sessions.models import TherapySession
+
+    with c.client.app.state.db.writer() as db:  # type: ignore[attr-defined]
+        row = db.get(TherapySession, c.session_id)
+        assert row is not None and row.state == "running"
+        row.state, row.reason, row.ended_at = "aborted", reason, utcnow()
+        db.commit()
+
+
+def _rig_ran_it(c: Clinic) -> bool:
+    return c.rig.core.state.value == "running" and c.rig.core.session_id == c.session_id
+
+
+def test_the_therapists_stop_works_while_the_rig_runs_the_session_whatever_the_record(
+    clinic: Clinic,
+) -> None:
+    c = clinic
+    c.client.app.state.bridge.reconcile_s = None  # type: ignore[attr-defined]  # the Stop's work
+    wait_for(lambda: _detail(c)["samples_stored"] > 0)
+    _end_on_the_server_only(c, "closed on the server")
+    assert _rig_ran_it(c)
+    stop = c.client.post(f"/api/sessions/{c.session_id}/stop", json={"reason": "done"})
+    assert stop.status_code == 200 and stop.json()["accepted"], stop.text
+    wait_for(lambda: not _rig_ran_it(c))
+    # The emergency stop, too, whatever the record says.
+    estop = c.client.post(f"/api/sessions/{c.session_id}/estop")
+    assert estop.status_code == 200 and estop.json()["accepted"], estop.text
+    assert c.rig.core.state.value == "estop"
+
+
+def test_a_session_the_server_ended_that_the_rig_still_runs_is_stopped_and_said_in_words(
+    clinic: Clinic,
+) -> None:
+    c = clinic
+    wait_for(lambda: _detail(c)["samples_stored"] > 0)
+    _end_on_the_server_only(c, "closed on the server")
+    wait_for(lambda: not _rig_ran_it(c))
+    notices = wait_for(lambda: [e for e in _detail(c)["events"] if e["kind"] == "server_notice"])
+    words = notices[0]["detail"]
+    assert "still running this session" in words and "stopped the rig" in words, words
+    assert "aborted (closed on the server)" in words
+    audit = c.client.get(f"/api/audit?entity=session&entity_id={c.session_id}").json()
+    assert "rig_stopped_by_server" in [a["action"] for a in audit]

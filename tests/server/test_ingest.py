@@ -140,3 +140,56 @@ def test_pending_chunks_are_the_sorted_unique_unstored_samples_of_the_span(
     assert not covered & missing
     track.commit(chunks)
     assert track.pending_count() == 0
+
+
+def _violations(rig: str, kind: str) -> float:
+    from server.ops.metrics import PROTOCOL_VIOLATIONS
+
+    return float(PROTOCOL_VIOLATIONS.labels(rig=rig, kind=kind)._value.get())
+
+
+def test_the_first_copy_of_a_sample_is_stored_and_a_different_second_one_is_counted(
+    database_url: str,
+) -> None:
+    db, sessions, bridge, s = recording(database_url, 1, 500)
+    rig, sid = sessions[0]
+    before = _violations(rig, "seq-conflict")
+    same = s[100:150].copy()  # a replayed copy: identical, no violation
+    other = s[200:250].copy()
+    other["f_h"] += 5.0  # a second copy that differs: refused, counted
+    bridge._handle("telemetry", rig, TelemetryFrame(rig, sid, same))
+    bridge._handle("telemetry", rig, TelemetryFrame(rig, sid, other))
+    bridge._flush_tracks(list(bridge.tracks.values()), force=True)
+    assert _violations(rig, "seq-conflict") == before + 1
+    assert bridge.tracks[sid].conflicts == 50
+    with db.sessions() as session:
+        assert_within_half_a_step(load_samples(session, sid), s)  # the first copies
+    db.engine.dispose()
+
+
+def test_the_bridge_figures_are_collected_at_each_scrape(database_url: str) -> None:
+    from prometheus_client.parser import text_string_to_metric_families
+
+    from server.ops.metrics import exposition
+
+    db, _, bridge, s = recording(database_url, 2, 1000)
+
+    def scrape() -> dict[str, float]:
+        text = exposition(0.001, bridge).decode()
+        return {
+            sample.name: sample.value
+            for family in text_string_to_metric_families(text)
+            for sample in family.samples
+            if not sample.labels
+        }
+
+    first = scrape()
+    assert first["rehab_ingest_samples_total"] == 2 * s.size
+    assert first["rehab_ingest_samples_stored_total"] == 0
+    assert first["rehab_sessions_recording"] == 2
+    bridge._flush_tracks(list(bridge.tracks.values()), force=True)
+    second = scrape()
+    assert second["rehab_ingest_samples_stored_total"] == 2 * s.size
+    assert second["rehab_ingest_chunks_total"] >= 2
+    assert second["rehab_db_latency_seconds"] == 0.001
+    db.engine.dispose()

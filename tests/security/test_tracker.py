@@ -1,0 +1,153 @@
+"""The rig is the authority on its own sessions (server.bridge.tracker): the state machine
+as a table of transitions, and the tracker that runs it, message by message."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from server.bridge.tracker import (
+    RACE,
+    TRANSITIONS,
+    Action,
+    Claim,
+    Phase,
+    RigView,
+    SessionTracker,
+    Signal,
+    classify_claim,
+    classify_status,
+    step,
+)
+
+P, S, A = Phase, Signal, Action
+
+#: Every row: (phase, what reached the server, next phase, what the bridge does).
+TABLE = [
+    # A running session: a claim far ahead or contradicted is refused; one the rig's status
+    # has not answered yet is held; one its status confirms is applied.
+    (P.RUNNING, S.CLAIM_AHEAD, P.RUNNING, A.REFUSE_AHEAD),
+    (P.RUNNING, S.CLAIM_CONTRADICTED, P.RUNNING, A.REFUSE_CONTRADICTED),
+    (P.RUNNING, S.CLAIM_UNCONFIRMED, P.CLAIMED, A.HOLD),
+    (P.RUNNING, S.CLAIM_CONFIRMED, P.RUNNING, A.APPLY),
+    (P.RUNNING, S.STATUS_RUNS, P.RUNNING, A.NONE),
+    (P.RUNNING, S.STATUS_RUNS_BEFORE, P.RUNNING, A.NONE),
+    (P.RUNNING, S.STATUS_OTHER, P.RUNNING, A.NONE),  # the bridge's status rules end it
+    (P.RUNNING, S.LOST, P.ENDED, A.ABORT_LOST),
+    (P.RUNNING, S.SERVER_ENDED, P.ENDED, A.NONE),
+    # A held claim: the next status decides, after the claim's own sample.
+    (P.CLAIMED, S.STATUS_RUNS, P.RUNNING, A.REFUSE_CONTRADICTED),
+    (P.CLAIMED, S.STATUS_RUNS_BEFORE, P.CLAIMED, A.NONE),
+    (P.CLAIMED, S.STATUS_OTHER, P.RUNNING, A.APPLY),
+    (P.CLAIMED, S.CLAIM_AHEAD, P.CLAIMED, A.REFUSE_AHEAD),
+    (P.CLAIMED, S.CLAIM_CONTRADICTED, P.CLAIMED, A.REFUSE_CONTRADICTED),
+    (P.CLAIMED, S.CLAIM_UNCONFIRMED, P.CLAIMED, A.HOLD),
+    (P.CLAIMED, S.CLAIM_CONFIRMED, P.RUNNING, A.APPLY),
+    (P.CLAIMED, S.LOST, P.ENDED, A.ABORT_LOST),
+    (P.CLAIMED, S.SERVER_ENDED, P.ENDED, A.NONE),
+    # Ended on the server: a status that still runs it after the end is a dispute.
+    (P.ENDED, S.STATUS_RUNS, P.DISPUTED, A.STOP_RIG),
+    (P.ENDED, S.STATUS_RUNS_BEFORE, P.ENDED, A.NONE),
+    (P.ENDED, S.STATUS_OTHER, P.ENDED, A.APPLY),
+    (P.ENDED, S.CLAIM_AHEAD, P.ENDED, A.REFUSE_AHEAD),
+    (P.ENDED, S.CLAIM_CONTRADICTED, P.ENDED, A.REFUSE_CONTRADICTED),
+    (P.ENDED, S.CLAIM_UNCONFIRMED, P.ENDED, A.HOLD),
+    (P.ENDED, S.CLAIM_CONFIRMED, P.ENDED, A.APPLY),
+    (P.ENDED, S.LOST, P.ENDED, A.NONE),
+    (P.ENDED, S.SERVER_ENDED, P.ENDED, A.NONE),
+    (P.DISPUTED, S.STATUS_RUNS, P.DISPUTED, A.STOP_RIG),
+    (P.DISPUTED, S.STATUS_RUNS_BEFORE, P.DISPUTED, A.NONE),
+    (P.DISPUTED, S.STATUS_OTHER, P.ENDED, A.APPLY),
+    (P.DISPUTED, S.CLAIM_AHEAD, P.DISPUTED, A.REFUSE_AHEAD),
+    (P.DISPUTED, S.CLAIM_CONTRADICTED, P.DISPUTED, A.REFUSE_CONTRADICTED),
+    (P.DISPUTED, S.CLAIM_UNCONFIRMED, P.DISPUTED, A.HOLD),
+    (P.DISPUTED, S.CLAIM_CONFIRMED, P.DISPUTED, A.APPLY),
+    (P.DISPUTED, S.LOST, P.ENDED, A.NONE),
+    (P.DISPUTED, S.SERVER_ENDED, P.DISPUTED, A.NONE),
+]
+
+
+@pytest.mark.parametrize(("phase", "signal", "after", "action"), TABLE)
+def test_each_transition(phase: Phase, signal: Signal, after: Phase, action: Action) -> None:
+    assert step(phase, signal) == (after, action)
+
+
+def test_the_table_covers_every_phase_and_signal_and_the_machine_nothing_else() -> None:
+    pairs = {(p, s) for p, s, _, _ in TABLE}
+    assert pairs == {(p, s) for p in Phase for s in Signal}
+    assert set(TRANSITIONS) <= pairs
+
+
+def test_no_transition_closes_stops_or_fails_a_session_the_rig_runs() -> None:
+    """What the rig's status says it runs is never ended by a claim: a claim ahead, one
+    its status contradicts or one it has not answered yet changes nothing but a hold."""
+    for phase in (P.RUNNING, P.CLAIMED):
+        for signal in (S.CLAIM_AHEAD, S.CLAIM_CONTRADICTED, S.CLAIM_UNCONFIRMED, S.STATUS_RUNS,
+                       S.STATUS_RUNS_BEFORE):  # fmt: skip
+            after, action = step(phase, signal)
+            assert after in (P.RUNNING, P.CLAIMED) and action is not A.APPLY
+
+
+seqs = st.integers(min_value=0, max_value=2**40)
+
+
+@given(seqs, st.integers(min_value=-(10**6), max_value=10**6))
+def test_claims_are_judged_by_the_rigs_own_status(claim: int, lead: int) -> None:
+    status = max(0, claim + lead)
+    runs = RigView("s1", "running", status)
+    signal = classify_claim("s1", claim, False, runs)
+    assert signal is (S.CLAIM_CONTRADICTED if status > claim + RACE else S.CLAIM_UNCONFIRMED)
+    assert classify_claim("s1", claim, True, runs) is S.CLAIM_AHEAD
+    assert classify_claim("s1", claim, False, None) is S.CLAIM_UNCONFIRMED
+    for other in (RigView("s2", "running", status), RigView("s1", "stopped", status)):
+        assert classify_claim("s1", claim, False, other) is S.CLAIM_CONFIRMED
+    since = classify_status("s1", runs, claim)
+    assert since is (S.STATUS_RUNS if status > claim + RACE else S.STATUS_RUNS_BEFORE)
+    assert classify_status("s1", runs, None) is S.STATUS_RUNS_BEFORE
+
+
+def test_a_forged_end_is_held_then_refused_by_the_next_status() -> None:
+    t = SessionTracker()
+    t.follow("s1", "rig-1")
+    forged = Claim(1000, ("event", "forged end"))
+    out = t.claim("s1", forged, False, RigView("s1", "running", 990))
+    assert out.action is A.HOLD and t.phase("s1") is P.CLAIMED
+    assert t.status("rig-1", RigView("s1", "running", 1020)) == []  # built before it
+    [(sid, out)] = t.status("rig-1", RigView("s1", "running", 1200))
+    assert (sid, out.action, out.claims) == ("s1", A.REFUSE_CONTRADICTED, [forged])
+    assert t.phase("s1") is P.RUNNING
+
+
+def test_a_real_stop_is_held_then_applied_with_the_status_that_shows_it() -> None:
+    t = SessionTracker()
+    t.follow("s1", "rig-1")
+    first, second = Claim(1000, ("samples", 1000)), Claim(1001, ("event", "safety stop"))
+    assert t.claim("s1", second, False, RigView("s1", "running", 990)).action is A.HOLD
+    assert t.claim("s1", first, False, RigView("s1", "running", 990)).action is A.HOLD
+    assert t.status("rig-2", RigView("s1", "stopped", 1100)) == []  # another rig's status
+    [(_, out)] = t.status("rig-1", RigView("s1", "stopped", 1100))
+    assert out.action is A.APPLY and out.claims == [first, second]  # in sample order
+
+
+def test_a_session_the_server_ended_that_the_rig_still_runs_is_disputed() -> None:
+    t = SessionTracker()
+    t.follow("s1", "rig-1")
+    t.ended("s1", 5000)
+    assert t.status("rig-1", RigView("s1", "running", 5040)) == []  # built before the end
+    [(_, out)] = t.status("rig-1", RigView("s1", "running", 5100))
+    assert out.action is A.STOP_RIG and t.phase("s1") is P.DISPUTED
+    [(_, out)] = t.status("rig-1", RigView("s1", "running", 5300))
+    assert out.action is A.STOP_RIG  # asked again while it runs (the bridge rate-limits)
+    assert t.status("rig-1", RigView("", "idle", 5400)) == []
+    assert t.phase("s1") is P.ENDED
+    t.follow("s1", "rig-1")  # resumed (the rig was back and still ran it)
+    assert t.phase("s1") is P.RUNNING
+
+
+def test_a_silent_rig_ends_its_session_and_unknown_sessions_are_the_callers() -> None:
+    t = SessionTracker()
+    t.follow("s1", "rig-1")
+    assert t.lost("s1").action is A.ABORT_LOST and t.phase("s1") is P.ENDED
+    assert t.claim("nope", Claim(1), False, None).action is A.NONE
+    assert t.lost("nope").action is A.NONE
