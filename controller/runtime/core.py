@@ -54,6 +54,7 @@ from controller.law.fast2dof import (
     pack,
     step2,
 )
+from controller.law.loop import check_loop
 from controller.protocol import telemetry as tm
 from controller.protocol.messages import (
     Command,
@@ -104,6 +105,9 @@ class RuntimeLimits:
     torque_step : N·m, the most any fade (configuration, stop, emergency stop, release)
         or a stop's damping moves a joint's torque in one tick, at any loop rate: a fade
         lasts at least ``15‖Δ‖/(8·torque_step)`` ticks whatever its length in seconds.
+    torque_slope : N·m/s, the fastest the torque written to a joint may change (CiA 402's
+        torque slope, 0x6087): the last stage of every torque, with ``torque_step`` per tick
+        at most; a limited sample is flagged like a saturated one. Power removal is exempt.
     estop_fade_s : s, shortest fade into an emergency stop (longer when ``stop_torque_rate``
         or ``torque_step`` asks, at most the longest stop fade).
     estop_rest_speed, estop_release_force, estop_brake_s, estop_release_s : the emergency
@@ -132,6 +136,7 @@ class RuntimeLimits:
     brake_tau_s: float = 0.05
     stop_grace_s: float = 0.3
     torque_step: float = 1.5
+    torque_slope: float = 2000.0
     estop_fade_s: float = 0.005
     estop_rest_speed: float = 0.02
     estop_release_force: float = 10.0
@@ -166,6 +171,7 @@ class RuntimeLimits:
             "watchdog_s": self.watchdog_s,
             "estop_rest_speed": self.estop_rest_speed,
             "torque_step": self.torque_step,
+            "torque_slope": self.torque_slope,
             "estop_fade_s": self.estop_fade_s,
             "estop_release_force": self.estop_release_force,
             "estop_brake_s": self.estop_brake_s,
@@ -296,6 +302,8 @@ class ControlCore:
         self._blend: _Blend | None = None
         self._pending: _Pending | None = None
         self._last_tau = np.zeros(2)
+        self._slope_step = min(self.limits.torque_slope * dt, self.limits.torque_step)  # N·m
+        self._slewed = False  # this tick's torque was held back by the torque slope
         self._wrote = False
         self._recorded = False
         self._error_streak = 0
@@ -319,6 +327,7 @@ class ControlCore:
         self._hold_x: tuple[float, float] | None = None  # where a stop holds the hand, m
         self._links = (float(rig.arm.l1), float(rig.arm.l2))  # m
         self._theta_nominal = tuple(self.arm.theta()[0:3].tolist())  # the mass terms, kg·m²
+        check_loop(params, dt, self._theta_nominal)  # stable at this rate, on this arm
 
     @property
     def running(self) -> bool:
@@ -385,6 +394,7 @@ class ControlCore:
                     )
                 )
             params = self.params.replace(**(request.params.changes() if request.params else {}))
+            check_loop(params, self.dt, self._theta_nominal)
             trajectory: Trajectory | None = None
             if request.exercise is not None:
                 if self.state is State.RUNNING:
@@ -498,6 +508,15 @@ class ControlCore:
             t0 = t1 = 0.0
         t0 = min(limit[0], max(-limit[0], t0))
         t1 = min(limit[1], max(-limit[1], t1))
+        if not self._torque_off:  # the torque slope; removing power is never held back
+            step = self._slope_step
+            last0, last1 = self._last_tau.tolist()
+            s0 = min(last0 + step, max(last0 - step, t0))
+            s1 = min(last1 + step, max(last1 - step, t1))
+            self._slewed = s0 != t0 or s1 != t1
+            t0, t1 = s0, s1
+        else:
+            self._slewed = False
         tau[0], tau[1] = t0, t1
         try:
             self.rig.write(tau)
@@ -1027,7 +1046,7 @@ class ControlCore:
 
     def _flags(self, tsat: float, fsat: float) -> int:
         flags = 0
-        if tsat:
+        if tsat or self._slewed:
             flags |= tm.FLAG_TORQUE_LIMIT
         if fsat:
             flags |= tm.FLAG_FORCE_LIMIT

@@ -13,6 +13,8 @@ from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
 from controller.law import LawParams, ParameterError
+from controller.law.loop import NOMINAL_RATE_HZ, check_loop
+from controller.protocol.messages import WORKSPACE
 from server.audit.service import record
 from server.auth.models import User
 from server.bootstrap import STAGE_FIELDS
@@ -65,18 +67,28 @@ def _merged(patient: Patient) -> tuple[dict[str, Any], dict[str, Source]]:
 def _law_params_of(key: str) -> LawParams:
     """``LawParams`` of a canonical JSON key (frozen, so shared safely): deriving the radii
     costs about 1 ms, which a list of 500 patients would otherwise pay 500 times."""
-    return LawParams(**json.loads(key))
+    return _stable(LawParams(**json.loads(key)))
+
+
+def _stable(params: LawParams) -> LawParams:
+    """``params`` if stable in the product's loop (1 kHz, its arm; the rig checks again at
+    its own rate), else the :class:`ParameterError` saying why (a 422)."""
+    check_loop(params, 1.0 / NOMINAL_RATE_HZ, _NOMINAL_MASS)
+    return params
+
+
+_NOMINAL_MASS = tuple(float(v) for v in WORKSPACE.theta()[:3])
 
 
 def _law_params(values: dict[str, Any]) -> LawParams:
     """``LawParams(**values)``; every refusal becomes a 422 naming the parameter."""
     try:
         if not all(isinstance(v, str | int | float | None) for v in values.values()):
-            return LawParams(**values)  # sequences keep their type: no cache
+            return _stable(LawParams(**values))  # sequences keep their type: no cache
         try:
             key = json.dumps(values, sort_keys=True, allow_nan=False)
         except ValueError:  # NaN or infinity: LawParams names the parameter
-            return LawParams(**values)
+            return _stable(LawParams(**values))
         return _law_params_of(key)
     except ParameterError:
         raise

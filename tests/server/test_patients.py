@@ -191,6 +191,7 @@ def test_unknown_override_key_is_refused(therapist: TestClient) -> None:
         ({"beta": 3.0}, "beta"),
         ({"a_r_reading": "guess"}, "a_r_reading"),
         ({"h_t": True}, "h_t"),
+        ({"w_s": 1e-4}, "w_s"),  # within BOUNDS, but switches within a tick at 1 kHz
     ],
 )
 def test_out_of_range_override_is_refused_naming_it(
@@ -628,3 +629,77 @@ def test_a_change_of_the_therapy_needs_a_reason(
     assert "reason is required" in response.json()["detail"]
     assert therapist.get(url).json() == created
     assert therapist.patch(url, json={"notes": "calm"}).status_code == 200
+
+
+# --- the recommendation: an approval uses up its evidence ---------------------------------
+
+_GOOD = {"time_fraction": {"H-DR": 0.9, "R-DR": 0.1}, "safety_stops": 0, "rms_error_m": 0.004}
+
+
+def _sessions_at(app: FastAPI, patient_id: int, a_h: float, minutes: list[float]) -> None:
+    """Finished sessions (good metrics, a minute long) started ``minutes`` from now."""
+    from server.db import utcnow
+
+    with app.state.db.writer() as db:
+        if db.get(Rig, "rig-t") is None:
+            db.add(Rig(id="rig-t"))
+        for m in minutes:
+            at = utcnow() + timedelta(minutes=m)
+            db.add(
+                TherapySession(
+                    id=str(uuid.uuid4()), patient_id=patient_id, rig_id="rig-t", exercise={},
+                    params={"a_h": a_h}, state="completed", reason="test", created_at=at,
+                    started_at=at, ended_at=at, metrics=dict(_GOOD), created_by="tina",
+                )
+            )  # fmt: skip
+        db.commit()
+
+
+def _recommendation(client: TestClient, pid: int) -> dict[str, Any]:
+    body: dict[str, Any] = client.get(f"/api/patients/{pid}/progress").json()
+    return body
+
+
+def test_an_approval_needs_new_sessions_before_the_next_one(
+    app: FastAPI, therapist: TestClient
+) -> None:
+    """Three good sessions at 3.0 cm recommend 3.5 cm; once approved, the same sessions do
+    not recommend 4.0 cm (they were run at 3.0): the next recommendation waits for three
+    sessions at 3.5 cm, and the approval is audited once."""
+    pid = _create(therapist, a_h=0.03)["id"]
+    _sessions_at(app, pid, 0.03, [-30, -20, -10])
+    first = _recommendation(therapist, pid)
+    assert first["recommendation"]["change"] == "widen" and first["approved"] is None
+    answer = {"recommended_a_h": 0.035, "change": "widen", "reason": "steady hand"}
+    r = therapist.post(f"/api/patients/{pid}/recommendation/approve", json=answer)
+    assert r.status_code == 200, r.text
+    after = _recommendation(therapist, pid)
+    rec = after["recommendation"]
+    assert rec["change"] == "keep", rec
+    assert "approved the last recommendation (3.0 cm → 3.5 cm)" in rec["reason"]
+    assert "3 new sessions of at least a minute at this a_h (0 so far)" in rec["reason"]
+    assert after["approved"]["username"] == "tina"
+    assert after["approved"]["a_h_before"] == pytest.approx(0.03)
+    assert len(after["sessions"]) == 3  # the history stays whole
+    # Approving again on the same evidence (what the old page offered next) is refused.
+    again = {"recommended_a_h": 0.04, "change": "widen"}
+    r = therapist.post(f"/api/patients/{pid}/recommendation/approve", json=again)
+    assert r.status_code == 409 and "nothing to answer" in r.text, r.text
+    assert therapist.get(f"/api/patients/{pid}").json()["a_h"] == pytest.approx(0.035)
+    audit = therapist.get(
+        "/api/audit", params={"entity": "patient", "entity_id": str(pid), "limit": 50}
+    ).json()
+    approved = [a for a in audit if a["action"] == "recommendation_approved"]
+    assert len(approved) == 1 and approved[0]["reason"] == "steady hand"
+    assert approved[0]["new"]["recommended_a_h"] == pytest.approx(0.035)
+    assert len(approved[0]["new"]["based_on"]) == 3
+    assert len([a for a in audit if a["action"] == "parameter_changed"]) == 1
+    # Two new sessions at 3.5 cm: still waiting; the third makes the next recommendation.
+    _sessions_at(app, pid, 0.035, [1, 2])
+    assert "(2 so far)" in _recommendation(therapist, pid)["recommendation"]["reason"]
+    _sessions_at(app, pid, 0.035, [3])
+    rec = _recommendation(therapist, pid)["recommendation"]
+    assert rec["change"] == "widen" and rec["recommended_a_h"] == pytest.approx(0.04)
+    assert "sessions 4 (" in rec["reason"], rec["reason"]  # numbered in the whole history
+    r = therapist.post(f"/api/patients/{pid}/recommendation/approve", json=again)
+    assert r.status_code == 200, r.text
