@@ -214,28 +214,67 @@ def _watchdog_seconds(text: str) -> float:
 
 
 def _cmd_controller(args: argparse.Namespace) -> int:
+    import contextlib
     import signal
     import threading
 
     from controller.runtime.core import RuntimeLimits
     from controller.runtime.node import RigNode, simulated_rig
 
-    if not args.sim:
+    if args.sim == bool(args.hardware):
         print(
-            "rehab controller: only --sim is available here (no rig hardware); "
-            "controller.runtime.rig.HardwareRig takes a device driver",
+            "rehab controller: choose --sim (the simulated rig) or --hardware FILE (a rig "
+            "file; add --simulate-hardware for the HIL bench's simulated devices)",
             file=sys.stderr,
         )
         return 2
     params = SIM_DEFAULT.replace(**{"a_h": 0.03, **_law_overrides(args)})
-    rig = simulated_rig(args.patient, seed=args.seed, rate_hz=args.rate)
-    limits = RuntimeLimits(
-        link_policy=args.link_policy,
-        link_grace_s=args.link_grace,
-        overrun_streak=args.overrun_streak,
-        watchdog_s=args.watchdog,
-        start_needs_config=True,  # a start only for the session the server configured
-    )
+    setup = None
+    rig: Any
+    if args.hardware:
+        from controller.hardware.rigfile import load_rig_file
+        from controller.hardware.run import open_hardware, runtime_limits
+
+        rig_file = load_rig_file(args.hardware)
+        if args.rig is not None and args.rig != rig_file.rig.id:
+            print(
+                f"rehab controller: --rig {args.rig} but {args.hardware} describes rig "
+                f"{rig_file.rig.id}",
+                file=sys.stderr,
+            )
+            return 2
+        args.rig = rig_file.rig.id
+        args.rate = rig_file.rate_hz
+        try:
+            setup = open_hardware(
+                rig_file,
+                simulate=args.simulate_hardware,
+                patient=args.patient,
+                seed=args.seed,
+                home=args.home,
+                stale_ticks=args.stale_ticks,
+            )
+        except (RuntimeError, OSError) as exc:
+            print(f"rehab controller: {exc}", file=sys.stderr)
+            return 2
+        rig = setup.rig
+        limits = runtime_limits(
+            setup.rig_file,
+            link_policy=args.link_policy,
+            link_grace_s=args.link_grace,
+            overrun_streak=args.overrun_streak,
+            start_needs_config=True,
+        )
+    else:
+        args.rig = args.rig or "rig-1"
+        rig = simulated_rig(args.patient, seed=args.seed, rate_hz=args.rate)
+        limits = RuntimeLimits(
+            link_policy=args.link_policy,
+            link_grace_s=args.link_grace,
+            overrun_streak=args.overrun_streak,
+            watchdog_s=args.watchdog,
+            start_needs_config=True,  # a start only for the session the server configured
+        )
     listen = [args.listen] if args.listen else []
     connect = [args.connect] if args.connect else []
     if not listen and not connect:
@@ -253,13 +292,32 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         journal_dir=Path(args.journal) / args.rig,
         identity=identity,
         acl_rigs=acl_rigs,
+        loop_options={"switch_hold_s": 0.0} if setup is not None and setup.bench else None,
     )
     done = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: done.set())
     signal.signal(signal.SIGTERM, lambda *_: done.set())
-    with node:
+    try:
+        node.start()
+    except RuntimeError as exc:  # the rig refuses power (not homed, a device fault)
+        with contextlib.suppress(Exception):
+            node.stop()
+        if setup is not None:
+            setup.close()
+        print(f"rehab controller: {exc}", file=sys.stderr)
+        return 2
+    kind = (
+        f"simulated, patient {args.patient}"
+        if setup is None
+        else f"hardware {args.hardware}"
+        + (f" (HIL bench, patient {args.patient})" if args.simulate_hardware else "")
+    )
+    with contextlib.ExitStack() as stack:
+        if setup is not None:
+            stack.callback(setup.close)
+        stack.callback(node.stop)  # first: the loop stops before the devices close
         print(
-            f"rig {args.rig}: simulated, patient {args.patient}, {args.rate:g} Hz, "
+            f"rig {args.rig}: {kind}, {args.rate:g} Hz, "
             f"zenoh {args.mode} listen={listen} connect={connect}, "
             f"{'mutual TLS + ACL' if identity else 'plain TCP (demo mode)'}",
             flush=True,
@@ -270,7 +328,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
             print(
                 f"  {core.state.value:8s} seq {core.seq:9d}  session {core.session_id or '-':12s}"
                 f" jitter p99 {summary['jitter_p99_us']:.0f} µs  overruns "
-                f"{node.loop.stats.overruns}",
+                f"{node.loop.stats.overruns}"
+                + (f"  rig {setup.driver.state.value}" if setup is not None else ""),
                 flush=True,
             )
     return 0
@@ -354,8 +413,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("controller", help="run one rig's controller and stream it over Zenoh")
-    p.add_argument("--rig", default="rig-1", help="rig id (A-Z a-z 0-9 _ . -)")
+    p.add_argument("--rig", default=None, help="rig id (A-Z a-z 0-9 _ . -; default rig-1)")
     p.add_argument("--sim", action="store_true", help="drive the simulated rig")
+    p.add_argument("--hardware", default=None, help="drive the rig of this rig file (TOML)")
+    p.add_argument(
+        "--simulate-hardware",
+        action="store_true",
+        help="with --hardware: the HIL bench's simulated drives and force sensor",
+    )
+    p.add_argument(
+        "--home",
+        action="store_true",
+        help="with --hardware: run the drives' homing first (the robot moves: hold it clear)",
+    )
+    p.add_argument(
+        "--stale-ticks",
+        type=int,
+        default=None,
+        choices=range(1, 201),
+        metavar="N",
+        help="with --hardware: ticks without a new force or drive reading before a fault "
+        "(default the rig file's; the HIL bench on a shared desktop may need more)",
+    )
     p.add_argument("--patient", default="passive", help="simulated patient model")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (100–4000)")

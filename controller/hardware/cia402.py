@@ -164,7 +164,7 @@ TPDO_LAYOUT: tuple[tuple[int, tuple[tuple[int, str, int], ...]], ...] = (
 #: struct formats of the PDOs' payloads (little-endian, as mapped above)
 RPDO1_FORMAT = "<HbH"  # the target torque is packed as its 16-bit two's complement
 TPDO1_FORMAT = "<ii"
-TPDO2_FORMAT = "<Hbhh"
+TPDO2_FORMAT = "<HbhH"
 
 #: Objects a drive's EDS must have for this driver.
 REQUIRED_OBJECTS = (

@@ -179,7 +179,7 @@ class ForceSensor(_Model):
     counts_per_force: Positive = 1_000_000.0  # counts per N (the sensor's calibration)
     counts_per_torque: Positive = 1_000_000.0  # counts per N·m
     bias_at_start: bool = True  # tell the sensor to zero itself (software bias) at configure
-    stale_ticks: Annotated[int, Field(ge=1, le=20)] = 2  # ticks without a new sample: fault
+    stale_ticks: Annotated[int, Field(ge=1, le=200)] = 2  # ticks without a new sample: fault
     mounting: Mounting = Mounting()
 
 

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import zenoh
 
@@ -63,6 +64,7 @@ class RigNode:
         journal_dir: Path | None = None,
         identity: Identity | None = None,
         acl_rigs: Sequence[str] | None = None,
+        loop_options: Mapping[str, Any] | None = None,
     ) -> None:
         self.core = ControlCore(
             rig_id,
@@ -78,7 +80,9 @@ class RigNode:
         # queries again and offered to the server until it has stored them.
         self.reloaded = reload_journals(journal_dir, rig_id) if journal_dir is not None else {}
         self.core.journals.update(self.reloaded)
-        self.loop = FixedRateLoop(self.core, rate_hz)
+        # loop_options: FixedRateLoop's keywords (the HIL bench keeps the 0.1 ms switch
+        # interval throughout, switch_hold_s=0, so its simulated devices are not starved)
+        self.loop = FixedRateLoop(self.core, rate_hz, **(loop_options or {}))
         # With an identity: mutual TLS and the access-control lists (controller.protocol.acl).
         self._conf = zenoh_config(mode, listen, connect, identity=identity, rigs=acl_rigs)
         self.session: zenoh.Session | None = None

@@ -11,7 +11,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+from typing import Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -210,11 +210,18 @@ class SimulatedRig:
         return np.array(hand(self._packed, self._y[0], self._y[1]))
 
 
+class RigFault(RuntimeError):  # noqa: N818 (the runtime's word for it)
+    """A device reports a fault (a drive's error code, a silent drive, a stale force): the
+    runtime latches it with torque off; the message says which device and why in words."""
+
+
 class RigDriver(Protocol):
-    """A device driver: raw encoder counts, force-sensor volts, motor current commands."""
+    """A device driver: raw encoder counts, force-sensor channels, motor current commands.
+    Its methods raise :class:`RigFault` when a device faults."""
 
     def read_raw(self) -> tuple[float, NDArray[np.int64], NDArray[np.float64]]:
-        """``(stamp s, encoder counts (2,), force-sensor channels V (6,))``."""
+        """``(stamp s, encoder counts (2,), force-sensor channels (6,))``: volts of an
+        analogue load cell, counts of a digital sensor (``force_matrix`` converts)."""
         ...
 
     def write_current(self, amps: NDArray[np.float64]) -> None: ...
@@ -222,25 +229,41 @@ class RigDriver(Protocol):
     def set_power(self, on: bool) -> None: ...
 
 
+@runtime_checkable
+class VelocityDriver(Protocol):
+    """A driver whose drives measure joint velocity themselves (CiA 402 0x606C)."""
+
+    def velocity_raw(self) -> NDArray[np.float64]:
+        """Encoder counts per second of the last :meth:`RigDriver.read_raw`."""
+        ...
+
+
 @dataclass(frozen=True)
 class HardwareCalibration:
     """Unit conversions of a real rig.
 
-    ``counts_per_rad`` per joint; ``force_matrix`` (2, 6) maps the load cell's volts to the
-    planar handle force in the base frame at the zero pose (N/V) — the runtime rotates it by
-    ``q1 + q2``; ``torque_constant`` N·m/A per joint (gear ratio included); velocity by
-    finite difference with a first-order low-pass of ``velocity_cutoff`` Hz.
+    ``counts_per_rad`` per joint (signed: a negative one is a motor turning the other way)
+    and ``offset_counts`` the counts at ``q = 0``; ``force_matrix`` (2, 6) maps the sensor's
+    channels to the planar handle force (N) in the frame of ``force_frame``: ``link2``
+    turns with ``q1 + q2`` (the runtime rotates it), ``base`` does not; ``force_bias`` N is
+    subtracted in that frame first; ``torque_constant`` N·m/A per joint (gear ratio and
+    direction included); velocity from the driver when it measures it
+    (:class:`VelocityDriver`), else by finite difference with a first-order low-pass of
+    ``velocity_cutoff`` Hz.
     """
 
     counts_per_rad: tuple[float, float]
     force_matrix: tuple[tuple[float, ...], tuple[float, ...]]
     torque_constant: tuple[float, float]
     velocity_cutoff: float = 50.0
+    offset_counts: tuple[float, float] = (0.0, 0.0)
+    force_frame: Literal["link2", "base"] = "link2"
+    force_bias: tuple[float, float] = (0.0, 0.0)
 
 
 class HardwareRig:
-    """A real rig behind a :class:`RigDriver`. Fill in a driver for the amplifier and DAQ in
-    use; everything above the driver (units, velocity estimate, frames) is done here."""
+    """A real rig behind a :class:`RigDriver`; everything above the driver (units,
+    velocity estimate, frames) is done here."""
 
     def __init__(
         self, driver: RigDriver, calibration: HardwareCalibration, arm: TwoLinkParams
@@ -251,6 +274,14 @@ class HardwareRig:
         self._enabled = False
         self._last: tuple[float, Vec] | None = None
         self._qd = np.zeros(2)
+        c = calibration
+        self._per_rad = np.asarray(c.counts_per_rad, dtype=float)
+        self._offset = np.asarray(c.offset_counts, dtype=float)
+        self._force = np.asarray(c.force_matrix, dtype=float)
+        self._bias = np.asarray(c.force_bias, dtype=float)
+        self._per_amp = np.asarray(c.torque_constant, dtype=float)
+        self._velocity = driver if isinstance(driver, VelocityDriver) else None
+        self._turns = c.force_frame == "link2"
 
     @property
     def enabled(self) -> bool:
@@ -261,27 +292,33 @@ class HardwareRig:
         self._enabled = True
 
     def disable(self) -> None:
-        self.driver.write_current(np.zeros(2))
-        self.driver.set_power(False)
         self._enabled = False
+        try:
+            self.driver.write_current(np.zeros(2))
+        finally:
+            self.driver.set_power(False)
 
     def read(self) -> RigReading:
-        stamp, counts, volts = self.driver.read_raw()
-        c = self.calibration
-        q = np.asarray(counts, dtype=float) / np.asarray(c.counts_per_rad)
-        if self._last is not None and stamp > self._last[0]:
+        stamp, counts, channels = self.driver.read_raw()
+        q = (np.asarray(counts, dtype=float) - self._offset) / self._per_rad
+        if self._velocity is not None:
+            self._qd = self._velocity.velocity_raw() / self._per_rad
+        elif self._last is not None and stamp > self._last[0]:
             dt = stamp - self._last[0]
             raw = (q - self._last[1]) / dt
-            alpha = 1.0 - math.exp(-2.0 * math.pi * c.velocity_cutoff * dt)
+            alpha = 1.0 - math.exp(-2.0 * math.pi * self.calibration.velocity_cutoff * dt)
             self._qd = self._qd + alpha * (raw - self._qd)
         self._last = (stamp, q)
-        local = np.asarray(c.force_matrix) @ np.asarray(volts, dtype=float)
+        local = self._force @ np.asarray(channels, dtype=float) - self._bias
+        if not self._turns:
+            return RigReading(stamp=stamp, q=q, qd=self._qd.copy(), f_h=local)
         angle = float(q[0] + q[1])
-        rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
-        return RigReading(stamp=stamp, q=q, qd=self._qd.copy(), f_h=rot @ local)
+        c, s = math.cos(angle), math.sin(angle)
+        f_h = np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
+        return RigReading(stamp=stamp, q=q, qd=self._qd.copy(), f_h=f_h)
 
     def write(self, tau: Vec) -> None:
-        self.driver.write_current(np.asarray(tau) / np.asarray(self.calibration.torque_constant))
+        self.driver.write_current(np.asarray(tau) / self._per_amp)
 
 
 def monotonic() -> float:
