@@ -169,7 +169,7 @@ def seed_sessions(db: Any, rigs: int, stage_id: int | None = None) -> list[tuple
 
 def _write_codec_1() -> None:
     """Make the bridge of this process write codec 1 (for ``--codec 1`` only)."""
-    import server.bridge.service as bridge_service
+    import server.bridge.writer as bridge_service
     from server.sessions import store
 
     def encode_v1(samples: np.ndarray) -> tuple[bytes, float, float]:

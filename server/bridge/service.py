@@ -1,24 +1,31 @@
-"""The server's side of Zenoh: rig liveliness and health, telemetry ingest with gap filling,
-events, and the configuration requests and commands it sends (waiting for their acks).
+"""The bridge between the rigs on Zenoh and the server's database: telemetry ingest,
+events, sessions' ends, and the configuration requests and commands the server sends.
 
-Zenoh callbacks only decode and enqueue; one worker thread owns the ingest state and the
-database writes, so the order of frames and events is kept. Replays run on short-lived
-threads (one at a time per session) and feed their frames back through the same queue.
-Nothing the rig still holds is given up: what is missing is asked for again, with backoff,
-until it is stored, the rig answers completely that it no longer holds it, or the rig has
-been away for longer than ``Settings.rig_journal_wait_s``; a session finalised with samples
-missing is audited (``session_incomplete``).
+It is put together from parts, each in its own module:
 
-Storage is lossless: samples are acknowledged to the rig (:class:`StoredAck`) only once
-committed; a failed write leaves them pending in memory (and on the rig) and is retried with
-exponential backoff, and a message whose handling the database refused waits, with every
-later one, until a retry succeeds. While writes fail, :attr:`Bridge.storage_error` says why
-(``/readyz`` answers 503).
+* :mod:`server.bridge.bus` — the Zenoh session: subscriptions, requests and their acks;
+* :mod:`server.bridge.tracker` — the rig is the authority on its sessions: a state
+  machine decides what an event, a flagged sample, a status or silence may do to a session;
+* :mod:`server.bridge.guard` — each message checked against the rig's own sequence;
+* :mod:`server.bridge.writer` — chunks written, acknowledged, retried with backoff;
+* :mod:`server.bridge.gaps` — what is missing asked of the rig again (replays);
+* :mod:`server.bridge.presence` — a rig is alive while its status or telemetry comes;
+* :mod:`server.bridge.collector` — the figures for Prometheus.
 
-Sessions always end, and say why: when a rig reports a stop (its event, the first sample
-flagged stopped, or its status), when its liveliness is gone for longer than the grace
-period, when it comes back without the session (its controller restarted) or offers the
-journal of a session it no longer runs. Each end is written to the audit trail.
+Zenoh callbacks only decode and enqueue; one worker thread (here) owns the ingest state and
+the database writes, so the order of frames and events is kept. Nothing the rig still holds
+is given up: what is missing is asked for again until it is stored, the rig answers
+completely that it no longer holds it, or the rig has been away for longer than
+``Settings.rig_journal_wait_s``; a session finalised with samples missing is audited
+(``session_incomplete``). Storage is lossless: samples are acknowledged to the rig only once
+committed; a message whose handling the database refused waits, with every later one, until
+a retry succeeds.
+
+Sessions always end, and say why: when the rig reports a stop (its event or the first
+sample flagged stopped, confirmed by its status, or its status itself), when it is silent
+for longer than the grace period, when it comes back without the session (its controller
+restarted) or offers the journal of a session it no longer runs. Each end is written to the
+audit trail.
 """
 
 from __future__ import annotations
@@ -30,48 +37,42 @@ import time
 import uuid
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import zenoh
 from numpy.typing import NDArray
-from sqlalchemy import Table, bindparam, delete, func, insert, select, update
+from sqlalchemy import delete, select
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
 from controller.protocol import (
-    SERVER_ALIVE,
     Command,
     CommandAck,
     ConfigAck,
     ConfigRequest,
     Event,
     Exercise,
-    ProtocolError,
     RegionParams,
-    ReplayRequest,
     RigKeys,
     Status,
-    StoredAck,
     TelemetryFrame,
-    decode,
-    encode,
-    parse_key,
 )
 from controller.protocol.telemetry import SAMPLE_DTYPE
-from controller.protocol.transport import require_identity, zenoh_config
 from server.audit.service import record
 from server.bridge import guard
+from server.bridge.bus import BusAdapter
 from server.bridge.collector import BridgeCollector
+from server.bridge.gaps import GapFiller
 from server.bridge.guard import SequenceClock
-from server.bridge.ingest import SessionTrack, merge, subtract
+from server.bridge.ingest import SessionTrack
 from server.bridge.presence import RigPresence
 from server.bridge.tracker import Action, Claim, Outcome, Phase, RigView, SessionTracker
+from server.bridge.writer import MAX_PENDING_SAMPLES, ChunkWriter
 from server.db import Database, utcnow
 from server.rigs.models import Rig
 from server.sessions import service
 from server.sessions.models import SessionEvent, SessionState, TelemetryChunk, TherapySession
-from server.sessions.store import CODEC, encode_chunk, summarise
 from server.settings import Settings
 
 log = logging.getLogger("rehab.bridge")
@@ -79,19 +80,10 @@ LIVE_STRIDE = 20  # live views keep the samples whose seq is a multiple of 20 (5
 LIVE_SECONDS = 30.0  # of live history per rig, rig time
 LIVE_FRAMES = 2400  # frames of live history per rig at most (30 s at 4 kHz)
 LOST_GRACE_S = 15.0  # s without a rig's status or telemetry before its session is aborted
-BACKOFF_MIN_S, BACKOFF_MAX_S = 0.2, 5.0  # retry delays of failed database writes
-MAX_PENDING_SAMPLES = 600_000  # per session in memory (10 min at 1 kHz); the rest by replay
 MAX_DEFERRED = 200_000  # messages waiting for the database
-FLUSH_MAX_SAMPLES = 20_000  # per transaction (a replayed outage is written in several)
-REPLAY_PIECE = 100_000  # most samples per replay query (a session starts at 20 000)
-REPLAY_PIECE_MIN = 1_000  # fewest samples per replay query (a slow rig: halved on timeouts)
-REPLAY_TIMEOUT_S = 10.0  # s a replay query waits for the rig's answer
-RETRY_MIN_S, RETRY_MAX_S = 1.0, 30.0  # delays after a replay without a complete answer
 #: Stop reasons of the rig's safety stops (the patient's movement): the session is
 #: ``stopped`` and counts for progress; any other stop (fault, emergency) is ``aborted``.
 SAFETY_STOPS = ("entered SS-SR", "force limit", "speed limit")
-_CHUNKS = cast(Table, TelemetryChunk.__table__)
-_SESSIONS = cast(Table, TherapySession.__table__)
 
 
 @dataclass
@@ -139,14 +131,6 @@ class ConfigRecord:
     changes: dict[str, Any]
 
 
-class Waiter:
-    """One request waiting for its acknowledgement."""
-
-    def __init__(self) -> None:
-        self.done = threading.Event()
-        self.reply: Any = None
-
-
 class Bridge:
     """Start with :meth:`start`, stop with :meth:`stop`."""
 
@@ -157,23 +141,29 @@ class Bridge:
         self.tracks: dict[str, SessionTrack] = {}
         self.live: dict[str, LiveRig] = {}
         self._queue: queue.SimpleQueue[tuple[str, str, Any]] = queue.SimpleQueue()
-        self._waiters: dict[str, Waiter] = {}
         self._lock = threading.Lock()
         self._halt = threading.Event()
         self._worker: threading.Thread | None = None
-        self.session: zenoh.Session | None = None
-        self._declared: list[Any] = []
         self.running = False
-        self.storage_error = ""  # why database writes fail now; "" when they succeed
         self._deferred: deque[tuple[str, str, Any]] = deque()
-        self._backoff = 0.0
-        self._retry_at = 0.0
+        self.bus = BusAdapter(settings, self._post, self._malformed)
+        self.writer = ChunkWriter(
+            settings, db, self.bus, self.counters, self._refused, _metric_storage_failure
+        )
+        self.gaps = GapFiller(
+            self.bus,
+            self.tracks,
+            self.counters,
+            self._post,
+            self._rig_stopped,
+            self._close_away,
+            lambda rig, kind: self._refused(rig, kind, "a replayed frame outside the range"),
+        )
         self._unknown: set[str] = set()  # session ids of frames that are not ours
         self._requests: dict[str, ConfigRecord] = {}  # configuration requests sent, by id
         self._issued: dict[str, str] = {}  # command id → rig, of the commands sent
         self._orphans: dict[str, set[str]] = {}  # rig → sessions aborted for lost contact
         self._clocks: dict[str, SequenceClock] = {}  # rig → its sequence (server.bridge.guard)
-        self._queriers: dict[str, Any] = {}  # rig → its replay querier (matching status)
         self._started = time.monotonic()
         grace = float(getattr(settings, "rig_lost_grace_s", LOST_GRACE_S))
         self.presence = RigPresence(settings.rig_offline_s, grace, self._started)
@@ -186,30 +176,24 @@ class Bridge:
 
     # ------------------------------------------------------------------ lifecycle
 
+    @property
+    def session(self) -> zenoh.Session | None:
+        """The server's Zenoh session (``None`` before :meth:`start`, after :meth:`stop`)."""
+        return self.bus.session
+
+    @property
+    def storage_error(self) -> str:
+        """Why database writes fail now; ``""`` when they succeed."""
+        return self.writer.storage_error
+
     def start(self) -> Bridge:
-        s = self.settings
-        # Mutual TLS and the ACL when REHAB_PKI_DIR is set (the `rehab server` command
-        # refuses to start without it outside demo mode).
-        identity, rigs = require_identity(s.pki_dir or None, "server", demo=True)
-        self.session = zenoh.open(
-            zenoh_config(
-                s.zenoh_mode, s.zenoh_listen, s.zenoh_connect, identity=identity, rigs=rigs
-            )
-        )
+        self.bus.open()
         self._load_open_sessions()
         with self.db.writer() as db:  # online again once their status or telemetry comes
             for row in db.scalars(select(Rig).where(Rig.online.is_(True))):
                 row.online = False
             db.commit()
-        z = self.session
-        self._declared = [
-            z.declare_subscriber("rehab/rig/*/telemetry", self._on_sample),
-            z.declare_subscriber("rehab/rig/*/status", self._on_sample),
-            z.declare_subscriber("rehab/rig/*/event", self._on_sample),
-            z.declare_subscriber("rehab/rig/*/config/ack", self._on_sample),
-            z.declare_subscriber("rehab/rig/*/command/ack", self._on_sample),
-            z.liveliness().declare_token(SERVER_ALIVE),
-        ]
+        self.bus.subscribe()
         self._worker = threading.Thread(target=self._run, name="bridge-worker", daemon=True)
         self._worker.start()
         self.running = True
@@ -224,17 +208,10 @@ class Bridge:
         for track in list(self.tracks.values()):
             try:
                 while track.pending and track.peek_chunks(1 << 30, MAX_PENDING_SAMPLES):
-                    self._flush_track(track, force=True)
+                    self.writer.flush([track], force=True)
             except SQLAlchemyError:  # still on the rig: replayed after the restart
                 log.warning("could not store what was pending of %s", track.session_id)
-        for item in self._declared:
-            try:
-                item.undeclare()
-            except Exception:  # already gone with the session
-                log.debug("undeclare failed", exc_info=True)
-        if self.session is not None:
-            self.session.close()
-            self.session = None
+        self.bus.close()
 
     def _load_open_sessions(self) -> None:
         """Sessions still recording, or ended but not yet complete, from the database."""
@@ -255,46 +232,16 @@ class Bridge:
                     end_seq=row.last_seq,
                 )
 
-    # ------------------------------------------------------------------ zenoh callbacks
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            rig, kind = parse_key(key)
-        except ValueError:
-            self.counters.malformed += 1
-            _metric_violation("invalid", "bad-key")
-            return
-        try:
-            message = decode(key, sample.payload.to_bytes())
-        except (ProtocolError, ValueError):
-            self.counters.malformed += 1
-            _metric_violation(rig, "malformed")
-            return
-        if isinstance(message, (CommandAck, ConfigAck)):
-            rid = message.command_id if isinstance(message, CommandAck) else message.request_id
-            with self._lock:
-                waiter = self._waiters.get(rid)
-            if waiter is not None:
-                waiter.reply = message
-                waiter.done.set()
-        self._queue.put((kind, rig, message))
-
     # ------------------------------------------------------------------ requests
 
-    def _request(self, key: str, message: Command | ConfigRequest, rid: str, timeout: float) -> Any:
-        assert self.session is not None
-        waiter = Waiter()
-        with self._lock:
-            self._waiters[rid] = waiter
-        try:
-            self.session.put(key, encode(message))
-            if not waiter.done.wait(timeout):
-                raise TimeoutError(f"no acknowledgement from the rig within {timeout:g} s")
-            return waiter.reply
-        finally:
-            with self._lock:
-                self._waiters.pop(rid, None)
+    def _post(self, kind: str, rig: str, message: Any) -> None:
+        """Hand a message to the worker (from Zenoh callbacks and replay threads)."""
+        self._queue.put((kind, rig, message))
+
+    def _malformed(self, rig: str, kind: str) -> None:
+        """A message whose key or payload did not decode (server.bridge.bus)."""
+        self.counters.malformed += 1
+        _metric_violation(rig, kind)
 
     def command(
         self, rig_id: str, kind: str, session_id: str = "", timeout: float = 3.0
@@ -306,7 +253,7 @@ class Bridge:
             while len(self._issued) > 1000:
                 self._issued.pop(next(iter(self._issued)))
         command = Command(command_id=cid, kind=kind, session_id=session_id)  # type: ignore[arg-type]
-        ack: CommandAck = self._request(RigKeys(rig_id).command, command, cid, timeout)
+        ack: CommandAck = self.bus.request(RigKeys(rig_id).command, command, cid, timeout)
         return ack
 
     def configure(
@@ -337,7 +284,7 @@ class Bridge:
             ramp_s=ramp_s,
             user=user[:100],
         )
-        ack: ConfigAck = self._request(RigKeys(rig_id).config_request, request, rid, timeout)
+        ack: ConfigAck = self.bus.request(RigKeys(rig_id).config_request, request, rid, timeout)
         return ack
 
     def send_config(
@@ -408,25 +355,10 @@ class Bridge:
         try:
             self._handle(*item)
         except SQLAlchemyError as exc:
-            self._storage_failed("message", exc)
+            self.writer.failed("message", exc)
             self._deferred.append(item)
         except Exception:
             log.exception("bridge failed on %s from %s", item[0], item[1])
-
-    def _storage_failed(self, what: str, exc: BaseException) -> None:
-        self.counters.storage_failures += 1
-        _metric_storage_failure(what)
-        first = not self.storage_error
-        self.storage_error = f"{type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
-        self._backoff = min(BACKOFF_MAX_S, max(BACKOFF_MIN_S, self._backoff * 2.0))
-        self._retry_at = time.monotonic() + self._backoff
-        if first:
-            log.error("database write failed (%s); retrying with backoff", self.storage_error)
-
-    def _storage_recovered(self) -> None:
-        if self.storage_error:
-            log.warning("database writes succeed again after: %s", self.storage_error)
-        self.storage_error, self._backoff = "", 0.0
 
     def _handle(self, kind: str, rig: str, message: Any) -> None:
         if kind == "telemetry":
@@ -449,7 +381,7 @@ class Bridge:
                 gone.last_seq = gone.max_seen
             self.tracker.ended(message, gone.max_seen if gone is not None else None)
         elif kind == "replayed":
-            self._on_replayed(*message)
+            self.gaps.replayed(*message)
         elif kind == "disputed":
             self._on_disputed(rig, *message)
 
@@ -561,12 +493,12 @@ class Bridge:
                 # start) still holds the rest of the session.
                 track.end_state = SessionState.ABORTED.value
                 track.end_reason = f"rig {rig} came back without the session (controller restart)"
-                self._replay(track, (track.max_seen + 1, track.max_seen + 10_000_000))
+                self.gaps.replay(track, (track.max_seen + 1, track.max_seen + 10_000_000))
                 track.last_seq = -1
             elif status.seq > track.max_seen:
                 # The rig closed the session while we were not listening: fetch its tail,
                 # then the session ends at the last sample the rig still has.
-                self._replay(track, (track.max_seen + 1, status.seq))
+                self.gaps.replay(track, (track.max_seen + 1, status.seq))
                 track.last_seq = -1
         if now - live.last_status_write >= 1.0:
             live.last_status_write = now
@@ -585,7 +517,7 @@ class Bridge:
         due = now - track.tail_asked > 3.0 and now >= track.retry_at and not track.inflight
         if due and track.max_seen + 1 <= status.seq:
             track.tail_asked = now
-            self._replay(track, (track.max_seen + 1, status.seq))
+            self.gaps.replay(track, (track.max_seen + 1, status.seq))
         with self.db.writer() as db:
             row = db.get(TherapySession, track.session_id)
             if row is not None and row.state == SessionState.RUNNING.value:
@@ -869,10 +801,8 @@ class Bridge:
                 self._end(db, session, state, why, last_seq=last)
 
     def _ack_journal(self, rig: str, session_id: str, last: Any) -> None:
-        if self.session is None or not isinstance(last, int) or last < 0:
-            return
-        ack = StoredAck(session_id=session_id, up_to_seq=last)
-        self.session.put(RigKeys(rig).stored, encode(ack))
+        if isinstance(last, int) and last >= 0:
+            self.bus.stored(rig, session_id, last)
 
     # ------------------------------------------------------------------ ends of sessions
 
@@ -948,7 +878,7 @@ class Bridge:
         self._mark_silent_rigs(now)
         self._expire_lost_rigs(now)
         if self._deferred or self.storage_error:
-            if now < self._retry_at:
+            if now < self.writer.retry_at:
                 return
             self.counters.storage_retries += 1
             _metric_storage_retry("message" if self._deferred else "telemetry")
@@ -956,19 +886,19 @@ class Bridge:
                 try:
                     self._handle(*self._deferred[0])
                 except SQLAlchemyError as exc:
-                    self._storage_failed("message", exc)
+                    self.writer.failed("message", exc)
                     return
                 except Exception:
                     log.exception("bridge failed on a deferred %s", self._deferred[0][0])
                 self._deferred.popleft()
         try:
-            self._flush_tracks(list(self.tracks.values()))
+            self.writer.flush(list(self.tracks.values()))
         except SQLAlchemyError as exc:
-            self._storage_failed("telemetry", exc)
+            self.writer.failed("telemetry", exc)
             return
         for track in list(self.tracks.values()):
-            self._fill_gaps(track, now)
-        self._storage_recovered()
+            self.gaps.fill(track, now)
+        self.writer.recovered()
         wait = self.settings.rig_journal_wait_s
         for track in list(self.tracks.values()):
             resolved = track.ended and track.last_seq is not None and track.last_seq >= 0
@@ -988,7 +918,7 @@ class Bridge:
                 try:
                     self._finalise(track)
                 except SQLAlchemyError as exc:
-                    self._storage_failed("session", exc)
+                    self.writer.failed("session", exc)
                     return
         _metric_backlog(sum(t.pending_count() for t in self.tracks.values()))
 
@@ -1051,7 +981,7 @@ class Bridge:
                 db.commit()
             self.tracks[session_id] = track
             if not still:
-                self._replay(track, (track.max_seen + 1, track.max_seen + 10_000_000))
+                self.gaps.replay(track, (track.max_seen + 1, track.max_seen + 10_000_000))
 
     def _mark_silent_rigs(self, now: float) -> None:
         """A rig neither status nor telemetry came from for ``rig_offline_s`` is offline."""
@@ -1070,239 +1000,6 @@ class Bridge:
                     row.online = False
             db.commit()
 
-    def _flush_track(self, track: SessionTrack, *, force: bool) -> None:
-        """Write what is due of one session (see :meth:`_flush_tracks`)."""
-        self._flush_tracks([track], force=force)
-
-    def _flush_tracks(self, tracks: list[SessionTrack], *, force: bool = False) -> None:
-        """Write what is due of these sessions (all of it with ``force``; else a session's
-        pending samples once they fill a chunk or are 0.5 s old; a session that has ended
-        always) in short transactions of up to :data:`FLUSH_MAX_SAMPLES` samples, several
-        sessions' chunks each. Only once a transaction is committed are its samples marked
-        stored and acknowledged to the rig; a failure leaves them pending (the caller
-        retries with backoff) and raises."""
-        size = self.settings.ingest_chunk_samples
-        now = time.monotonic()
-        batch: list[tuple[SessionTrack, list[NDArray[np.void]]]] = []
-        total = 0
-        for track in tracks:
-            age = now - track.pending_since if track.pending_since else 0.0
-            due = force or track.ended or track.pending_count() >= size or age >= 0.5
-            if not track.pending or not (due or self.storage_error):
-                continue
-            conflicts = track.conflicts
-            chunks = track.peek_chunks(size, MAX_PENDING_SAMPLES)
-            if track.conflicts > conflicts:  # a second, different copy of a sample: dropped
-                self._refused(
-                    track.rig_id,
-                    "seq-conflict",
-                    f"{track.conflicts - conflicts} samples of {track.session_id} "
-                    "came twice, differently (the first copy is kept)",
-                )
-            kept = 0
-            for n, chunk in enumerate(chunks):
-                if kept + int(chunk.size) > FLUSH_MAX_SAMPLES and n > 0:
-                    chunks = chunks[:n]  # the rest at the next flush
-                    break
-                kept += int(chunk.size)
-            if not chunks:
-                continue
-            if batch and total + kept > FLUSH_MAX_SAMPLES:
-                self._write_chunks(batch)
-                batch, total = [], 0
-            batch.append((track, chunks))
-            total += kept
-        if batch:
-            self._write_chunks(batch)
-
-    def _write_chunks(self, batch: list[tuple[SessionTrack, list[NDArray[np.void]]]]) -> None:
-        """One transaction: the chunks of several sessions and each session's counts."""
-        start = time.perf_counter()
-        # Encoded before the write lock is taken: the transaction only inserts (one
-        # executemany) and updates (another).
-        rows: list[dict[str, Any]] = []
-        counts: list[dict[str, Any]] = []
-        for track, chunks in batch:
-            for chunk in chunks:
-                data, t0, t1 = encode_chunk(chunk)
-                seq = chunk["seq"]
-                rows.append(
-                    {
-                        "session_id": track.session_id,
-                        "first_seq": int(seq[0]),
-                        "last_seq": int(seq[-1]),
-                        "n": int(chunk.size),
-                        "t0": t0,
-                        "t1": t1,
-                        "codec": CODEC,
-                        "data": data,
-                        "summary": summarise(chunk),
-                    }
-                )
-            counts.append(
-                {
-                    "sid": track.session_id,
-                    "stored": track.stored_count() + sum(int(c.size) for c in chunks),
-                    "gaps": track.gaps_filled,
-                    "first": track.first_seq,
-                }
-            )
-        with self.db.writer() as db:
-            db.execute(insert(_CHUNKS), rows)
-            db.execute(
-                update(_SESSIONS)
-                .where(_SESSIONS.c.id == bindparam("sid"))
-                .values(
-                    samples_stored=bindparam("stored"),
-                    gaps_filled=bindparam("gaps"),
-                    first_seq=func.coalesce(_SESSIONS.c.first_seq, bindparam("first")),
-                ),
-                counts,
-            )
-            db.commit()
-        self.counters.db_write_seconds += time.perf_counter() - start
-        self.counters.db_writes += 1
-        for track, chunks in batch:
-            written = sum(int(c.size) for c in chunks)
-            track.commit(chunks)
-            self.counters.chunks += len(chunks)
-            self.counters.samples_stored += written
-            upto = track.contiguous_upto()
-            if upto is not None and self.session is not None:
-                ack = StoredAck(session_id=track.session_id, up_to_seq=upto)
-                self.session.put(RigKeys(track.rig_id).stored, encode(ack))
-
-    def _fill_gaps(self, track: SessionTrack, now: float) -> None:
-        """Ask for the first range the rig may still hold, one replay at a time per session
-        (the rig serves replays slowly, on purpose), never before :attr:`SessionTrack.retry_at`
-        (after a replay without a complete answer: 1 s, doubling to 30 s). A session whose
-        tail is being fetched (``last_seq == -1``) asks for it again until the rig answers."""
-        if track.inflight or now < track.retry_at:
-            return
-        if track.last_seq == -1:
-            self._replay(track, (track.max_seen + 1, track.max_seen + 10_000_000))
-            return
-        for gap in track.wanted():
-            if gap not in track.requested:
-                self.counters.gaps_detected += 1
-            self._replay(track, gap)
-            return
-
-    def _replay(self, track: SessionTrack, gap: tuple[int, int]) -> None:
-        """Ask the rig for a range of the session, on one replay thread at a time per
-        session, in pieces of :attr:`SessionTrack.piece` samples. The worker gets back the
-        frames, the ranges the rig answered it no longer holds, and whether every answer was
-        complete (:meth:`_on_replayed`)."""
-        if self.session is None or gap[1] < gap[0] or track.inflight:
-            return  # one at a time: the worker asks for the rest when this one is back
-        track.requested[gap] = time.monotonic()
-        track.replay_attempts += 1
-        track.inflight += 1
-        self.counters.replay_requests += 1
-        querier = self._querier(track.rig_id)
-        tail = track.last_seq == -1
-        piece = max(REPLAY_PIECE_MIN, min(REPLAY_PIECE, track.piece))
-
-        def run() -> None:
-            frames: list[TelemetryFrame] = []
-            gone: list[tuple[int, int]] = []
-            outcome = "complete"
-            lo = gap[0]
-            try:
-                while lo <= gap[1]:
-                    hi = min(gap[1], lo + piece - 1)
-                    got, outcome = self._replay_piece(querier, track.session_id, lo, hi)
-                    frames.extend(got)
-                    if outcome != "complete":
-                        break
-                    held = merge([(f.first_seq, f.last_seq) for f in got])
-                    gone.extend(subtract((lo, hi), held))
-                    if tail and max((f.last_seq for f in got), default=lo - 1) < hi:
-                        break  # the rig holds nothing more of the session
-                    lo = hi + 1
-            except Exception:
-                outcome = "error"
-                log.warning("replay of %s %s failed", track.session_id, gap, exc_info=True)
-            self._queue.put(("replayed", track.rig_id, (track.session_id, frames, gone, outcome)))
-
-        threading.Thread(target=run, daemon=True, name="bridge-replay").start()
-
-    def _querier(self, rig: str) -> Any:
-        """The rig's replay querier (its matching status tells an answer from no rig)."""
-        querier = self._queriers.get(rig)
-        if querier is None:
-            assert self.session is not None
-            querier = self._queriers[rig] = self.session.declare_querier(
-                RigKeys(rig).replay,
-                consolidation=zenoh.ConsolidationMode.NONE,
-                timeout=REPLAY_TIMEOUT_S,
-            )
-        return querier
-
-    def _replay_piece(
-        self, querier: Any, session_id: str, lo: int, hi: int
-    ) -> tuple[list[TelemetryFrame], str]:
-        """The frames the rig holds of ``[lo, hi]`` and how it answered: ``complete`` (the
-        rig's whole answer: what is not in it, it no longer holds), ``timeout``, ``busy``
-        (an error reply) or ``unreachable`` (no rig answers replays now)."""
-        if not querier.matching_status.matching:
-            return [], "unreachable"
-        frames: list[TelemetryFrame] = []
-        outcome = "complete"
-        request = ReplayRequest(from_seq=lo, to_seq=hi, session_id=session_id)
-        for reply in querier.get(payload=encode(request)):
-            if reply.ok is None:
-                text = reply.err.payload.to_bytes()[:40] if reply.err is not None else b""
-                outcome = "timeout" if text.startswith(b"Timeout") else "busy"
-                continue
-            frame = decode(
-                str(reply.ok.key_expr).replace("/replay", "/telemetry"),
-                reply.ok.payload.to_bytes(),
-            )
-            if isinstance(frame, TelemetryFrame) and frame.session == session_id:
-                frames.append(frame)
-        if outcome == "complete" and not frames and not querier.matching_status.matching:
-            outcome = "unreachable"  # the rig left during the query: not its answer
-        return frames, outcome
-
-    def _on_replayed(
-        self, session_id: str, frames: list[TelemetryFrame], gone: list[Any], outcome: str
-    ) -> None:
-        """A replay's frames, and what it says of the rig: a complete answer marks what it
-        did not hold as gone (and ends a tail being fetched); any other answer is asked
-        again later, with backoff, in smaller pieces after a timeout."""
-        track = self.tracks.get(session_id)
-        if track is None:
-            return
-        track.inflight = max(0, track.inflight - 1)
-        before = track.pending_count()
-        for frame in frames:
-            if track.add(frame.samples) is not None:
-                self._rig_stopped(track)
-        filled = track.pending_count() - before
-        track.gaps_filled += filled
-        self.counters.gap_samples_filled += filled
-        if outcome == "complete":
-            track.replay_failures, track.backoff, track.retry_at = 0, 0.0, 0.0
-            track.piece = min(REPLAY_PIECE, track.piece * 2)
-            if track.last_seq == -1:
-                track.last_seq = track.max_seen
-                self._close_away(track)
-            else:
-                track.mark_gone([tuple(g) for g in gone])
-            return
-        track.replay_failures += 1
-        self.counters.replay_failures += 1
-        if outcome == "timeout":
-            track.piece = max(REPLAY_PIECE_MIN, track.piece // 2)
-        track.backoff = min(RETRY_MAX_S, max(RETRY_MIN_S, track.backoff * 2.0))
-        track.retry_at = time.monotonic() + track.backoff
-        if track.replay_failures in (1, 10) or track.replay_failures % 100 == 0:
-            log.warning(
-                "replay of %s: %s (%d in a row), asking again in %.0f s",
-                session_id, outcome, track.replay_failures, track.backoff,
-            )  # fmt: skip
-
     def _away_for(self, rig: str, now: float) -> float:
         """s the rig has been silent (never heard: since the bridge started)."""
         return self.presence.silent_for(rig, now)
@@ -1310,7 +1007,7 @@ class Bridge:
     def _finalise(self, track: SessionTrack) -> None:
         from server.sessions.service import finalise_session
 
-        self._flush_track(track, force=True)
+        self.writer.flush([track], force=True)
         if track.reason_pending:
             self._close_stopped(track, "the rig stopped (it gave no reason)")
         with self.db.writer() as db:
@@ -1329,12 +1026,10 @@ class Bridge:
             self.tracker.ended(track.session_id, track.last_seq)
             self._audit_loss(db, track)
             db.commit()
-        if self.session is not None and track.last_seq is not None:
+        if track.last_seq is not None:
             # Everything of the session the server keeps is stored: the rig may drop its
             # journal, also the idle samples it recorded after a stop.
-            up_to = max(track.last_seq, track.max_seen, 0)
-            ack = StoredAck(session_id=track.session_id, up_to_seq=up_to)
-            self.session.put(RigKeys(track.rig_id).stored, encode(ack))
+            self.bus.stored(track.rig_id, track.session_id, max(track.last_seq, track.max_seen, 0))
         self.tracks.pop(track.session_id, None)
 
     def _audit_loss(self, db: Session, track: SessionTrack) -> None:

@@ -5,7 +5,6 @@ each fails with the session's data intact."""
 
 from __future__ import annotations
 
-import time
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -123,7 +122,9 @@ def clinic(database_url: str, pki: Pki, tmp_path: Path) -> Iterator[Clinic]:
 
 
 def _stop_and_check(c: Clinic) -> dict[str, Any]:
-    """Stop the session as the therapist would; it must have every real sample."""
+    """Stop the session as the therapist would (once it has stored over a second of
+    samples); it must have every real sample."""
+    wait_for(lambda: _detail(c)["samples_stored"] > 1200)
     stop = c.client.post(f"/api/sessions/{c.session_id}/stop", json={"reason": "done"})
     assert stop.status_code == 200 and stop.json()["accepted"], stop.text
     body: dict[str, Any] = wait_for(lambda: finished(c.client, c.session_id), timeout=30.0)
@@ -156,10 +157,45 @@ def _forged_frame(rig: str, session: str, first_seq: int, n: int = 100) -> bytes
     return encode(TelemetryFrame(rig=rig, session=session, samples=samples))
 
 
+def _unknown_sessions(client: TestClient, rig: str) -> float:
+    total = 0.0
+    for line in client.get("/metrics").text.splitlines():
+        ours = line.startswith("rehab_protocol_violations_total{") and f'rig="{rig}"' in line
+        if ours and 'kind="unknown-session"' in line:
+            total += float(line.rsplit(" ", 1)[1])
+    return total
+
+
+def _attacker_canary(c: Clinic, first: bool = False) -> None:
+    """What the attacker (rig-B) may send: a frame on its own telemetry key, of a session
+    the server does not know (counted as ``unknown-session``). Sent after its forged
+    messages on the same session, its arrival at the server proves the router took those
+    first (one link, in order). ``first``: sent until it arrives (a put made before the
+    routes exist is lost), to establish the path before anything is forged."""
+    before = _unknown_sessions(c.client, "rig-B")
+
+    def put() -> None:
+        made_up = uuid.uuid4().hex[:16]  # a new one each time: each is counted once
+        c.attacker.put(RigKeys("rig-B").telemetry, _forged_frame("rig-B", made_up, 0, 10))
+
+    if first:
+
+        def heard() -> bool:
+            if _unknown_sessions(c.client, "rig-B") > before:
+                return True
+            put()
+            return False
+
+        wait_for(heard)
+        return
+    put()
+    wait_for(lambda: _unknown_sessions(c.client, "rig-B") > before)
+
+
 def test_a_config_request_and_commands_from_another_rig_do_nothing(clinic: Clinic) -> None:
     c = clinic
     before = c.rig.core.params
-    time.sleep(0.5)
+    _attacker_canary(c, first=True)
     c.attacker.put(
         A.config_request,
         encode(
@@ -171,29 +207,38 @@ def test_a_config_request_and_commands_from_another_rig_do_nothing(clinic: Clini
     kinds: tuple[CommandKind, ...] = ("estop", "reset", "stop")
     for kind in kinds:
         c.attacker.put(A.command, encode(Command(command_id=f"evil-{kind}", kind=kind)))
-    time.sleep(1.0)
-    assert c.rig.core.params == before
+    _attacker_canary(c)  # the router has taken (and refused) what rig-B sent
+    # A legitimate configuration on the same key, sent after: once the rig has applied it,
+    # it would have had the forged ones first.
+    r = c.client.patch(f"/api/patients/{c.patient}", json={"a_h": 0.035, "reason": "canary"})
+    assert r.status_code == 200 and r.json()["live_config"]["accepted"], r.text
+    assert c.rig.core.params == before.replace(a_h=0.035)  # k1 as it was, a_h the server's
     assert c.rig.core.state.value == "running" and c.rig.core.session_id == c.session_id
-    _stop_and_check(c)
+    _stop_and_check(c)  # and a legitimate command on the same key: the server's stop
 
 
 def test_a_start_on_an_idle_rig_from_another_rig_does_nothing(clinic: Clinic) -> None:
     c = clinic
-    time.sleep(1.5)
+    wait_for(lambda: _detail(c)["samples_stored"] > 0)
     _stop_and_check(c)
     wait_for(lambda: c.rig.core.state.value != "running")
     state = c.rig.core.state.value
+    _attacker_canary(c, first=True)
     made_up = uuid.uuid4().hex[:16]
     c.attacker.put(
         A.command, encode(Command(command_id="evil-start", kind="start", session_id=made_up))
     )
-    time.sleep(1.0)
+    _attacker_canary(c)
+    # A legitimate command on the same key afterwards (a reset, which an idle rig takes
+    # and does nothing with): its answer comes after the rig had the forged start.
+    reset = c.client.post("/api/rigs/rig-A/reset", json={"reason": "canary"})
+    assert reset.status_code == 200 and reset.json()["accepted"], reset.text
     assert c.rig.core.state.value == state and c.rig.core.session_id != made_up
 
 
 def test_forged_telemetry_is_never_stored(clinic: Clinic) -> None:
     c = clinic
-    time.sleep(1.0)
+    _attacker_canary(c, first=True)
     ahead = c.rig.core.seq + 200
     for i in range(10):  # on the real rig's key and on a made-up rig's key
         c.attacker.put(A.telemetry, _forged_frame("rig-A", c.session_id, ahead + 100 * i))
@@ -201,14 +246,15 @@ def test_forged_telemetry_is_never_stored(clinic: Clinic) -> None:
             RigKeys("rig-X").telemetry, _forged_frame("rig-X", c.session_id, ahead + 100 * i)
         )
     c.attacker.put(A.telemetry, _forged_frame("rig-A", c.session_id, ahead + 10**8))
-    time.sleep(2.0)
-    body = _stop_and_check(c)
+    _attacker_canary(c)  # the router took them all (and refused them)
+    wait_for(lambda: c.rig.core.seq > ahead + 1500)  # the rig's own samples there
+    body = _stop_and_check(c)  # sample for sample the rig's own
     assert body["last_seq"] < ahead + 10**8
 
 
 def test_a_forged_session_end_does_not_end_the_session(clinic: Clinic) -> None:
     c = clinic
-    time.sleep(1.0)
+    _attacker_canary(c, first=True)
     event = Event(
         kind="session_ended",
         t=4.9,
@@ -219,7 +265,7 @@ def test_a_forged_session_end_does_not_end_the_session(clinic: Clinic) -> None:
     )
     c.attacker.put(A.event, encode(event))
     c.attacker.put(RigKeys("rig-B").event, encode(event))  # its own key, another's session
-    time.sleep(1.5)
+    _attacker_canary(c)  # handled after both, by the same worker, in order
     body = c.client.get(f"/api/sessions/{c.session_id}").json()
     assert body["state"] == "running"
     assert c.rig.core.state.value == "running"
@@ -228,9 +274,10 @@ def test_a_forged_session_end_does_not_end_the_session(clinic: Clinic) -> None:
 
 def test_forged_liveliness_neither_adds_a_rig_nor_keeps_one_running(clinic: Clinic) -> None:
     c = clinic
+    _attacker_canary(c, first=True)
     ghost = c.attacker.liveliness().declare_token(RigKeys("rig-GHOST").alive)
     fake_server = c.attacker.liveliness().declare_token(SERVER_ALIVE)
-    time.sleep(1.0)
+    _attacker_canary(c)  # declared on the same link before it: the router has them
     rigs = {r["id"] for r in c.client.get("/api/rigs").json()}
     assert "rig-GHOST" not in rigs and "rig-A" in rigs
     # The real server goes away: the rig's lost-link stop comes despite the forged token.
@@ -248,15 +295,33 @@ def test_a_passive_listener_hears_nothing(clinic: Clinic, pki: Pki) -> None:
         c.attacker.declare_subscriber(k, lambda s: heard.append(str(s.key_expr)))
         for k in (A.config_request, A.event, A.command, A.telemetry, A.status, "rehab/**")
     ]
+    # What rig-B may hear: its own commands. The canary, sent by the server on this path.
+    own: list[bytes] = []
+    subs.append(c.attacker.declare_subscriber(
+        RigKeys("rig-B").command, lambda s: own.append(s.payload.to_bytes())))  # fmt: skip
     with pytest.raises(zenoh.ZError):  # and someone without a certificate cannot even join
         zenoh.open(plain_config("client", [c.endpoint]))
-    time.sleep(0.5)
+    bus = c.client.app.state.bridge.session  # type: ignore[attr-defined]
+
+    def canary(text: str) -> bool:
+        payload = encode(Command(command_id=text, kind="reset"))
+        if payload in own:
+            return True
+        bus.put(RigKeys("rig-B").command, payload)
+        return False
+
+    wait_for(lambda: canary("canary-0"))  # rig-B's subscriptions are in place
     r = c.client.patch(
         f"/api/patients/{c.patient}", json={"a_h": 0.045, "reason": "Ada is doing well"}
     )
     assert r.status_code == 200 and r.json()["live_config"]["accepted"], r.text
-    time.sleep(1.0)
-    assert heard == []
+    # The rig published a status after the change (the server has it); the server's canary
+    # goes after that through the router: rig-B would have had all of it first.
+    live = c.client.app.state.bridge.live["rig-A"]  # type: ignore[attr-defined]
+    wait_for(lambda: live.status is not None and live.status.params.get("a_h") == 0.045)
+    wait_for(lambda: canary("canary-1"))
+    # (rehab/** matches the canary in the attacker's own session: only others' keys count.)
+    assert [k for k in heard if not k.startswith("rehab/rig/rig-B/")] == []
     for sub in subs:
         sub.undeclare()
     _stop_and_check(c)
@@ -281,7 +346,7 @@ def test_a_stolen_rig_certificate_still_cannot_corrupt_the_session(
     before["event"] = _violations(c.client, "event-contradicts-status")
     thief = zenoh.open(_client_config(pki, "rig-A", c.endpoint))
     try:
-        time.sleep(1.5)
+        heard_from(c, thief)
         seq = c.rig.core.seq
         thief.put(A.telemetry, _forged_frame("rig-A", c.session_id, seq + 10**8))
         thief.put(A.telemetry, _forged_frame("rig-X", c.session_id, seq + 100))
@@ -329,22 +394,26 @@ def _recorded(c: Clinic, text: str) -> bool:
     return any(e["detail"] == text for e in _detail(c)["events"])
 
 
+def heard_from(c: Clinic, session: zenoh.Session) -> None:
+    """A first canary, sent until the session's record shows it (a put made before the
+    route exists is lost): the thief's messages reach the server."""
+    wait_for(lambda: _detail(c)["samples_stored"] > 0)
+
+    def heard() -> bool:
+        if _recorded(c, "canary-0"):
+            return True
+        session.put(A.event, _guard_event(c, "canary-0"))
+        return False
+
+    wait_for(heard)
+
+
 @pytest.fixture
 def thief(clinic: Clinic, pki: Pki) -> Iterator[zenoh.Session]:
-    """A session with rig-A's stolen certificate, heard by the server (a first canary sent
-    until the session's record shows it: a put before the route exists is lost)."""
+    """A session with rig-A's stolen certificate, heard by the server."""
     session = zenoh.open(_client_config(pki, "rig-A", clinic.endpoint))
     try:
-        wait_for(lambda: clinic.client.get("/api/sessions/" + clinic.session_id).json()[
-            "samples_stored"] > 0)  # fmt: skip
-
-        def heard() -> bool:
-            if _recorded(clinic, "canary-0"):
-                return True
-            session.put(A.event, _guard_event(clinic, "canary-0"))
-            return False
-
-        wait_for(heard)
+        heard_from(clinic, session)
         yield session
     finally:
         session.close()

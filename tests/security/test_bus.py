@@ -103,18 +103,24 @@ def test_another_rig_can_neither_publish_as_this_rig_nor_command_it(bus: Bus) ->
     bus.keep(rig_a.declare_subscriber(A.config_request, at_a))
     bus.keep(rig_a.declare_subscriber(A.command, at_a))
     settle()
+    # The paths exist: rig-B's own telemetry reaches the server, the server's commands rig-A.
+    delivered(lambda: rig_b.put(B.telemetry, b"own-0"), at_server, b"own-0")
+    delivered(lambda: server.put(A.command, b"real-0"), at_a, b"real-0")
     for suffix in ("telemetry", "status", "event", "config/ack", "command/ack"):
         rig_b.put(f"{A.base}/{suffix}", b"forged")
     rig_b.put(A.command, b"estop")
     rig_b.put(A.config_request, b"k1=12000")
     rig_b.put(B.command, b"a rig cannot command itself either")
-    rig_b.put(B.telemetry, b"own")  # allowed: its own telemetry
+    # Canaries after the forged puts: rig-B's own telemetry (same session, one link: the
+    # router took the forged ones first), then the server's command to rig-A (the router
+    # forwards it to rig-A after anything of rig-B's it would have forwarded).
+    rig_b.put(B.telemetry, b"own")
+    wait_for(lambda: (B.telemetry, b"own") in at_server.items)
     server.put(A.command, b"real")
     wait_for(lambda: b"real" in at_a.payloads())
-    wait_for(lambda: (B.telemetry, b"own") in at_server.items)
-    time.sleep(0.3)
-    assert at_a.payloads() == [b"real"]
-    assert at_server.items == [(B.telemetry, b"own")]
+    assert set(at_a.payloads()) == {b"real-0", b"real"}
+    assert {k for k, _ in at_server.items} == {B.telemetry}
+    assert set(at_server.payloads()) == {b"own-0", b"own"}
 
 
 def test_a_rig_cannot_eavesdrop_on_another_rig_nor_query_its_replay(bus: Bus) -> None:
@@ -129,24 +135,36 @@ def test_a_rig_cannot_eavesdrop_on_another_rig_nor_query_its_replay(bus: Bus) ->
         query.reply(A.replay, b"frames")
 
     bus.keep(rig_a.declare_queryable(A.replay, replay))
-    own = Inbox()
+    own, at_server, canary = Inbox(), Inbox(), Inbox()
     bus.keep(rig_a.declare_subscriber(A.config_request, own))
+    bus.keep(server.declare_subscriber(A.telemetry, at_server))
+    bus.keep(rig_b.declare_subscriber(B.command, canary))  # what rig-B may hear
     settle()
+    delivered(lambda: server.put(B.command, b"canary-0"), canary, b"canary-0")
     server.put(A.config_request, b"params")
-    rig_a.put(A.telemetry, b"samples")
+    delivered(lambda: rig_a.put(A.telemetry, b"samples"), at_server, b"samples")
     wait_for(lambda: own.payloads() == [b"params"])
     replies = [r for r in rig_b.get(A.replay, timeout=1.0) if r.ok]
-    time.sleep(0.3)
-    assert spy.items == [] and replies == [] and asked == []
+    # The server's canary to rig-B goes through the router after all of the above: rig-B
+    # would have had any of it first.
+    server.put(B.command, b"canary-1")
+    wait_for(lambda: b"canary-1" in canary.payloads())
+    assert [k for k, _ in spy.items if not k.startswith(B.base)] == []
+    assert replies == [] and asked == []
 
 
 def test_the_server_may_subscribe_only_to_what_rigs_publish(bus: Bus) -> None:
-    server, rig_a = bus.join("server"), bus.join("rig-A")
-    wide = Inbox()
+    server, other, rig_a = bus.join("server"), bus.join("server"), bus.join("rig-A")
+    wide, heard = Inbox(), Inbox()
     bus.keep(server.declare_subscriber("rehab/**", wide))  # denied: not what rigs publish
+    bus.keep(other.declare_subscriber(A.telemetry, heard))  # allowed, in another session
+    bus.keep(rig_a.declare_queryable(A.replay, lambda q: q.reply(A.replay, b"frames")))
     settle()
-    rig_a.put(A.telemetry, b"samples")
-    time.sleep(0.5)
+    delivered(lambda: rig_a.put(A.telemetry, b"samples"), heard, b"samples")
+    # A round trip on the first session's own link after the router forwarded the samples:
+    # its reply comes behind anything the router would have sent that session.
+    replies = [r.ok.payload.to_bytes() for r in server.get(A.replay, timeout=5.0) if r.ok]
+    assert replies == [b"frames"]
     assert wide.items == []
 
 
@@ -154,14 +172,21 @@ def test_only_the_server_can_declare_the_server_alive_token(bus: Bus) -> None:
     rig_a, rig_b = bus.join("rig-A"), bus.join("rig-B")
     seen = Inbox()
     bus.keep(rig_a.liveliness().declare_subscriber(SERVER_ALIVE, seen, history=True))
+    server = bus.join("server")
+    rigs_alive = Inbox()
+    bus.keep(server.liveliness().declare_subscriber("rehab/rig/*/alive", rigs_alive))
+    settle()
     bus.keep(rig_b.liveliness().declare_token(SERVER_ALIVE))
     bus.keep(rig_b.liveliness().declare_token(A.alive))  # nor another rig's token
-    settle()
-    assert seen.items == []
-    assert [r for r in rig_a.liveliness().get(SERVER_ALIVE, timeout=1.0) if r.ok] == []
-    server = bus.join("server")
-    bus.keep(server.liveliness().declare_token(SERVER_ALIVE))
-    wait_for(lambda: [k for k, _ in seen.items] == [SERVER_ALIVE])
+    # The canary: rig-B's own token, declared after on the same link, reaches the server.
+    bus.keep(rig_b.liveliness().declare_token(B.alive))
+    wait_for(lambda: [k for k, _ in rigs_alive.items] == [B.alive])
+    bus.keep(server.liveliness().declare_token(SERVER_ALIVE))  # the real one, after
+    wait_for(lambda: seen.items)
+    assert [k for k, _ in seen.items] == [SERVER_ALIVE]  # once: the server's
+    assert [k for k, _ in rigs_alive.items] == [B.alive]  # not rig-A's from rig-B
+    got = [r.ok.key_expr for r in rig_a.liveliness().get(SERVER_ALIVE, timeout=1.0) if r.ok]
+    assert [str(k) for k in got] == [SERVER_ALIVE]
 
 
 def test_a_certified_but_unenrolled_rig_gets_no_permission(bus: Bus, pki: Pki) -> None:
@@ -169,15 +194,22 @@ def test_a_certified_but_unenrolled_rig_gets_no_permission(bus: Bus, pki: Pki) -
     ghost = Pki(pki.root)  # same CA, issued after the router loaded its rig list
     ghost.issue("rig-GHOST")
     try:
-        server, intruder = bus.join("server"), bus.join("rig-GHOST")
+        server, intruder, rig_a = bus.join("server"), bus.join("rig-GHOST"), bus.join("rig-A")
         alive, data = Inbox(), Inbox()
         bus.keep(server.liveliness().declare_subscriber("rehab/rig/*/alive", alive))
         bus.keep(server.declare_subscriber("rehab/rig/*/telemetry", data))
         settle()
+        # It may send nothing at all, so no canary of its own can follow its messages: it
+        # is connected to the router, and what it sends goes on that link first ...
+        assert list(intruder.info.routers_zid())
         bus.keep(intruder.liveliness().declare_token(RigKeys("rig-GHOST").alive))
         intruder.put(RigKeys("rig-GHOST").telemetry, b"forged")
-        time.sleep(0.5)
-        assert alive.items == [] and data.items == []
+        # ... then an enrolled rig's token and telemetry reach the same subscriptions.
+        bus.keep(rig_a.liveliness().declare_token(A.alive))
+        delivered(lambda: rig_a.put(A.telemetry, b"real"), data, b"real")
+        wait_for(lambda: alive.items)
+        assert [k for k, _ in alive.items] == [A.alive]
+        assert {k for k, _ in data.items} == {A.telemetry}
     finally:
         ghost.revoke("rig-GHOST", "test")
 
@@ -207,11 +239,12 @@ def test_the_zenohd_configuration_bundle_runs_a_router_with_tls_and_acl(
         got = Inbox()
         sub = server.declare_subscriber("rehab/rig/*/telemetry", got)
         settle()
+        delivered(lambda: rig_b.put(B.telemetry, b"own-0"), got, b"own-0")
         rig_b.put(A.telemetry, b"forged")
+        rig_b.put(B.telemetry, b"own")  # the canary, behind the forged put
         rig_a.put(A.telemetry, b"real")
-        wait_for(lambda: got.payloads() == [b"real"])
-        time.sleep(0.3)
-        assert got.payloads() == [b"real"]
+        wait_for(lambda: {b"own", b"real"} <= set(got.payloads()))
+        assert b"forged" not in got.payloads()
         sub.undeclare()
     finally:
         for session in sessions:

@@ -13,7 +13,7 @@ from pydantic import SecretStr
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
-import server.bridge.service as bridge_service
+import server.bridge.writer as bridge_writer
 from controller.protocol import TelemetryFrame
 from controller.protocol.telemetry import SAMPLE_DTYPE
 from server.bridge.ingest import SessionTrack, concat
@@ -55,10 +55,10 @@ def recording(
 def test_sessions_are_written_together_and_read_back_whole(
     database_url: str, monkeypatch: pytest.MonkeyPatch, limit: int
 ) -> None:
-    monkeypatch.setattr(bridge_service, "FLUSH_MAX_SAMPLES", limit)
+    monkeypatch.setattr(bridge_writer, "FLUSH_MAX_SAMPLES", limit)
     db, sessions, bridge, s = recording(database_url, 4, 2300)
     while any(t.pending for t in bridge.tracks.values()):
-        bridge._flush_tracks(list(bridge.tracks.values()), force=True)
+        bridge.writer.flush(list(bridge.tracks.values()), force=True)
     writes = bridge.counters.db_writes
     assert bridge.counters.samples_stored == 4 * s.size
     with db.sessions() as session:
@@ -85,12 +85,12 @@ def test_a_failed_transaction_keeps_every_session_pending(
         data, t0, t1 = encode_chunk(chunk)
         return (None if calls[0] == 3 else data), t0, t1
 
-    monkeypatch.setattr(bridge_service, "encode_chunk", encode)
+    monkeypatch.setattr(bridge_writer, "encode_chunk", encode)
     with pytest.raises(IntegrityError):
-        bridge._flush_tracks(list(bridge.tracks.values()), force=True)
+        bridge.writer.flush(list(bridge.tracks.values()), force=True)
     assert all(t.pending_count() == s.size and not t.stored for t in bridge.tracks.values())
     monkeypatch.undo()
-    bridge._flush_tracks(list(bridge.tracks.values()), force=True)
+    bridge.writer.flush(list(bridge.tracks.values()), force=True)
     with db.sessions() as session:
         assert session.scalars(select(TelemetryChunk.n)).all() == [600] * 3
     db.engine.dispose()
@@ -159,7 +159,7 @@ def test_the_first_copy_of_a_sample_is_stored_and_a_different_second_one_is_coun
     other["f_h"] += 5.0  # a second copy that differs: refused, counted
     bridge._handle("telemetry", rig, TelemetryFrame(rig, sid, same))
     bridge._handle("telemetry", rig, TelemetryFrame(rig, sid, other))
-    bridge._flush_tracks(list(bridge.tracks.values()), force=True)
+    bridge.writer.flush(list(bridge.tracks.values()), force=True)
     assert _violations(rig, "seq-conflict") == before + 1
     assert bridge.tracks[sid].conflicts == 50
     with db.sessions() as session:
@@ -187,7 +187,7 @@ def test_the_bridge_figures_are_collected_at_each_scrape(database_url: str) -> N
     assert first["rehab_ingest_samples_total"] == 2 * s.size
     assert first["rehab_ingest_samples_stored_total"] == 0
     assert first["rehab_sessions_recording"] == 2
-    bridge._flush_tracks(list(bridge.tracks.values()), force=True)
+    bridge.writer.flush(list(bridge.tracks.values()), force=True)
     second = scrape()
     assert second["rehab_ingest_samples_stored_total"] == 2 * s.size
     assert second["rehab_ingest_chunks_total"] >= 2
