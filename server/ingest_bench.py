@@ -203,7 +203,14 @@ def run(
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     sessions = seed_sessions(db, rigs)
-    settings = Settings(database_url=url, secret_key=SecretStr("b" * 40), zenoh_listen=[endpoint])
+    # The publisher may take longer than the 15 s grace to start on a loaded machine; its
+    # rigs are silent until then (a rig is alive while it speaks: server.bridge.presence).
+    settings = Settings(
+        database_url=url,
+        secret_key=SecretStr("b" * 40),
+        zenoh_listen=[endpoint],
+        rig_lost_grace_s=3600.0,
+    )
     bridge = Bridge(settings, db).start()
     ctx = mp.get_context("spawn")
     ready = ctx.Event()
