@@ -5,7 +5,7 @@ HTTP errors (unknown route, wrong method), validation errors (with ``errors`` pe
 parameter errors of the law, integrity conflicts, and unexpected errors (a 500 that names
 nothing internal; the traceback goes to the log). The request guard (``server.ops.guard``)
 runs before routing: body size limit, no control characters in the URL or in JSON strings.
-``/docs`` is Swagger UI from the ``swagger-ui-bundle`` package's own files (no CDN).
+``/docs`` is Swagger UI 5 from npm ``swagger-ui-dist``, built into the dashboard (no CDN).
 """
 
 from __future__ import annotations
@@ -175,22 +175,23 @@ def _field(error: Any) -> dict[str, Any]:
 
 def _swagger(app: FastAPI, web_dir: str = "") -> None:
     """``/docs``: Swagger UI 5 (reads OpenAPI 3.1), copied from npm ``swagger-ui-dist`` into
-    the dashboard build (``dist/swagger``); offline. Before the dashboard is built it falls back
-    to the ``swagger-ui-bundle`` package (Swagger UI 4, which cannot read 3.1)."""
-    from pathlib import Path
-
+    the dashboard build (``dist/swagger``); offline. Until the dashboard is built the page is a
+    503 that says how to build it (``/openapi.json`` is served either way)."""
     from fastapi.openapi.docs import get_swagger_ui_html
+    from fastapi.responses import HTMLResponse
     from fastapi.staticfiles import StaticFiles
-    from swagger_ui_bundle import swagger_ui_path  # type: ignore[import-untyped]
 
     from server.web import dist_dir
 
     built = dist_dir(web_dir) / "swagger"
-    directory = built if (built / "swagger-ui-bundle.js").is_file() else Path(swagger_ui_path)
-    app.mount("/docs/assets", StaticFiles(directory=str(directory)), name="swagger-assets")
+    # check_dir=False: a dashboard built after the start is served without a restart
+    assets = StaticFiles(directory=str(built), check_dir=False)
+    app.mount("/docs/assets", assets, name="swagger-assets")
 
     @app.get("/docs", include_in_schema=False)
     async def docs() -> Response:
+        if not (built / "swagger-ui-bundle.js").is_file():
+            return HTMLResponse(_DOCS_NOT_BUILT, status_code=503)
         return get_swagger_ui_html(
             openapi_url=app.openapi_url or "/openapi.json",
             title=f"{app.title} — API",
@@ -200,3 +201,12 @@ def _swagger(app: FastAPI, web_dir: str = "") -> None:
             # No badge from the online validator: nothing leaves the server.
             swagger_ui_parameters={"validatorUrl": None},
         )
+
+
+_DOCS_NOT_BUILT = """<!doctype html><html lang="en"><meta charset="utf-8">
+<title>rehab API documentation not built</title>
+<body style="font-family: sans-serif; max-width: 40em; margin: 3em auto">
+<h1>Swagger UI is not built</h1>
+<p>It comes with the dashboard: run <code>rehab web build</code>, then reload this page.
+The OpenAPI document itself is at <a href="/openapi.json">/openapi.json</a>.</p>
+</body></html>"""
