@@ -48,8 +48,8 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _prepare(url: str, patients: int) -> str:
-    """Users, ``patients`` patients and one stored 30-minute session; its id."""
+def _prepare(url: str, patients: int, minutes: int = 30) -> str:
+    """Users, ``patients`` patients and one stored ``minutes``-minute session; its id."""
     import numpy as np
 
     from controller.protocol import Exercise
@@ -89,12 +89,12 @@ def _prepare(url: str, patients: int) -> str:
             id=session_id, patient_id=patient.id, rig_id="rig-bench",
             exercise=Exercise().model_dump(), params=effective_params(patient).to_dict(),
             state=SessionState.COMPLETED.value, reason="benchmark", created_at=started,
-            started_at=started, ended_at=started, first_seq=0, last_seq=30 * minute.size - 1,
+            started_at=started, ended_at=started, first_seq=0, last_seq=minutes * minute.size - 1,
             created_by="tina",
         )  # fmt: skip
         s.add(row)
         s.flush()
-        for k in range(30):
+        for k in range(minutes):
             part = minute.copy()
             part["seq"] = np.arange(part.size) + k * minute.size
             part["t"] = minute["t"] + k * t_span
