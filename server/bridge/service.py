@@ -442,6 +442,7 @@ class Bridge:
                     return
                 track = SessionTrack(row.id, rig, first_seq=row.first_seq, last_seq=row.last_seq)
                 self.tracks[row.id] = track
+                self.tracker.follow(row.id, rig)
         if track.rig_id != rig:
             self.counters.unknown_session += 1
             _metric_violation(rig, "unknown-session")
@@ -460,10 +461,12 @@ class Bridge:
         previous = live.status
         restarted = previous is not None and status.seq < previous.seq
         clock = self._clocks.get(rig)
-        if clock is not None and not restarted and clock.ahead(status.seq, now):
+        if clock is not None and clock.ahead(status.seq, now):
             self._refused(rig, "seq-ahead", f"status at seq {status.seq}")
             return
-        if clock is None or restarted:  # a new controller process counts from 0 again
+        # The clock only moves forward: a restarted controller, counting from 0 again, is
+        # below it (never refused); a forged status going back cannot shut the real rig out.
+        if clock is None:
             clock = self._clocks[rig] = SequenceClock(status.seq, now)
         clock.rate_hz = status.loop.rate_hz
         clock.saw(status.seq, now)
