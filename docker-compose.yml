@@ -6,6 +6,8 @@
 #   rehab pki init ; rehab pki issue --server --router --host zenoh ; rehab pki issue --rig rig-1
 #   for n in router server rig-1; do rehab pki bundle $n --out deploy/pki/$n; done
 # Each service mounts only its own bundle, read-only; no bundle holds the CA key.
+# The image (Dockerfile) carries the dashboard and runs as the non-root user rehab (uid 10001);
+# named volumes take that owner from it.
 # Start: docker compose up -d ; create the first user:
 #   docker compose run --rm server rehab user create --username admin --role admin
 name: rehab
@@ -41,6 +43,8 @@ services:
     image: rehab:0.1.0
     build: .
     command: ["rehab", "db", "upgrade"]
+    healthcheck:
+      disable: true  # a one-off job: the image's HEALTHCHECK is the server's /readyz
     environment:
       REHAB_DATABASE_URL: postgresql+psycopg://rehab:${POSTGRES_PASSWORD:?}@postgres:5432/rehab
     depends_on:
@@ -70,9 +74,10 @@ services:
       zenoh:
         condition: service_started
     healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz')"]
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=2)"]
       interval: 10s
       timeout: 3s
+      start_period: 60s
       retries: 5
     restart: unless-stopped
 
@@ -88,6 +93,8 @@ services:
       - ./deploy/pki/rig-1:/pki:ro
     cap_add:
       - SYS_NICE
+    healthcheck:
+      disable: true  # no HTTP here: the rig's health is its status on the bus
     depends_on:
       zenoh:
         condition: service_started

@@ -18,8 +18,11 @@ from sqlalchemy import inspect
 
 from server.db import make_engine
 
-#: ``alembic.ini`` at the top of the project (the folder holding ``server/``).
+#: ``alembic.ini`` at the top of the project (the folder holding ``server/``), else the copy
+#: (with ``migrations/``) an installed wheel carries in ``server/_alembic`` (hatch_build.py).
 ALEMBIC_INI = Path(__file__).resolve().parent.parent / "alembic.ini"
+if not ALEMBIC_INI.is_file():
+    ALEMBIC_INI = Path(__file__).resolve().parent / "_alembic" / "alembic.ini"
 VERSION_TABLE = "alembic_version"
 
 
