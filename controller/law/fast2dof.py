@@ -25,6 +25,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.arm.friction import JointFriction
 from controller.arm.planar2 import TwoLinkParams
 from controller.law.params import LawParams
 from controller.law.projection import BISECTIONS, BOX_SLACK, MIN_GAIN, ParameterSet
@@ -63,8 +64,11 @@ from controller.law.stiffness import CAP_BAND, cap_band_radii
     P_CONE,
     P_DEADZONE,
     P_CAPBAND,
-) = (*range(26), 26, 31, 36, 37, 38)
-N_PARAMS_PACKED = 39
+    P_FV,
+    P_FC,
+    P_FEPS,
+) = (*range(26), 26, 31, 36, 37, 38, 39, 41, 43)
+N_PARAMS_PACKED = 44
 
 # Input layout.
 IN_Q, IN_QD, IN_FH, IN_XS, IN_XSD, IN_XSDD = 0, 2, 4, 6, 8, 10
@@ -114,14 +118,19 @@ def pack(
     parameter_set: ParameterSet | None = None,
     *,
     cap_band: float = CAP_BAND,
+    friction: JointFriction | None = None,
 ) -> NDArray[np.float64]:
     """Pack ``params``, the arm's geometry and the set ``θ̂`` is projected onto (default: the
     plausible set of ``arm``, :meth:`TwoLinkParams.plausible_set`) for the compiled step;
     ``cap_band`` is the force cap's band ``δ`` (:data:`controller.law.stiffness.CAP_BAND`;
-    0 gives the hard ``min`` of the first version, for comparison)."""
+    0 gives the hard ``min`` of the first version, for comparison); ``friction`` the rig's
+    measured joint friction, fed forward at ``q̇_r`` (as ``control_step(..., friction=…)``;
+    none by default: ``P_FEPS = 0`` turns it off)."""
     pset = parameter_set if parameter_set is not None else arm.plausible_set()
     if len(pset.low) != N_STATE:
         raise ValueError(f"the parameter set has {len(pset.low)} entries; expected {N_STATE}")
+    if friction is not None and friction.n != 2:
+        raise ValueError(f"the friction model has {friction.n} joints; expected 2")
     if params.target != "clock":
         raise ValueError("the compiled 2-DOF path implements target='clock' only")
     c = params._derived
@@ -157,6 +166,9 @@ def pack(
         -1.0 if pset.inertia_margin is None else pset.inertia_margin,
         pset.deadzone,
         cap_band,
+        *(friction.viscous if friction is not None else (0.0, 0.0)),
+        *(friction.coulomb if friction is not None else (0.0, 0.0)),
+        friction.v_eps if friction is not None else 0.0,
     ]
     out = np.array(values, dtype=np.float64)
     assert out.shape == (N_PARAMS_PACKED,)
@@ -471,11 +483,15 @@ def step2(
     th = state
     yt0 = y00 * th[0] + y01 * th[1] + y02 * th[2] + y03 * th[3] + y04 * th[4]
     yt1 = y11 * th[1] + y12 * th[2] + y04 * th[4]
-    # τ = −Jᵀκδx − K_s s + Yθ̂ + JᵀC_x  (ℳ = I).
+    # τ = −Jᵀκδx − K_s s + Yθ̂ + JᵀC_x  (ℳ = I), + F̂(q̇_r) with the rig's friction.
     g0 = kappa * dx0
     g1 = kappa * dx1
     tau0 = -(j00 * g0 + j10 * g1) - P[P_KS1] * sv0 + yt0 + (j00 * c0 + j10 * c1_)
     tau1 = -(j01 * g0 + j11 * g1) - P[P_KS2] * sv1 + yt1 + (j01 * c0 + j11 * c1_)
+    feps = P[P_FEPS]
+    if feps > 0.0:  # the rig's friction, fed forward at q̇_r
+        tau0 += P[P_FV] * qdr0 + P[P_FC] * math.tanh(qdr0 / feps)
+        tau1 += P[P_FV + 1] * qdr1 + P[P_FC + 1] * math.tanh(qdr1 / feps)
     raw = tau0 + tau1 + qddr0 + qddr1 + kappa  # NaN or inf here would be hidden by the clip
     lim0, lim1 = P[P_TAU1], P[P_TAU2]
     tsat = abs(tau0) > lim0 or abs(tau1) > lim1

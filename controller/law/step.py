@@ -20,7 +20,8 @@ Notation (paper eq. 2–7 with the errata applied):
 - ``q̇_r = ℳ⁻¹ J⁺ (ẋ_f − α κ δx)`` depends on ``(q, t)`` only; ``q̈_r`` is its exact time
   derivative along ``(q̇, 1)`` (chain rule, no ``q̈`` or ``ẍ``).
 - ``s = q̇ − q̇_r``, ``s_x = J s``; ``J ℳ s = δẋ + α κ δx`` (the identity passivity needs).
-- ``τ = −ℳᵀ Jᵀ κ δx − K_s s + Y θ̂ + Jᵀ C_x`` (eq. 2), saturated per joint;
+- ``τ = −ℳᵀ Jᵀ κ δx − K_s s + Y θ̂ + F̂(q̇_r) + Jᵀ C_x`` (eq. 2 and, when the rig's
+  friction ``F̂`` is given, its feed-forward at the reference velocity), saturated per joint;
   ``θ̂̇ = −L Yᵀ s`` (eq. 5), integrated with explicit Euler over ``dt`` and projected onto
   the plausible set ``Ω`` of :mod:`controller.law.projection` (no adaptation inside its
   dead-zone of ``‖K_s s‖``).
@@ -35,6 +36,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.arm.friction import JointFriction
 from controller.arm.model import ArmModel
 from controller.law.checks import finite_array, finite_scalar
 from controller.law.interaction import Sector, interaction_unchecked
@@ -237,6 +239,7 @@ def control_step(
     state: LawState,
     dt: float,
     parameter_set: ParameterSet | None = None,
+    friction: JointFriction | None = None,
 ) -> StepResult:
     """Torque for one control period and the state for the next.
 
@@ -255,6 +258,8 @@ def control_step(
         Control period, s (integrates ``θ̂``).
     parameter_set : ParameterSet, optional
         Where ``θ̂`` is projected; default ``arm.plausible_set()``.
+    friction : JointFriction, optional
+        The rig's measured joint friction, fed forward at ``q̇_r``; default none.
 
     Raises ``ParameterError`` naming the argument for a NaN or an infinity in any input
     (``q``, ``qd``, ``f_h``, ``desired.*``, ``state.theta_hat``, ``dt``), a ``dt`` that is
@@ -289,6 +294,8 @@ def control_step(
         + Y @ theta_hat
         + ref.J.T @ c_x
     )
+    if friction is not None:
+        tau = tau + friction.torque(ref.qd_r)
     finite_torque = bool(np.all(np.isfinite(tau)))
     limit = np.asarray(tau_max)
     torque_saturated = bool(np.any(np.abs(tau) > limit))

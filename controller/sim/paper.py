@@ -10,8 +10,11 @@ simulator shows in an ideal plant and in the realistic one (``rehab sim --scenar
 
 The ideal plant is the true arm with no friction, no noise and motors that never saturate;
 the realistic plant adds viscous and Coulomb friction, force and velocity noise and the
-40 / 25 N·m actuator limits. Both run the clinically sized preset, not the paper's radii
-(half a metre does not fit the rig; see ``docs/control-law.md``).
+40 / 25 N·m actuator limits, with the law unaware of the friction (as the paper's was);
+``compensated`` is the same realistic rig with the law feeding the rig's measured friction
+forward (the product's simulator default), where test (ii) measures the push rather than
+the friction lag. All run the clinically sized preset, not the paper's radii (half a metre
+does not fit the rig; see ``docs/control-law.md``).
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ TITLES = {
     "ii": "test (ii): free band, 5 N push across / along the path vs a passive patient",
     "iii": "test (iii): force spike from H-DR into S-SR",
 }
-PLANTS = ("ideal", "realistic")
+PLANTS = ("ideal", "realistic", "compensated")
 
 
 @dataclass
@@ -76,6 +79,7 @@ def _run(scenario: str, plant: str, patient: pt.PatientModel | None, seed: int) 
         plant=_plant(plant),
         seed=seed,
         name=scenario,
+        friction="plant" if plant == "compensated" else None,
     )
 
 
@@ -158,7 +162,7 @@ def format_figures(fig: dict[str, Any]) -> str:
     if key == "i":
         for plant, row in table.items():
             lines.append(
-                f"  {plant:9s}  RMS error {row['rms_error_cm']:.2f} cm, max "
+                f"  {plant:11s}  RMS error {row['rms_error_cm']:.2f} cm, max "
                 f"{row['max_error_cm']:.2f} cm, max torque {row['max_torque_Nm']:.1f} N·m"
             )
     elif key == "ii":
@@ -169,7 +173,7 @@ def format_figures(fig: dict[str, Any]) -> str:
         for plant, rows in table.items():
             for patient, row in rows.items():
                 lines.append(
-                    f"  {plant:9s} {patient:13s} at the edge {row['edge_fraction'] * 100:5.1f} %"
+                    f"  {plant:11s} {patient:13s} at the edge {row['edge_fraction'] * 100:5.1f} %"
                     f"  mean r/a_h {row['mean_r_over_a_h']:.2f}"
                     f"  in H-DR {row['hdr_fraction'] * 100:5.1f} %  max r {row['max_r_cm']:.2f} cm"
                 )
@@ -177,7 +181,7 @@ def format_figures(fig: dict[str, Any]) -> str:
         for plant, row in table.items():
             when = "" if row["stop_time_s"] is None else f" at {row['stop_time_s']:.2f} s"
             lines.append(
-                f"  {plant:9s}  stop: {row['stop_reason']}{when}; final region "
+                f"  {plant:11s}  stop: {row['stop_reason']}{when}; final region "
                 f"{row['final_region']}, final speed {row['final_speed_m_s']:.4f} m/s; max r "
                 f"{row['max_error_cm']:.1f} cm (a_t {row['a_t_cm']:.1f} cm); actuator "
                 f"saturated {row['actuator_saturated_samples']} samples"
@@ -186,8 +190,8 @@ def format_figures(fig: dict[str, Any]) -> str:
 
 
 def plot_paper_test(key: str, paper_runs: list[PaperRun], path: str | Path) -> Path:
-    """A small PNG: ``‖Δx‖`` over time against the region radii, ideal plant left,
-    realistic right (test ii: the passive baseline and both pushes overlaid)."""
+    """A small PNG: ``‖Δx‖`` over time against the region radii, one panel per plant (ideal,
+    realistic, compensated; test ii: the passive baseline and both pushes overlaid)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -195,7 +199,7 @@ def plot_paper_test(key: str, paper_runs: list[PaperRun], path: str | Path) -> P
 
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 2, figsize=(8.0, 2.8), sharey=True)
+    fig, axes = plt.subplots(1, len(PLANTS), figsize=(10.5, 2.8), sharey=True)
     colours = {"passive": "#757575", "perpendicular": "#1e88e5", "parallel": "#43a047"}
     for ax, plant in zip(axes, PLANTS, strict=True):
         r = radii(paper_runs[0].result.params)

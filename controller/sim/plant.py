@@ -15,6 +15,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.arm.friction import JointFriction
 from controller.arm.planar2 import TwoLinkParams
 from controller.sim.patients import HILL_CURVATURE
 
@@ -74,12 +75,26 @@ class PlantParams:
             substeps=substeps,
         )
 
-    def adaptation_deadzone(self, k_s: tuple[float, ...], joint_speed: float = 0.5) -> float:
-        """The dead-zone of the adaptation (N·m) a rig engineer would set for this rig: the
-        torque ``‖K_s s‖`` that its unmodelled friction and velocity noise alone produce,
-        ``‖(F_c + F_v ω + 3 σ_v K_s)‖`` per joint at a typical exercise joint speed ``ω``
-        (rad/s). 0 for the ideal plant, where every sliding error carries information."""
+    def friction_model(self) -> JointFriction:
+        """This rig's joint friction as a rig engineer measures it (here: exactly), for the
+        law's friction feed-forward."""
+        return JointFriction(self.viscous, self.coulomb, self.v_eps)
+
+    def adaptation_deadzone(
+        self, k_s: tuple[float, ...], joint_speed: float = 0.5, *, compensated: bool = False
+    ) -> float:
+        """The dead-zone of the adaptation (N·m) a rig engineer would set for this rig.
+
+        ``compensated`` (the law feeds the measured friction forward): the standard deviation
+        of ``‖K_s s‖`` that the joint-velocity noise alone produces, ``‖σ_v K_s‖`` — below
+        it the sliding error is the sensor's, not the model's. Otherwise (the first
+        version, kept for comparison) the torque that unmodelled friction and the noise
+        produce, ``‖F_c + F_v ω + 3 σ_v K_s‖`` per joint at a typical exercise joint speed
+        ``ω`` (rad/s), which hides most of what a wrong ``θ̂`` does. 0 for the ideal
+        plant, where every sliding error carries information."""
         k = (k_s * 2)[:2] if len(k_s) == 1 else k_s
+        if compensated:
+            return math.hypot(self.velocity_noise * k[0], self.velocity_noise * k[1])
         d = [
             self.coulomb[j] + self.viscous[j] * joint_speed + 3.0 * self.velocity_noise * k[j]
             for j in range(2)

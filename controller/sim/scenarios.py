@@ -4,18 +4,20 @@ Scenarios follow the paper's pilot tests — ``assistive`` (test i, ``a_h = 0``)
 and ``perpendicular`` (test ii), ``spike`` (test iii) — plus one per simulated patient. All run
 on the clinically sized preset of :mod:`controller.law.presets` with the rig of
 :class:`~controller.sim.plant.PlantParams` (friction, actuator limits, sensor noise) and a
-controller whose initial ``θ̂`` is the nominal arm, not the true one.
+controller whose initial ``θ̂`` is the nominal arm, not the true one, and which feeds the
+rig's measured joint friction forward (``friction=None`` runs the law without it).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.arm.friction import JointFriction
 from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
 from controller.law import LawParams, radii
 from controller.law.fast2dof import pack
@@ -139,6 +141,7 @@ def simulate(
     name: str = "custom",
     parameter_set: ParameterSet | None = None,
     log_every: int = 1,
+    friction: JointFriction | Literal["plant"] | None = "plant",
 ) -> SimResult:
     """Run the compiled loop for ``duration`` seconds at period ``dt``.
 
@@ -146,7 +149,11 @@ def simulate(
     (m). ``theta0`` defaults to the nominal arm's ``θ``; ``θ̂`` is projected onto
     ``parameter_set`` (default: the plausible set of the nominal arm, which the controller
     believes in, with the dead-zone :meth:`PlantParams.adaptation_deadzone` of the rig;
-    :meth:`ParameterSet.unbounded` gives the paper's plain update). One log row
+    :meth:`ParameterSet.unbounded` gives the paper's plain update). ``friction`` is what the
+    law feeds forward at ``q̇_r``: ``"plant"`` (default) the rig's measured friction
+    (:meth:`PlantParams.friction_model`, with the noise-sized dead-zone), a
+    :class:`JointFriction` (a mis-measured model, say), or ``None`` for none (the first
+    version: friction unmodelled, with the friction-sized dead-zone). One log row
     is kept every ``log_every`` periods (long runs). Raises ``TrajectoryError`` for a path
     that leaves the workspace or brings a singularity inside TS-SR.
     """
@@ -175,12 +182,15 @@ def simulate(
     noise = noise_rng.standard_normal((n, 4)) * np.array(
         [plant.force_noise, plant.force_noise, plant.velocity_noise, plant.velocity_noise]
     )
+    model_friction = plant.friction_model() if friction == "plant" else friction
     if parameter_set is None:
-        deadzone = plant.adaptation_deadzone(params.gains_for(2)[0])
+        deadzone = plant.adaptation_deadzone(
+            params.gains_for(2)[0], compensated=model_friction is not None
+        )
         parameter_set = NOMINAL_ARM.plausible_set(deadzone=deadzone)
     pset = parameter_set
     stop = run_loop(
-        pack(params, arm, pset),
+        pack(params, arm, pset, friction=model_friction),
         plant.pack(),
         dt,
         plant.substeps,
@@ -224,6 +234,7 @@ def run_scenario(
     plant: PlantParams | None = None,
     parameter_set: ParameterSet | None = None,
     log_every: int = 1,
+    friction: JointFriction | Literal["plant"] | None = "plant",
     **overrides: Any,
 ) -> SimResult:
     """Run the named scenario; ``overrides`` replace law parameters (e.g. ``a_h=0.05``)."""
@@ -242,4 +253,5 @@ def run_scenario(
         name=name,
         parameter_set=parameter_set,
         log_every=log_every,
+        friction=friction,
     )

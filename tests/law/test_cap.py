@@ -208,7 +208,7 @@ def _probe(monkeypatch: pytest.MonkeyPatch, band: float, dt: float) -> tuple[flo
     monkeypatch.setattr(scenarios, "pack", functools.partial(F.pack, cap_band=band))
     plant = PlantParams(arm=TRUE_ARM, force_noise=0.0, velocity_noise=0.0)
     path = Circle(center=(0.0, 0.2), radius=0.01, period=20.0)  # near the shoulder, see doc
-    res = simulate(STIFF, path, SlowPush(), duration=11.5, plant=plant, dt=dt)
+    res = simulate(STIFF, path, SlowPush(), duration=11.5, plant=plant, dt=dt, friction=None)
     assert res.stop_reason == "none"
     log = res.log
     r = log[:, COL["r"]]

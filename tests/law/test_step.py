@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.arm import TwoLinkArm
+from controller.arm import JointFriction, TwoLinkArm
 from controller.law import (
     Desired,
     LawParams,
@@ -62,6 +62,15 @@ states = st.tuples(
     st.floats(0.0, 0.05),
     st.floats(20.0, 200.0),
     st.one_of(st.just(6000.0), st.just(30000.0), st.floats(2000.0, 30000.0)),
+    st.one_of(
+        st.none(),
+        st.builds(
+            JointFriction,
+            st.tuples(st.floats(0.0, 2.0), st.floats(0.0, 2.0)),
+            st.tuples(st.floats(0.0, 2.0), st.floats(0.0, 2.0)),
+            st.floats(1e-3, 0.1),
+        ),
+    ),
 )
 def test_fast_path_equals_general_path(
     state: tuple[float, float, float, tuple[float, float]],
@@ -70,18 +79,19 @@ def test_fast_path_equals_general_path(
     a_h: float,
     force_limit: float,
     k1: float,
+    friction: JointFriction | None,
 ) -> None:
     """Both paths agree, also in the force cap's band (with k1 up to 30 000 most draws put
-    the cap and its band inside R-DR)."""
+    the cap and its band inside R-DR) and with the rig's friction fed forward."""
     params = CLINICAL.replace(a_h=a_h, force_limit=force_limit, k1=k1, torque_limit=(20.0, 12.0))
     q, qd, d = hand_state(params, *state)
     f_h = np.array(force)
     theta = ARM.theta() * theta_scale
-    result = control_step(params, ARM, q, qd, f_h, d, LawState(theta), 1e-3)
+    result = control_step(params, ARM, q, qd, f_h, d, LawState(theta), 1e-3, friction=friction)
     inp = np.concatenate([q, qd, f_h, d.x, d.xd, d.xdd])
     theta_fast = theta.copy()
     out = np.zeros(N_OUT)
-    step2(pack(params, ARM.params), inp, theta_fast, 1e-3, out)
+    step2(pack(params, ARM.params, friction=friction), inp, theta_fast, 1e-3, out)
     scale = 1.0 + np.max(np.abs(result.tau))
     assert np.allclose(out[0:2], result.tau, rtol=1e-9, atol=1e-10 * scale)
     assert np.allclose(out[OUT_QDDR : OUT_QDDR + 2], result.ref.qdd_r, rtol=1e-9, atol=1e-9)
@@ -234,3 +244,29 @@ def test_torque_and_force_saturate() -> None:
 def test_fast_path_refuses_the_paper_target() -> None:
     with pytest.raises(ValueError, match="clock"):
         pack(CLINICAL.replace(target="paper"), ARM.params)
+
+
+@settings(max_examples=200)
+@given(states, st.floats(0.0, 1.0), st.floats(0.0, 1.0))
+def test_friction_feed_forward_is_the_model_at_the_reference_velocity(
+    state: tuple[float, float, float, tuple[float, float]], viscous: float, coulomb: float
+) -> None:
+    """The torque with friction minus the torque without is ``F̂(q̇_r)`` before the clip, in
+    both paths; a model of zeros changes nothing at all."""
+    params = CLINICAL.replace(torque_limit=(60.0, 60.0))
+    q, qd, d = hand_state(params, *state)
+    friction = JointFriction((viscous, 0.5 * viscous), (coulomb, 0.6 * coulomb), 0.01)
+    theta = ARM.theta()
+    base = control_step(params, ARM, q, qd, np.zeros(2), d, LawState(theta), 1e-3)
+    comp = control_step(
+        params, ARM, q, qd, np.zeros(2), d, LawState(theta), 1e-3, friction=friction
+    )
+    if base.torque_saturated or comp.torque_saturated:
+        return
+    np.testing.assert_allclose(comp.tau - base.tau, friction.torque(base.ref.qd_r), atol=1e-12)
+    inp = np.concatenate([q, qd, [0.0, 0.0], d.x, d.xd, d.xdd])
+    zeros = JointFriction((0.0, 0.0), (0.0, 0.0))
+    out_none, out_zero = np.zeros(N_OUT), np.zeros(N_OUT)
+    step2(pack(params, ARM.params), inp, theta.copy(), 1e-3, out_none)
+    step2(pack(params, ARM.params, friction=zeros), inp, theta.copy(), 1e-3, out_zero)
+    np.testing.assert_array_equal(out_none, out_zero)

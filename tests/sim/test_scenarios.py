@@ -155,11 +155,14 @@ def test_compiled_loop_matches_a_python_reference() -> None:
 
 def test_friction_and_noise_are_in_the_plant() -> None:
     ideal = metrics(run_scenario("passive", duration=8.0, plant=PlantParams.ideal(TRUE_ARM)))
-    real = metrics(run_scenario("passive", duration=8.0))
+    real = metrics(run_scenario("passive", duration=8.0, friction=None))
+    compensated = metrics(run_scenario("passive", duration=8.0))
     # Unmodelled friction makes the free hand lag towards the edge of H-DR; the ideal plant
-    # tracks the desired velocity almost exactly.
+    # tracks the desired velocity almost exactly, and so does the realistic one once the law
+    # feeds the rig's measured friction forward (the default).
     assert ideal["max_error_m"] < 0.005
     assert real["max_error_m"] > 0.02
+    assert compensated["max_error_m"] < 0.005
 
 
 def test_bad_trajectory_and_parameters_get_clear_errors() -> None:
