@@ -92,6 +92,41 @@ def Name(max_length: int, *, pattern: str | None = None) -> Line:
     return Line(max_length, min_length=1, pattern=pattern)
 
 
+#: What a person's name may not hold besides: bidirectional controls (embeddings, overrides,
+#: isolates: U+202A–U+202E, U+2066–U+2069) and zero-width characters (U+200B–U+200D,
+#: U+2060, U+FEFF), which make a name read differently from what is stored ("Ada" with
+#: U+202E shows reversed, two names that look the same differ).
+_HIDDEN_MARKS = re.compile(r"[\u202a-\u202e\u2066-\u2069\u200b-\u200d\u2060\ufeff]")
+
+
+def hidden_mark(value: str) -> str | None:
+    """A description of the first invisible or direction-changing character in ``value``."""
+    found = _HIDDEN_MARKS.search(value)
+    if found is None:
+        return None
+    kind = (
+        "zero-width"
+        if ord(found.group()) in (0x200B, 0x200C, 0x200D, 0x2060, 0xFEFF)
+        else ("text-direction control")
+    )
+    return (
+        f"contains the invisible {kind} character U+{ord(found.group()):04X} at position "
+        f"{found.start()}: a name must read as it is stored"
+    )
+
+
+def _visible(value: str) -> str:
+    problem = hidden_mark(value)
+    if problem:
+        raise ValueError(problem)
+    return value
+
+
+#: ``Annotated[str, Name(n), VISIBLE]``: a person's name without bidirectional controls or
+#: zero-width characters (:func:`hidden_mark`).
+VISIBLE = AfterValidator(_visible)
+
+
 @dataclass(frozen=True)
 class Text(GroupedMetadata):
     """``Annotated[str, Text(n)]``: free text up to ``max_length`` characters; tabs and line

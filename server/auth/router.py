@@ -12,13 +12,15 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 
 from server.audit.service import record
-from server.auth import service
+from server.auth import service, stopcap
 from server.auth.models import ApiToken, User
 from server.auth.schemas import (
     Login,
     LoginOut,
     PasswordChange,
     SessionOut,
+    StopCapabilityIn,
+    StopCapabilityOut,
     TokenCreate,
     TokenCreated,
     TokenOut,
@@ -28,7 +30,16 @@ from server.auth.schemas import (
 )
 from server.auth.throttle import retry_after_header
 from server.db import Database, utcnow
-from server.deps import CSRF_COOKIE, DB, SESSION_COOKIE, Admin, AppSettings, CurrentUser, PathId
+from server.deps import (
+    CSRF_COOKIE,
+    DB,
+    SESSION_COOKIE,
+    Admin,
+    AppSettings,
+    CurrentUser,
+    PathId,
+    Staff,
+)
 from server.errors import BAD_CREDENTIALS, THROTTLED, DomainError, invalid, not_found
 from server.ops.metrics import AUDIT_SUPPRESSED, LOGIN_FAILURES, LOGIN_THROTTLED
 from server.settings import Settings
@@ -179,6 +190,40 @@ def logout(response: Response, user: CurrentUser, db: DB) -> Response:
     response.delete_cookie(CSRF_COOKIE, path="/")
     response.status_code = 204
     return response
+
+
+@router.post("/auth/stop-capability", response_model=StopCapabilityOut)
+def stop_capability(
+    body: StopCapabilityIn, request: Request, user: Staff, db: DB, settings: AppSettings
+) -> StopCapabilityOut:
+    """A stop-only capability for the rigs a page shows (``server.auth.stopcap``): after
+    this browser sign-in ends (signed out here or elsewhere, expired), the page can still
+    press those rigs' emergency stop for ``lifetime_s``, and nothing else. A browser
+    sign-in only (a script's token does not end under it); unknown rigs are a 404."""
+    from datetime import UTC, datetime
+
+    from server.rigs.models import Rig
+
+    raw = request.cookies.get(SESSION_COOKIE)
+    if not raw or request.headers.get("authorization"):
+        raise DomainError(403, "a stop-only capability is for a browser sign-in")
+    row, _ = service.session_user(db, raw)
+    for rig_id in body.rig_ids:
+        if db.get(Rig, rig_id) is None:
+            raise not_found(f"rig {rig_id!r}")
+    token, cap = stopcap.issue(
+        settings.secret_key.get_secret_value(),
+        user_id=user.id,
+        username=user.username,
+        sign_in=row.id,
+        rigs=body.rig_ids,
+    )
+    return StopCapabilityOut(
+        token=token,
+        rig_ids=list(cap.rigs),
+        expires_at=datetime.fromtimestamp(cap.expires, UTC),
+        lifetime_s=stopcap.LIFETIME_S,
+    )
 
 
 @router.get("/auth/me", response_model=UserOut)

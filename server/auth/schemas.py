@@ -8,7 +8,7 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.auth.models import Role
-from server.inputs import Line, Name, StrictBool
+from server.inputs import RIG_ID_PATTERN, VISIBLE, Line, Name, StrictBool
 
 #: Usernames: letters, digits and ``_ . @ -``.
 USERNAME_PATTERN = r"^[A-Za-z0-9_.@-]+$"
@@ -36,7 +36,7 @@ class UserCreate(BaseModel):
         min_length=1, max_length=256, description="NIST SP 800-63B rule; see docs/server.md"
     )
     role: Role
-    full_name: Annotated[str, Line(200)] = ""
+    full_name: Annotated[str, Line(200), VISIBLE] = ""
 
 
 class UserUpdate(BaseModel):
@@ -46,7 +46,7 @@ class UserUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     role: Role | None = None
     active: StrictBool | None = None
-    full_name: Annotated[str, Line(200)] | None = None
+    full_name: Annotated[str, Line(200), VISIBLE] | None = None
     password: str | None = Field(default=None, min_length=1, max_length=256)
 
 
@@ -87,3 +87,23 @@ class LoginOut(BaseModel):
 
 class SessionOut(LoginOut):
     """The current sign-in (for a page reloaded without the login answer)."""
+
+
+class StopCapabilityIn(BaseModel):
+    """The rigs a page shows running, whose emergency stop it must keep."""
+
+    model_config = ConfigDict(extra="forbid")
+    rig_ids: list[Annotated[str, Name(64, pattern=RIG_ID_PATTERN)]] = Field(
+        min_length=1, max_length=64, description="rigs the capability covers"
+    )
+
+
+class StopCapabilityOut(BaseModel):
+    """A stop-only capability: send it as ``X-Stop-Capability`` to
+    ``POST /api/rigs/{id}/estop`` (or a session's e-stop) once the sign-in has ended.
+    It allows nothing else; keep it in the page's memory only."""
+
+    token: str
+    rig_ids: list[str]
+    expires_at: datetime
+    lifetime_s: float

@@ -149,8 +149,9 @@ def unarchive_patient(patient_id: PathId, user: Therapist, db: DB) -> PatientOut
 def _current(
     db: DB, patient: Patient, body: RecommendationAnswer, settings: AppSettings
 ) -> dict[str, Any]:
-    """The patient's recommendation now, which must be the one the client answers."""
-    from server.sessions.service import recommendation
+    """The patient's recommendation now, which must be the one the client answers (after an
+    approval, only the sessions since count: ``server.insight.recommendation``)."""
+    from server.insight.recommendation import recommendation
 
     _, rec, current = recommendation(db, patient, settings.zone)
     if rec["change"] == "keep":
@@ -200,9 +201,15 @@ def approve_recommendation(
     settings: AppSettings,
 ) -> RecommendationOut:
     """Approve the recommended next ``a_h``: one change of the patient's ``a_h``, audited as
-    ``parameter_changed`` with the reason ``recommendation approved (…)`` and sent to a
-    running session's rig like any change (409 with nothing changed if the rig refuses)."""
+    ``parameter_changed`` with the reason ``recommendation approved (…)`` and once as
+    ``recommendation_approved``, and sent to a running session's rig like any change (409
+    with nothing changed if the rig refuses). The next recommendation needs new sessions at
+    the new ``a_h``: approving again on the same sessions is a 409."""
+    from server.insight.recommendation import APPROVED
+    from server.sessions.service import recommendation_key
+
     patient = service.get_patient(db, patient_id)
+    db.refresh(patient, with_for_update=True)  # one approval at a time per patient
     rec = _current(db, patient, body, settings)
     before = service.effective_params(patient).a_h
     why = (f"recommendation approved ({rec['change']} {before * 100:.1f} → "
@@ -210,6 +217,8 @@ def approve_recommendation(
     reason = f"{why}: {body.reason}" if body.reason else why
     session = service.running_session(db, patient.id)
     update = service.update_patient(db, user, patient, {"a_h": rec["recommended_a_h"]}, reason)
+    record(db, user, APPROVED, entity="patient", entity_id=patient.id,
+           new=recommendation_key(rec) | {"a_h_before": before}, reason=body.reason)  # fmt: skip
     live = LiveConfig(sent=False, accepted=None, reason="parameters unchanged")
     if update.parameters_changed:
         live = _send_live_config(request, session, patient, reason, user.username)

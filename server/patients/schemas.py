@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal, Self
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from controller.law import BOUNDS
-from server.inputs import Id, Line, Name, Number, Text
+from server.inputs import VISIBLE, Id, Line, Name, Number, Text
 from server.stages.schemas import RadiiOut
 
 Side = Literal["left", "right", "both"]
@@ -42,7 +42,10 @@ def _check_birth(value: date | None) -> date | None:
 class PatientCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     code: Annotated[str, Name(32, pattern=CODE_PATTERN)]
-    name: Annotated[str, Name(200)] = Field(description="required, not blank; stripped")
+    name: Annotated[str, Name(200), VISIBLE] = Field(
+        description="required, not blank; stripped; no text-direction controls or zero-width "
+        "characters"
+    )
     date_of_birth: date | None = None
     affected_side: Side = "left"
     diagnosis: Annotated[str, Line(500)] = ""
@@ -68,7 +71,7 @@ class PatientUpdate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     code: Annotated[str, Name(32, pattern=CODE_PATTERN)] | None = None
-    name: Annotated[str, Name(200)] | None = None
+    name: Annotated[str, Name(200), VISIBLE] | None = None
     date_of_birth: date | None = None
     affected_side: Side | None = None
     diagnosis: Annotated[str, Line(500)] | None = None

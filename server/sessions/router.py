@@ -17,6 +17,8 @@ from controller.law import radii
 from controller.protocol import RegionParams
 from server.audit.service import record
 from server.auth.models import Role, User
+from server.auth.service import require_role
+from server.auth.stopcap import EstopActor
 from server.deps import (
     DB,
     MAX_ID,
@@ -257,6 +259,7 @@ def _command(
     kind: str,
     session: TherapySession | None,
     reason: str,
+    via: dict[str, Any] | None = None,
 ) -> CommandResult:
     """Send a command to the rig and answer with what the rig confirmed.
 
@@ -294,7 +297,8 @@ def _command(
             "state": ack.state if ack is not None else "unreachable",
             "rig_id": rig_id,
         }
-        | ({"error": error} if error else {}),
+        | ({"error": error} if error else {})
+        | (via or {}),
         reason=reason,
     )
     who = f"{'emergency stop' if kind == 'estop' else 'stop'} by {user.username}"
@@ -351,19 +355,43 @@ def stop_session(
 
 @router.post("/sessions/{session_id}/estop", response_model=CommandResult)
 def estop_session(
-    session_id: SessionIdPath, request: Request, user: Therapist, db: DB, body: Reason | None = None
+    session_id: SessionIdPath,
+    request: Request,
+    actor: EstopActor,
+    db: DB,
+    body: Reason | None = None,
 ) -> CommandResult:
-    """Emergency stop of the session's rig, whatever it is doing; no body needed."""
+    """Emergency stop of the session's rig, whatever it is doing; no body needed. A
+    therapist's sign-in, or a stop-only capability covering the rig (``X-Stop-Capability``,
+    ``server.auth.stopcap``; the answer then carries no session)."""
+    if actor.capability is None:
+        require_role(actor.user, Role.THERAPIST)
     row = _session(db, session_id)
-    return _command(request, db, user, row.rig_id, "estop", row, _why(body))
+    actor.check(row.rig_id)
+    return _estop(request, db, actor, row.rig_id, row, _why(body))
 
 
 @router.post("/rigs/{rig_id}/estop", response_model=CommandResult)
 def estop_rig(
-    rig_id: RigIdPath, request: Request, user: Staff, db: DB, body: Reason | None = None
+    rig_id: RigIdPath, request: Request, actor: EstopActor, db: DB, body: Reason | None = None
 ) -> CommandResult:
-    """Emergency stop of a rig, whatever it is doing; no body needed."""
-    return _command(request, db, user, rig_id, "estop", None, _why(body))
+    """Emergency stop of a rig, whatever it is doing; no body needed. A staff sign-in, or a
+    stop-only capability covering the rig (``X-Stop-Capability``, ``server.auth.stopcap``:
+    audited as its user's, ``via`` the capability; the answer then carries no session)."""
+    actor.check(rig_id)
+    return _estop(request, db, actor, rig_id, None, _why(body))
+
+
+def _estop(
+    request: Request,
+    db: DB,
+    actor: EstopActor,
+    rig_id: str,
+    session: TherapySession | None,
+    reason: str,
+) -> CommandResult:
+    out = _command(request, db, actor.user, rig_id, "estop", session, reason, actor.audit())
+    return out.model_copy(update={"session": None}) if actor.capability is not None else out
 
 
 @router.post("/rigs/{rig_id}/reset", response_model=CommandResult)
@@ -610,13 +638,17 @@ def state_of_flags(flags: int) -> str:
 def progress(patient_id: PathId, user: Therapist, db: DB, settings: AppSettings) -> dict[str, Any]:
     """Metrics across a patient's sessions and the recommended next ``a_h`` (approved or
     dismissed by the therapist: ``POST /api/patients/{id}/recommendation/approve|dismiss``);
-    ``dismissed`` says who dismissed this very recommendation, when and why (else null)."""
+    ``dismissed`` says who dismissed this very recommendation, when and why (else null);
+    ``approved`` the newest approval (who, when, ``a_h`` before and after; the sessions
+    before it no longer count for the next recommendation)."""
     from server.sessions.progress import progress_series
 
     patient = db.get(Patient, patient_id)
     if patient is None:
         raise not_found("patient")
-    history, rec, current = service.recommendation(db, patient, settings.zone)
+    from server.insight.recommendation import approval_of, last_approval, recommendation
+
+    history, rec, current = recommendation(db, patient, settings.zone)
     return {
         "patient_id": patient_id,
         "sessions": [
@@ -633,5 +665,6 @@ def progress(patient_id: PathId, user: Therapist, db: DB, settings: AppSettings)
         "series": progress_series(history),
         "recommendation": rec,
         "dismissed": service.dismissal_of(db, patient.id, rec),
+        "approved": approval_of(last_approval(db, patient.id)),
         "current_a_h": current,
     }

@@ -947,3 +947,173 @@ def test_the_audit_trail_pages_by_id_and_filters_by_user_and_time(
     assert naive.status_code == 422 and "time zone" in naive.json()["detail"]
     empty = admin.get("/api/audit", params={"since": window["until"], "until": window["since"]})
     assert empty.status_code == 422
+
+
+# --- the stop-only capability (a page's emergency stop outlives its sign-in) ----------------
+
+
+def _rigs(app: FastAPI, *ids: str) -> None:
+    from server.rigs.models import Rig
+
+    with app.state.db.writer() as db:
+        for rig_id in ids:
+            db.add(Rig(id=rig_id, name=rig_id))
+        db.commit()
+
+
+def _capability(client: TestClient, *rigs: str) -> str:
+    response = client.post("/api/auth/stop-capability", json={"rig_ids": list(rigs)})
+    assert response.status_code == 200, response.text
+    body = response.json()
+    assert body["rig_ids"] == sorted(rigs) and body["lifetime_s"] > 0
+    token: str = body["token"]
+    return token
+
+
+def _estops(app: FastAPI) -> list[AuditEntry]:
+    return _audit(app, "emergency_stop")
+
+
+def test_a_stop_only_capability_keeps_the_emergency_stop_after_signing_out(
+    app: FastAPI,
+) -> None:
+    """Issued while signed in, it still presses the rig's emergency stop after every sign-in
+    of the user ended (here: no bridge, so the stop is tried and answered 409 "not
+    running"; the browser test stops a real rig), audited as the original user's."""
+    from server.auth.stopcap import HEADER
+
+    _rigs(app, "rig-a", "rig-b")
+    tina = signed_in(app, "tina")
+    token = _capability(tina, "rig-a")
+    assert tina.post("/api/auth/logout").status_code == 204
+    page = TestClient(app)  # the page whose sign-in ended: no cookie works any more
+    assert page.post("/api/rigs/rig-a/estop", json={}).status_code == 401  # canary: no sign-in
+    assert _estops(app) == []
+    response = page.post(
+        "/api/rigs/rig-a/estop", json={"reason": "sign-in ended"}, headers={HEADER: token}
+    )
+    assert response.status_code == 409 and "bridge is not running" in response.text
+    [row] = _estops(app)
+    assert row.username == "tina" and row.entity_id == "rig-a"
+    assert row.new is not None and row.new["via"] == "stop-only capability"
+    assert row.new["sign_in"] > 0 and row.reason == "sign-in ended"
+
+
+def test_the_stop_only_capability_does_nothing_else(app: FastAPI) -> None:
+    """Another rig, a session on another rig, a reset, a stop, reading or changing anything,
+    renewing itself: all refused, nothing audited as tina's; then the rig it covers is
+    stopped with it (the path works)."""
+    from server.auth.stopcap import HEADER
+    from server.bootstrap import ensure_reference_data
+
+    ensure_reference_data(app.state.db)  # the stages the lifespan would insert
+    _rigs(app, "rig-a", "rig-b")
+    tina = signed_in(app, "tina")
+    token = _capability(tina, "rig-a")
+    stage = tina.get("/api/stages").json()[0]["id"]
+    patient = tina.post("/api/patients", json={"code": "C-1", "name": "Ada", "stage_id": stage})
+    pid = patient.json()["id"]
+    session = tina.post(
+        "/api/sessions", json={"patient_id": pid, "rig_id": "rig-b", "start": False}
+    )
+    assert session.status_code == 201, session.text
+    sid = session.json()["id"]
+    tina.post("/api/auth/logout")
+    page = TestClient(app, headers={HEADER: token})
+    refused = {
+        ("POST", "/api/rigs/rig-b/estop"): 403,
+        ("POST", f"/api/sessions/{sid}/estop"): 403,  # its rig is rig-b
+        ("POST", "/api/rigs/rig-a/reset"): 401,
+        ("POST", f"/api/sessions/{sid}/stop"): 401,
+        ("POST", f"/api/sessions/{sid}/cancel"): 401,
+        ("POST", "/api/auth/stop-capability"): 401,
+        ("GET", "/api/rigs"): 401,
+        ("GET", "/api/patients"): 401,
+        ("GET", "/api/auth/me"): 401,
+        ("PATCH", f"/api/patients/{pid}"): 401,
+    }
+    for (method, url), status in refused.items():
+        body: dict[str, Any] = {"rig_ids": ["rig-a"]} if "capability" in url else {}
+        if method == "PATCH":
+            body = {"name": "Eve", "reason": "x"}
+        response = page.request(method, url, json=body)
+        assert response.status_code == status, (method, url, response.text)
+    assert _estops(app) == [] and _audit(app, "rig_reset") == []
+    with app.state.db.sessions() as db:
+        from server.patients.models import Patient
+
+        found = db.get(Patient, pid)
+        assert found is not None and found.name == "Ada"
+    assert page.post("/api/rigs/rig-a/estop", json={}).status_code == 409  # allowed: tried
+    assert [r.username for r in _estops(app)] == ["tina"]
+
+
+def test_forged_expired_or_foreign_capabilities_are_refused(app: FastAPI) -> None:
+    from server.auth import stopcap
+
+    _rigs(app, "rig-a")
+    tina = _user(app, "tina")
+    good, _ = stopcap.issue(SECRET, user_id=tina.id, username="tina", sign_in=1, rigs=["rig-a"])
+    body, mac = good.split(".")
+    import base64
+    import json
+
+    def signed(claims: dict[str, Any], secret: str = SECRET) -> str:
+        raw = base64.urlsafe_b64encode(json.dumps(claims).encode()).rstrip(b"=").decode()
+        return f"{raw}.{stopcap._mac(secret, raw)}"
+
+    claims = json.loads(base64.urlsafe_b64decode(body + "=" * (-len(body) % 4)))
+    other, _ = stopcap.issue("another-" + SECRET, user_id=tina.id, username="tina",
+                             sign_in=1, rigs=["rig-a"])  # fmt: skip
+    expired, _ = stopcap.issue(SECRET, user_id=tina.id, username="tina", sign_in=1,
+                               rigs=["rig-a"], now=0.0)  # fmt: skip
+    forged = {
+        "tampered": f"{body[:-2]}{'A' if body[-2] != 'A' else 'B'}{body[-1]}.{mac}",
+        "another server's": other,
+        "expired": expired,
+        "another kind": signed(claims | {"k": "reset"}),
+        "another user": signed(claims | {"u": tina.id + 100}),
+        "malformed": "not-a-capability",
+        "bad claims": signed({"k": "estop"}),
+    }
+    client = TestClient(app)
+    for what, token in forged.items():
+        response = client.post("/api/rigs/rig-a/estop", json={}, headers={stopcap.HEADER: token})
+        assert response.status_code == 401, (what, response.text)
+        assert "stop-only capability refused" in response.json()["detail"], what
+    assert _estops(app) == []
+    response = client.post("/api/rigs/rig-a/estop", json={}, headers={stopcap.HEADER: good})
+    assert response.status_code == 409, response.text  # the good one passes (canary)
+
+
+def test_only_a_staff_browser_sign_in_gets_a_capability_for_known_rigs(app: FastAPI) -> None:
+    _rigs(app, "rig-a")
+    anonymous = TestClient(app)
+    assert (
+        anonymous.post("/api/auth/stop-capability", json={"rig_ids": ["rig-a"]}).status_code == 401
+    )
+    engineer = signed_in(app, "eddie")
+    assert _capability(engineer, "rig-a")
+    raw = _new_token(signed_in(app, "tina"))["token"]
+    script = _bearer(app, raw)
+    response = script.post("/api/auth/stop-capability", json={"rig_ids": ["rig-a"]})
+    assert response.status_code == 403 and "browser sign-in" in response.text
+    tina = signed_in(app, "tina")
+    response = tina.post("/api/auth/stop-capability", json={"rig_ids": ["rig-a", "rig-x"]})
+    assert response.status_code == 404 and "rig-x" in response.text
+    for bad in ([], ["bad id!"], "rig-a"):
+        response = tina.post("/api/auth/stop-capability", json={"rig_ids": bad})
+        assert response.status_code == 422, response.text
+
+
+@pytest.mark.parametrize("mark", ["\u202e", "\u2067", "\u200b", "\ufeff"])
+def test_a_users_full_name_with_a_hidden_mark_is_refused(admin: TestClient, mark: str) -> None:
+    body = {"username": "zed", "password": "a long enough passphrase", "role": "therapist"}
+    r = admin.post("/api/users", json=body | {"full_name": f"Zed{mark} Admin"})
+    assert r.status_code == 422 and f"U+{ord(mark):04X} at position 3" in r.text, r.text
+    created = admin.post("/api/users", json=body | {"full_name": "Zed Zoë"})
+    assert created.status_code == 201, created.text
+    uid = created.json()["id"]
+    r = admin.patch(f"/api/users/{uid}", json={"full_name": f"{mark}Zed"})
+    assert r.status_code == 422 and f"U+{ord(mark):04X}" in r.text, r.text
+    assert created.json()["full_name"] == "Zed Zoë"

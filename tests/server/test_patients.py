@@ -12,6 +12,8 @@ from typing import Any
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
+from hypothesis import given
+from hypothesis import strategies as st
 
 from controller.law import LawParams, radii
 from server.patients.models import Patient
@@ -703,3 +705,46 @@ def test_an_approval_needs_new_sessions_before_the_next_one(
     assert "sessions 4 (" in rec["reason"], rec["reason"]  # numbered in the whole history
     r = therapist.post(f"/api/patients/{pid}/recommendation/approve", json=again)
     assert r.status_code == 200, r.text
+
+
+# --- names read as they are stored -------------------------------------------------------
+
+_HIDDEN = [*range(0x202A, 0x202F), *range(0x2066, 0x206A), 0x200B, 0x200C, 0x200D, 0x2060, 0xFEFF]
+
+
+@pytest.mark.parametrize("mark", _HIDDEN, ids=lambda c: f"U+{c:04X}")
+def test_a_name_with_a_direction_control_or_zero_width_character_is_refused(
+    therapist: TestClient, mark: int
+) -> None:
+    name = f"Ada{chr(mark)}evE"
+    r = therapist.post(
+        "/api/patients",
+        json={"code": "H-1", "name": name, "stage_id": _stages(therapist)["S2"]["id"]},
+    )
+    assert r.status_code == 422, r.text
+    assert f"U+{mark:04X} at position 3" in r.text and "name" in r.text
+    pid = _create(therapist, code="H-2")["id"]
+    r = therapist.patch(f"/api/patients/{pid}", json={"name": name})
+    assert r.status_code == 422 and f"U+{mark:04X}" in r.text, r.text
+    assert therapist.get(f"/api/patients/{pid}").json()["name"] == "Ada Lovelace"
+
+
+@given(
+    before=st.text(st.characters(codec="utf-8", categories=("L", "M", "Zs")), max_size=20),
+    mark=st.sampled_from(_HIDDEN),
+    after=st.text(st.characters(codec="utf-8", categories=("L", "M")), max_size=20),
+)
+def test_any_name_holding_a_hidden_mark_is_refused_and_names_without_are_kept(
+    before: str, mark: int, after: str
+) -> None:
+    """Letters of any script (with their combining marks and spaces) pass; the same with one
+    bidirectional control or zero-width character anywhere is refused, naming it."""
+    from pydantic import ValidationError
+
+    from server.patients.schemas import PatientCreate
+
+    plain = before + "x" + after
+    assert PatientCreate(code="P", name=plain, stage_id=1).name == plain.strip()
+    with pytest.raises(ValidationError) as refused:
+        PatientCreate(code="P", name=before + chr(mark) + "x" + after, stage_id=1)
+    assert f"U+{mark:04X}" in str(refused.value)

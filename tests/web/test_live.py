@@ -286,6 +286,7 @@ def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Pag
     _page_shot(tab, "15-live-after-estop")
     tab.goto(stack.url("/patients"))
     tab.get_by_test_id("reset-rig-web").click()
+    tab.get_by_test_id("reset-checked").click()  # "have you checked the patient?"
     expect(tab.get_by_test_id("latched-rig-web")).to_have_count(0)
     with _api(stack) as client:
         wait_until(lambda: client.get("/api/rigs/rig-web").json()["state"] == "idle")

@@ -2,9 +2,9 @@
 import { render } from "preact";
 import type { ComponentChildren } from "preact";
 import { useEffect, useErrorBoundary, useState } from "preact/hooks";
-import { api, auth, data, type Rig, type User } from "./api";
+import { api, auth, data, messageOf, postJson, type Rig, type User } from "./api";
 import { match, navigate, onLink, useLocation } from "./router";
-import { Loading, PATIENT_ROLES, rememberRole } from "./ui";
+import { Confirm, Loading, PATIENT_ROLES, rememberRole } from "./ui";
 import { SignIn } from "./pages/signin";
 import { PatientList } from "./pages/patients";
 import { PatientPage } from "./pages/patient";
@@ -14,6 +14,7 @@ import { SessionReview } from "./pages/review";
 import { Progress } from "./pages/progress";
 import { Engineering, RigPage } from "./pages/engineering";
 import { AUDIT_ROLES, AuditPage, USER_ROLES, UsersPage } from "./pages/admin";
+import { Display } from "./pages/display";
 import "./style.css";
 
 /** The rigs, polled while signed in (the emergency-stop bar and rig pickers use it). */
@@ -40,6 +41,39 @@ async function pollRigs(): Promise<void> {
     rigsStore.set(data(await api.GET("/api/rigs")));
   } catch {
     /* shown on the pages that need rigs */
+    return;
+  }
+  void keepStopCapability(runningRigs());
+}
+
+/** The ids of the rigs the emergency-stop bar shows (online and running). */
+function runningRigs(): string[] {
+  return rigsStore.rigs.filter((r) => r.online && r.state === "running").map((r) => r.id);
+}
+
+/** A stop-only capability (server/auth/stopcap.py): asked for while signed in, for the rigs
+ * the emergency-stop bar shows, and kept in this page's memory only. Once the sign-in ends
+ * (signed out here or on another device, expired) it still presses those rigs' emergency
+ * stop — and nothing else — until it expires. */
+export type StopCapability = { token: string; rigs: string[]; expires: number; lifetime: number };
+export const stopCapability = { held: null as StopCapability | null, asking: false, failedAt: 0 };
+
+async function keepStopCapability(running: string[]): Promise<void> {
+  const held = stopCapability.held;
+  const now = Date.now();
+  if (!running.length || stopCapability.asking || now - stopCapability.failedAt < 10_000) return;
+  // Renewed at half its life, or when a rig it does not cover starts.
+  if (held && running.every((r) => held.rigs.includes(r)) && now < held.expires - held.lifetime * 500) return;
+  stopCapability.asking = true;
+  try {
+    const r = await postJson<{ token: string; rig_ids: string[]; lifetime_s: number }>("/api/auth/stop-capability", { rig_ids: running });
+    // Expiry on this browser's clock (the server checks its own).
+    stopCapability.held = { token: r.token, rigs: r.rig_ids, expires: now + r.lifetime_s * 1000, lifetime: r.lifetime_s };
+    document.documentElement.dataset.stopOnly = r.rig_ids.join(" ");
+  } catch {
+    stopCapability.failedAt = Date.now();
+  } finally {
+    stopCapability.asking = false;
   }
 }
 
@@ -63,8 +97,9 @@ export function bindEstopKey(win: Window): void {
 }
 bindEstopKey(window);
 
-export async function emergencyStop(rigId: string): Promise<{ ok: boolean; text: string; clicked: number; answered: number }> {
+export async function emergencyStop(rigId: string, capability?: string): Promise<{ ok: boolean; text: string; clicked: number; answered: number }> {
   const clicked = performance.now();
+  if (capability) return stopOnly(rigId, capability, clicked);
   try {
     const r = data(await api.POST("/api/rigs/{rig_id}/estop", { params: { path: { rig_id: rigId } } }));
     void pollRigs();
@@ -74,17 +109,91 @@ export async function emergencyStop(rigId: string): Promise<{ ok: boolean; text:
   }
 }
 
-/** Rigs latched in an emergency or safety stop: why they cannot be used, and Reset (any
- * staff member may reset; the server audits it). */
+/** The emergency stop through the stop-only capability (no sign-in, no CSRF token: the
+ * header alone is the permission, and only for this). */
+async function stopOnly(rigId: string, capability: string, clicked: number): Promise<{ ok: boolean; text: string; clicked: number; answered: number }> {
+  try {
+    const r = await fetch(`/api/rigs/${encodeURIComponent(rigId)}/estop`, {
+      method: "POST",
+      credentials: "omit",
+      headers: { "Content-Type": "application/json", "X-Stop-Capability": capability },
+      body: JSON.stringify({ reason: "emergency stop from a page whose sign-in had ended" }),
+    });
+    const text = await r.text();
+    let body: unknown = text;
+    try {
+      body = JSON.parse(text);
+    } catch {
+      /* plain text */
+    }
+    if (!r.ok) return { ok: false, text: `${rigId}: emergency stop NOT confirmed: ${messageOf(body, r.status)}`, clicked, answered: performance.now() };
+    const b = body as { accepted: boolean; state: string; reason: string };
+    return { ok: b.accepted, text: `${rigId}: ${b.accepted ? "emergency stop confirmed" : "refused"} (rig state ${b.state}) ${b.reason}`, clicked, answered: performance.now() };
+  } catch (e) {
+    return { ok: false, text: `${rigId}: emergency stop NOT confirmed: the server cannot be reached (${String(e)})`, clicked, answered: performance.now() };
+  }
+}
+
+/** The emergency stop a page keeps after its sign-in ended: the rigs it was showing
+ * running, through the stop-only capability, until it expires. */
+function StopOnlyBar({ kept }: { kept: StopCapability }) {
+  const [result, setResult] = useState("");
+  const [now, setNow] = useState(Date.now());
+  useEffect(() => {
+    const id = setInterval(() => setNow(Date.now()), 1000);
+    return () => clearInterval(id);
+  }, []);
+  const live = now < kept.expires;
+  const names = kept.rigs.join(", ");
+  const until = new Date(kept.expires).toLocaleTimeString([], { hour: "2-digit", minute: "2-digit" });
+  return (
+    <div class="estop-bar stop-only" role="region" aria-label="Emergency stop" data-testid="stop-only-bar">
+      {live &&
+        kept.rigs.map((id) => (
+          <button key={id} class="estop" data-testid={`estop-${id}`} title="Emergency stop (keyboard: Alt+E)" onClick={async () => setResult((await emergencyStop(id, kept.token)).text)}>
+            EMERGENCY STOP {id}
+          </button>
+        ))}
+      <span class="stop-only-note" data-testid="stop-only-note">
+        {live
+          ? `Signed out: this page keeps the emergency stop of ${names} until ${until}, and can do nothing else. Sign in for Stop and the live view.`
+          : `The emergency stop this page kept after signing out has expired: sign in to stop ${names}.`}
+      </span>
+      {result && (
+        <span class="estop-result" role="status" data-testid="estop-result">
+          {result}
+        </span>
+      )}
+    </div>
+  );
+}
+
+/** Why a rig stopped, as the rig reports it (its status's `stop_reason`). */
+export function stopCause(rig: Rig | undefined): string {
+  const why = rig?.health?.stop_reason;
+  return typeof why === "string" && why.trim() ? why.trim() : "";
+}
+
+/** What the therapist answered before a reset (kept as the audit row's reason). */
+const RESET_ANSWERS = {
+  checked: "reset from the dashboard: the therapist confirmed they checked the patient",
+  empty: "reset from the dashboard: the therapist confirmed no patient is on the rig",
+} as const;
+
+/** Rigs latched in an emergency or safety stop: why they cannot be used (the rig's own
+ * cause), and Reset, which first asks whether the patient was checked (any staff member
+ * may reset; the server audits it with the answer). */
 function LatchedRigs() {
   const rigs = useRigs();
   const [msg, setMsg] = useState<Record<string, string>>({});
+  const [asking, setAsking] = useState<string | null>(null);
   const latched = rigs.filter((r) => r.online && (r.state === "estop" || r.state === "stopped"));
   if (!latched.length) return null;
-  const reset = async (rigId: string) => {
+  const reset = async (rigId: string, answer: keyof typeof RESET_ANSWERS) => {
+    setAsking(null);
     setMsg((m) => ({ ...m, [rigId]: "resetting…" }));
     try {
-      const r = data(await api.POST("/api/rigs/{rig_id}/reset", { params: { path: { rig_id: rigId } }, body: { reason: "reset from the dashboard after checking the patient" } }));
+      const r = data(await api.POST("/api/rigs/{rig_id}/reset", { params: { path: { rig_id: rigId } }, body: { reason: RESET_ANSWERS[answer] } }));
       setMsg((m) => ({ ...m, [rigId]: r.accepted ? `reset accepted: rig state ${r.state}` : `reset refused: ${r.reason}` }));
     } catch (e) {
       setMsg((m) => ({ ...m, [rigId]: `reset failed: ${(e as Error).message}` }));
@@ -98,13 +207,37 @@ function LatchedRigs() {
           <strong>
             {r.id} is in {r.state === "estop" ? "emergency stop" : "a safety stop"}
           </strong>{" "}
-          — check the patient, then Reset. It cannot start a session until then.{" "}
-          <button class="secondary" onClick={() => reset(r.id)} data-testid={`reset-${r.id}`}>
+          <span data-testid={`stop-cause-${r.id}`}>({stopCause(r) ? `cause: ${stopCause(r)}` : "the rig reported no cause"})</span>
+          {" "}— check the patient, then Reset. It cannot start a session until then.{" "}
+          <button class="secondary" onClick={() => setAsking(r.id)} data-testid={`reset-${r.id}`}>
             Reset {r.id}
           </button>{" "}
           {msg[r.id] && <span>{msg[r.id]}</span>}
         </p>
       ))}
+      {asking && (
+        <Confirm
+          title={`Reset ${asking}?`}
+          testId="reset-confirm"
+          cancel="Not yet"
+          onCancel={() => setAsking(null)}
+          actions={
+            <>
+              <button onClick={() => reset(asking, "empty")} data-testid="reset-no-patient">
+                No patient is on the rig: reset
+              </button>
+              <button onClick={() => reset(asking, "checked")} data-testid="reset-checked">
+                Yes, I checked the patient: reset
+              </button>
+            </>
+          }
+        >
+          <p>
+            Have you checked the patient on {asking}? The arm should be supported and comfortable, the hand free of the handle or safely on it, with no pain. After the reset the rig can start a new session.
+          </p>
+          <p class="muted">Your answer is kept in the audit trail.</p>
+        </Confirm>
+      )}
     </div>
   );
 }
@@ -181,12 +314,16 @@ function App() {
   const { path, query } = useLocation();
   const [user, setUser] = useState<User | null | undefined>(undefined);
   const [notice, setNotice] = useState("");
+  // The emergency stop kept when the sign-in ends, and the question before signing out.
+  const [kept, setKept] = useState<StopCapability | null>(null);
+  const [leaving, setLeaving] = useState<{ id: string; who: string }[] | null>(null);
 
   useEffect(() => {
     auth.onExpired = (message) => {
       if (location.pathname === "/signin") return;
       const wasSignedIn = auth.signedIn;
       auth.signedIn = false;
+      keepEstop();
       setUser(null);
       // The server's message already says it ("your sign-in has ended (why); sign in again").
       const said = /^your sign-in has ended/i.test(message) ? message.replace(/^y/, "Y").replace(/; sign in again\.?$/i, ".") : `Your sign-in has ended (${message}).`;
@@ -223,6 +360,7 @@ function App() {
     rememberRole(u.role);
     setUser(u);
     setNotice("");
+    setKept(null);
     const asked = query.get("next");
     // Only a page of this site ("/…", never "//host/…", which names another site).
     const next = asked && asked.startsWith("/") && !asked.startsWith("//") && !asked.startsWith("/\\") ? asked : null;
@@ -231,7 +369,37 @@ function App() {
     navigate(next && !next.startsWith("/signin") ? next : u.role === "engineer" ? "/engineering" : "/patients", true);
   };
 
+  /** Keep the emergency stop of the rigs the bar shows running, if the capability covers
+   * them; no capability is renewed without a sign-in. */
+  const keepEstop = () => {
+    const held = stopCapability.held;
+    stopCapability.held = null;
+    delete document.documentElement.dataset.stopOnly;
+    const rigs = held ? runningRigs().filter((r) => held.rigs.includes(r)) : [];
+    if (held && rigs.length && Date.now() < held.expires) setKept({ ...held, rigs });
+  };
+
+  /** Sign out, but first ask when a rig runs a session this user started (naming the rig
+   * and the patient): Stop and the live page need a sign-in. */
+  const askSignOut = async () => {
+    if (!user) return;
+    const mine: { id: string; who: string }[] = [];
+    for (const r of rigsStore.rigs.filter((x) => x.online && x.state === "running")) {
+      if (!r.session_id) continue;
+      try {
+        const s = data(await api.GET("/api/sessions/{session_id}", { params: { path: { session_id: r.session_id } } }));
+        if (s.created_by === user.username) mine.push({ id: r.id, who: s.patient_name ? `${s.patient_name} (${s.patient_code})` : "a patient" });
+      } catch {
+        mine.push({ id: r.id, who: "a patient (who started it could not be checked)" });
+      }
+    }
+    if (mine.length) setLeaving(mine);
+    else void signOut();
+  };
+
   const signOut = async () => {
+    setLeaving(null);
+    keepEstop();
     try {
       await api.POST("/api/auth/logout");
     } catch {
@@ -244,9 +412,22 @@ function App() {
     navigate("/signin", true);
   };
 
-  if (path === "/signin") return <SignIn notice={notice} onSignedIn={signedIn} />;
+  const keptBar = kept && !user ? <StopOnlyBar kept={kept} /> : null;
+  if (path === "/signin")
+    return (
+      <>
+        {keptBar}
+        <SignIn notice={notice} onSignedIn={signedIn} />
+      </>
+    );
   if (user === undefined) return <Loading what="your account" />;
-  if (user === null) return <Loading what="the sign-in page" />;
+  if (user === null)
+    return (
+      <>
+        {keptBar}
+        <Loading what="the sign-in page" />
+      </>
+    );
 
   const therapist = PATIENT_ROLES.includes(user.role);
   let page;
@@ -301,10 +482,33 @@ function App() {
         <span class="who" data-testid="who">
           {user.full_name || user.username} ({user.role})
         </span>
-        <button class="secondary" onClick={signOut} data-testid="signout" title="Ends every sign-in of this user, on every device">
+        <button class="secondary" onClick={askSignOut} data-testid="signout" title="Ends every sign-in of this user, on every device">
           Sign out (all devices)
         </button>
       </header>
+      {leaving && (
+        <Confirm
+          title={leaving.length === 1 ? "A session you started is still running" : "Sessions you started are still running"}
+          testId="signout-warning"
+          cancel="Stay signed in"
+          onCancel={() => setLeaving(null)}
+          actions={
+            <button class="danger" onClick={() => void signOut()} data-testid="signout-anyway">
+              Sign out anyway
+            </button>
+          }
+        >
+          {leaving.map((r) => (
+            <p key={r.id} data-testid={`signout-running-${r.id}`}>
+              <strong>{r.id}</strong> is running the session of {r.who}.
+            </p>
+          ))}
+          <p>
+            Signing out ends your sign-in on every device: Stop, the live page and a_h changes need it. This page and your other open pages keep only the emergency stop of{" "}
+            {leaving.map((r) => r.id).join(", ")} for up to {Math.round((stopCapability.held?.lifetime ?? 900) / 60)} minutes.
+          </p>
+        </Confirm>
+      )}
       <Guard path={path}>{page}</Guard>
     </div>
   );
@@ -312,4 +516,5 @@ function App() {
 
 const root = document.getElementById("app")!;
 root.textContent = "";
-render(<App />, root);
+// The patient's screen signs nobody in: display-only, by its own capability.
+render(location.pathname === "/display" || location.pathname.startsWith("/display/") ? <Display /> : <App />, root);

@@ -81,3 +81,28 @@ export const fmtDuration = (seconds: number): string => {
   const s = Math.round(seconds % 60);
   return m ? `${m} min ${s} s` : `${s} s`;
 };
+
+/** A question that must be answered before an action: a dialog over the page (never over
+ * the emergency-stop bar, which stays above it and usable), the safe answer focused first.
+ * `actions` are the answers that go ahead; `cancel` the one that does nothing. */
+export function Confirm({ title, children, actions, cancel, onCancel, testId }: { title: string; children: ComponentChildren; actions: ComponentChildren; cancel: string; onCancel: () => void; testId: string }) {
+  useEffect(() => {
+    const key = (e: KeyboardEvent) => e.key === "Escape" && onCancel();
+    window.addEventListener("keydown", key);
+    return () => window.removeEventListener("keydown", key);
+  }, [onCancel]);
+  return (
+    <div class="confirm-backdrop">
+      <div class="confirm card" role="alertdialog" aria-modal="true" aria-labelledby={`${testId}-title`} data-testid={testId}>
+        <h2 id={`${testId}-title`}>{title}</h2>
+        {children}
+        <div class="row confirm-actions">
+          <button class="secondary" onClick={onCancel} autoFocus data-testid={`${testId}-cancel`}>
+            {cancel}
+          </button>
+          {actions}
+        </div>
+      </div>
+    </div>
+  );
+}

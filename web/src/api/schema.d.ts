@@ -127,6 +127,29 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/auth/stop-capability": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Stop Capability
+         * @description A stop-only capability for the rigs a page shows (``server.auth.stopcap``): after
+         *     this browser sign-in ends (signed out here or elsewhere, expired), the page can still
+         *     press those rigs' emergency stop for ``lifetime_s``, and nothing else. A browser
+         *     sign-in only (a script's token does not end under it); unknown rigs are a 404.
+         */
+        post: operations["stop_capability_api_auth_stop_capability_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/auth/tokens": {
         parameters: {
             query?: never;
@@ -260,7 +283,9 @@ export interface paths {
          * Progress
          * @description Metrics across a patient's sessions and the recommended next ``a_h`` (approved or
          *     dismissed by the therapist: ``POST /api/patients/{id}/recommendation/approve|dismiss``);
-         *     ``dismissed`` says who dismissed this very recommendation, when and why (else null).
+         *     ``dismissed`` says who dismissed this very recommendation, when and why (else null);
+         *     ``approved`` the newest approval (who, when, ``a_h`` before and after; the sessions
+         *     before it no longer count for the next recommendation).
          */
         get: operations["progress_api_patients__patient_id__progress_get"];
         put?: never;
@@ -283,8 +308,10 @@ export interface paths {
         /**
          * Approve Recommendation
          * @description Approve the recommended next ``a_h``: one change of the patient's ``a_h``, audited as
-         *     ``parameter_changed`` with the reason ``recommendation approved (…)`` and sent to a
-         *     running session's rig like any change (409 with nothing changed if the rig refuses).
+         *     ``parameter_changed`` with the reason ``recommendation approved (…)`` and once as
+         *     ``recommendation_approved``, and sent to a running session's rig like any change (409
+         *     with nothing changed if the rig refuses). The next recommendation needs new sessions at
+         *     the new ``a_h``: approving again on the same sessions is a 409.
          */
         post: operations["approve_recommendation_api_patients__patient_id__recommendation_approve_post"];
         delete?: never;
@@ -417,7 +444,9 @@ export interface paths {
         put?: never;
         /**
          * Estop Rig
-         * @description Emergency stop of a rig, whatever it is doing; no body needed.
+         * @description Emergency stop of a rig, whatever it is doing; no body needed. A staff sign-in, or a
+         *     stop-only capability covering the rig (``X-Stop-Capability``, ``server.auth.stopcap``:
+         *     audited as its user's, ``via`` the capability; the answer then carries no session).
          */
         post: operations["estop_rig_api_rigs__rig_id__estop_post"];
         delete?: never;
@@ -516,7 +545,9 @@ export interface paths {
         put?: never;
         /**
          * Estop Session
-         * @description Emergency stop of the session's rig, whatever it is doing; no body needed.
+         * @description Emergency stop of the session's rig, whatever it is doing; no body needed. A
+         *     therapist's sign-in, or a stop-only capability covering the rig (``X-Stop-Capability``,
+         *     ``server.auth.stopcap``; the answer then carries no session).
          */
         post: operations["estop_session_api_sessions__session_id__estop_post"];
         delete?: never;
@@ -695,6 +726,8 @@ export interface paths {
         /**
          * Stop Session
          * @description Stop a running session (the body, with a ``reason`` for the audit trail, is optional).
+         *     The rig is the authority: while its status runs the session, the stop is sent whatever
+         *     the server's record says (a session the server closed early).
          */
         post: operations["stop_session_api_sessions__session_id__stop_post"];
         delete?: never;
@@ -1308,7 +1341,7 @@ export interface components {
             diagnosis: string;
             /**
              * Name
-             * @description required, not blank; stripped
+             * @description required, not blank; stripped; no text-direction controls or zero-width characters
              */
             name: string;
             /**
@@ -1759,6 +1792,36 @@ export interface components {
             position: number;
             radii: components["schemas"]["RadiiOut"];
         };
+        /**
+         * StopCapabilityIn
+         * @description The rigs a page shows running, whose emergency stop it must keep.
+         */
+        StopCapabilityIn: {
+            /**
+             * Rig Ids
+             * @description rigs the capability covers
+             */
+            rig_ids: string[];
+        };
+        /**
+         * StopCapabilityOut
+         * @description A stop-only capability: send it as ``X-Stop-Capability`` to
+         *     ``POST /api/rigs/{id}/estop`` (or a session's e-stop) once the sign-in has ended.
+         *     It allows nothing else; keep it in the page's memory only.
+         */
+        StopCapabilityOut: {
+            /**
+             * Expires At
+             * Format: date-time
+             */
+            expires_at: string;
+            /** Lifetime S */
+            lifetime_s: number;
+            /** Rig Ids */
+            rig_ids: string[];
+            /** Token */
+            token: string;
+        };
         /** TokenCreate */
         TokenCreate: {
             /**
@@ -2202,6 +2265,50 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["server__auth__schemas__SessionOut"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    stop_capability_api_auth_stop_capability_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["StopCapabilityIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["StopCapabilityOut"];
                 };
             };
             /** @description the request was refused (problem details) */

@@ -26,6 +26,7 @@ export const ACTIONS: Record<string, string> = {
   patient_archived: "archived a patient",
   patient_unarchived: "brought back a patient",
   recommendation_dismissed: "dismissed the recommended a_h",
+  recommendation_approved: "approved the recommended a_h",
   session_created: "created a session",
   session_started: "started a session",
   session_start_failed: "could not start a session",

@@ -6,12 +6,16 @@ import type uPlot from "uplot";
 import { ApiError, api, data, type Regions, type SessionDetail } from "../api";
 import { Chart } from "../chart";
 import { Ring, type LivePayload } from "../live";
-import { bindEstopKey } from "../main";
+import { bindEstopKey, stopCause, useRigs } from "../main";
 import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, REGION_MEANING, REGION_NAMES, cm, parseAhCm, regionColour, regionName } from "../regions";
 import { ErrorBox, Loading, useLoad } from "../ui";
+import { PatientScreen } from "../display/pairing";
 
 const WINDOW = 1500; // samples kept for the charts (30 s at the stream's 50 Hz)
 const FPS = 30;
+/** How long (ms) the page holds the state the server answered to Stop against stream
+ * batches that still say "running" (sent before the rig stopped). */
+const HOLD_MS = 10_000;
 
 type Adjust = { state: "idle" | "pending" | "accepted" | "refused"; text: string };
 
@@ -94,6 +98,11 @@ function Live({ session }: { session: SessionDetail }) {
   const bufs = useMemo(() => ({ t: new Float64Array(WINDOW), e: new Float64Array(WINDOW), fh: new Float64Array(WINDOW), fa: new Float64Array(WINDOW) }), []);
   const dirty = useRef(false);
   const t0 = useRef<number | null>(null);
+  // The state the server answered to Stop, held until the rig's own stream confirms a state
+  // other than "running": batches already on their way still say "running" for a moment.
+  // At most HOLD_MS: a rig that still says "running" after that is believed.
+  const held = useRef<{ state: string; until: number } | null>(null);
+  const rig = useRigs().find((r) => r.id === session.rig_id);
 
   useEffect(() => {
     (async () => {
@@ -120,7 +129,11 @@ function Live({ session }: { session: SessionDetail }) {
         t0.current = Number.isFinite(late) && late > 2 ? p.t[p.t.length - 1] - late : p.t[0];
       }
       ring.push(p, t0.current ?? 0);
-      setRigState(p.state);
+      if (held.current !== null && p.state === "running" && performance.now() < held.current.until) setRigState(held.current.state);
+      else {
+        held.current = null;
+        setRigState(p.state);
+      }
       dirty.current = true;
       setConnection("live");
     };
@@ -214,6 +227,7 @@ function Live({ session }: { session: SessionDetail }) {
     try {
       const r = data(await api.POST("/api/sessions/{session_id}/stop", { params: { path: { session_id: session.id } }, body: { reason: "stopped from the dashboard" } }));
       setStopResult(`${r.accepted ? "Stop confirmed" : "Stop refused"} by ${session.rig_id}: rig state ${r.state}. ${r.reason}`);
+      if (r.accepted && r.state !== "running") held.current = { state: r.state, until: performance.now() + HOLD_MS };
       setRigState(r.state);
     } catch (err) {
       setError(err);
@@ -247,6 +261,7 @@ function Live({ session }: { session: SessionDetail }) {
         </div>
       </div>
       <ErrorBox error={error} />
+      <PatientScreen rigId={session.rig_id} />
       <div class="live-top">
         <div class="region-big" style={{ background: regionColour(running ? region : -1) }} data-testid="current-region" aria-live="polite">
           <span class="region-name">{running ? regionName(region) : rigState}</span>
@@ -263,7 +278,8 @@ function Live({ session }: { session: SessionDetail }) {
       {stopResult && <p class="notice" role="status" data-testid="stop-result">{stopResult}{" "}<a href={`/sessions/${session.id}`}>Review the session</a></p>}
       {(rigState === "estop" || rigState === "stopped") && !stopResult && (
         <p class="notice alert-stop" role="alert" data-testid="stopped-notice">
-          The session was ended by {rigState === "estop" ? "an emergency stop" : "a safety stop"}: the rig holds the arm and stays stopped.
+          The session was ended by {rigState === "estop" ? "an emergency stop" : "a safety stop"}
+          <span data-testid="stopped-cause">{stopCause(rig) ? ` (cause: ${stopCause(rig)})` : ""}</span>: the rig holds the arm and stays stopped.
           Check the patient, then Reset the rig (the bar at the top of the page). <a href={`/sessions/${session.id}`}>Review the session</a>.
         </p>
       )}

@@ -6,13 +6,14 @@ import { api, data, getJson, type Patient, type Regions } from "../api";
 import { Chart } from "../chart";
 import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, cm, cmAh, parseAhCm, stiffness } from "../regions";
 import { navigate } from "../router";
-import { ErrorBox, Loading, fmtDate, useLoad } from "../ui";
+import { Confirm, ErrorBox, Loading, fmtDate, useLoad } from "../ui";
 import { PatientForm } from "./patients";
 
 type Recommendation = { recommended_a_h: number; change: string; reason: string; based_on: unknown[] };
 const BEYOND_A_T = "rgba(143,29,34,0.22)";
 type Dismissed = { at: string; username: string; reason: string };
-type ProgressOut = { recommendation: Recommendation; current_a_h: number; dismissed: Dismissed | null };
+type Approved = { at: string; username: string; a_h_before: number | null; a_h_after: number | null };
+type ProgressOut = { recommendation: Recommendation; current_a_h: number; dismissed: Dismissed | null; approved: Approved | null };
 
 function useRegions(params: Record<string, unknown>, a_h: number) {
   const [regions, setRegions] = useState<Regions | null>(null);
@@ -291,16 +292,22 @@ function RecommendationCard({ patient, version, onApplied }: { patient: Patient;
   const [why, setWhy] = useState("");
   const [busy, setBusy] = useState(false);
   const [error, setError] = useState<unknown>(null);
+  const [confirming, setConfirming] = useState(false);
   const rec = prog.value?.recommendation;
+  const params = patient.effective.params as Record<string, unknown>;
+  const before = useRegions(params, prog.value?.current_a_h ?? patient.effective.radii.a_h).regions;
+  const after = useRegions(params, rec?.recommended_a_h ?? patient.effective.radii.a_h).regions;
   if (prog.error) return <ErrorBox error={prog.error} />;
   if (!rec) return null;
   const dismissed = prog.value?.dismissed ?? null;
   const answer = { recommended_a_h: rec.recommended_a_h, change: rec.change as "widen" | "narrow", reason: "" };
   const approve = async () => {
+    setConfirming(false);
     setBusy(true);
     setError(null);
     try {
       const r = data(await api.POST("/api/patients/{patient_id}/recommendation/approve", { params: { path: { patient_id: patient.id } }, body: answer }));
+      setAnswered((n) => n + 1);
       onApplied(r.patient as unknown as Patient, `Recommendation approved: a_h is now ${cm(rec.recommended_a_h)}.`);
     } catch (e) {
       setError(e);
@@ -351,7 +358,7 @@ function RecommendationCard({ patient, version, onApplied }: { patient: Patient;
           </form>
         ) : (
           <div class="row">
-            <button onClick={approve} disabled={busy} data-testid="approve">
+            <button onClick={() => setConfirming(true)} disabled={busy} data-testid="approve">
               Approve: set a_h to {cm(rec.recommended_a_h)}
             </button>
             <button class="secondary" onClick={() => setDismissing(true)} data-testid="dismiss">
@@ -360,6 +367,38 @@ function RecommendationCard({ patient, version, onApplied }: { patient: Patient;
           </div>
         )
       ) : null}
+      {rec.change === "keep" && prog.value?.approved && (
+        <p class="muted" data-testid="recommendation-approved">
+          Last approved by {prog.value.approved.username} on {fmtDate(prog.value.approved.at)}: a_h {cm(prog.value.approved.a_h_before)} → {cm(prog.value.approved.a_h_after)}.
+        </p>
+      )}
+      {confirming && (
+        <Confirm
+          title={`${rec.change === "widen" ? "Widen" : "Narrow"} the free band for ${patient.name}?`}
+          testId="approve-confirm"
+          cancel="Not now"
+          onCancel={() => setConfirming(false)}
+          actions={
+            <button onClick={approve} disabled={busy} data-testid="approve-confirm-yes">
+              Set a_h to {cm(rec.recommended_a_h)}
+            </button>
+          }
+        >
+          <table class="bands-change" data-testid="approve-bands">
+            <thead>
+              <tr><th>band</th><th>now</th><th>after</th></tr>
+            </thead>
+            <tbody>
+              <tr><td>free band H-DR (a_h)</td><td>0 – {cm(before?.a_h)}</td><td>0 – {cm(after?.a_h)}</td></tr>
+              <tr><td>restoring band R-DR</td><td>{cm(before?.a_h)} – {cm(before?.a_r)}</td><td>{cm(after?.a_h)} – {cm(after?.a_r)}</td></tr>
+              <tr><td>safety stop S-SR from</td><td>{cm(before?.a_r)}</td><td>{cm(after?.a_r)}</td></tr>
+            </tbody>
+          </table>
+          <p>
+            This is saved as {patient.name}'s a_h (audited), and sent to a running session's rig. The next recommendation needs new sessions at {cm(rec.recommended_a_h)}.
+          </p>
+        </Confirm>
+      )}
       <ErrorBox error={error} />
     </section>
   );
