@@ -12,7 +12,7 @@ def include_all(app: FastAPI) -> None:
 
     for router in (auth, audit, ops):
         app.include_router(router)
-    for name in ("stages", "patients", "rigs", "sessions", "viewer", "insight"):
+    for name in ("stages", "patients", "rigs", "sessions", "viewer", "insight", "display"):
         try:
             module = __import__(f"server.{name}.router", fromlist=["router"])
         except ModuleNotFoundError as exc:

@@ -188,6 +188,82 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/display/claim": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Claim
+         * @description A screen types its pairing code and gets its display-only capability. Audited.
+         */
+        post: operations["claim_api_display_claim_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/display/{rig_id}/pair": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Paired
+         * @description How many screens are paired with ``rig_id``.
+         */
+        get: operations["paired_api_display__rig_id__pair_get"];
+        put?: never;
+        /**
+         * Pair
+         * @description Pair a screen facing the patient with ``rig_id``: a link (the capability after
+         *     ``#``, never sent to the server as part of the address) and a pairing code. Audited.
+         */
+        post: operations["pair_api_display__rig_id__pair_post"];
+        /**
+         * Unpair
+         * @description Unpair every screen of ``rig_id``: their streams end within one tick and their
+         *     capabilities are refused from then on. Audited.
+         */
+        delete: operations["unpair_api_display__rig_id__pair_delete"];
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/display/{rig_id}/stream": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Stream
+         * @description Server-sent events for the patient's screen, with the ``X-Display-Capability``
+         *     header (no sign-in). ``data:`` JSON with a ``type``: ``scene`` (the path once around,
+         *     ``closed``, the radii ``a_h, a_r, a_t`` in m, the patient's first name), ``frame`` every
+         *     50 ms with new samples (``t, x, x_des, region``, the rig ``state``, ``repetitions``
+         *     done and asked for, ``time_left`` s), at least every 0.5 s without; ``summary`` once a
+         *     session ends (``in_free_s, total_s, repetitions``); ``unpaired`` or ``expired`` last.
+         *     Nothing else of the patient or the session is sent.
+         */
+        get: operations["stream_api_display__rig_id__stream_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/patients": {
         parameters: {
             query?: never;
@@ -992,6 +1068,20 @@ export interface components {
             /** Username */
             username: string;
         };
+        /** ClaimIn */
+        ClaimIn: {
+            /** Code */
+            code: string;
+        };
+        /** ClaimOut */
+        ClaimOut: {
+            /** Expires In S */
+            expires_in_s: number;
+            /** Rig Id */
+            rig_id: string;
+            /** Token */
+            token: string;
+        };
         /** CommandResult */
         CommandResult: {
             /** Accepted */
@@ -1268,6 +1358,55 @@ export interface components {
                 number,
                 number
             ][];
+        };
+        /** PairIn */
+        PairIn: {
+            /**
+             * Reason
+             * @default
+             */
+            reason: string;
+        };
+        /** PairOut */
+        PairOut: {
+            /**
+             * Code
+             * @description 8 characters to type on the screen, once, within 10 min
+             */
+            code: string;
+            /** Code Expires In S */
+            code_expires_in_s: number;
+            /** Expires In S */
+            expires_in_s: number;
+            /**
+             * Link
+             * @description the screen's page; the capability is after '#'
+             */
+            link: string;
+            /**
+             * Pairing
+             * @description the pairing's id (the audit trail names it)
+             */
+            pairing: string;
+            /** Rig Id */
+            rig_id: string;
+            /**
+             * Token
+             * @description the display-only capability (X-Display-Capability)
+             */
+            token: string;
+        };
+        /** PairedOut */
+        PairedOut: {
+            /** Expires In S */
+            expires_in_s?: number | null;
+            /** Rig Id */
+            rig_id: string;
+            /**
+             * Screens
+             * @description screens paired with the rig now
+             */
+            screens: number;
         };
         /**
          * ParamChangeOut
@@ -1883,6 +2022,13 @@ export interface components {
             /** Revoked */
             revoked: boolean;
         };
+        /** UnpairOut */
+        UnpairOut: {
+            /** Rig Id */
+            rig_id: string;
+            /** Unpaired */
+            unpaired: number;
+        };
         /** UserCreate */
         UserCreate: {
             /**
@@ -2434,6 +2580,226 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content?: never;
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    claim_api_display_claim_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ClaimIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ClaimOut"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    paired_api_display__rig_id__pair_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description the rig's id */
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PairedOut"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    pair_api_display__rig_id__pair_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description the rig's id */
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: {
+            content: {
+                "application/json": components["schemas"]["PairIn"] | null;
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            201: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PairOut"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    unpair_api_display__rig_id__pair_delete: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description the rig's id */
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["UnpairOut"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    stream_api_display__rig_id__stream_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description the rig's id */
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": unknown;
+                };
             };
             /** @description the request was refused (problem details) */
             "4XX": {
