@@ -16,6 +16,8 @@ from controller.protocol import telemetry as tm
 Interval = tuple[int, int]  # inclusive
 #: Sample flags of a rig that stopped on its own (safety stop, fault, emergency stop).
 STOP_FLAGS = tm.FLAG_STOPPED | tm.FLAG_ESTOP
+#: Stored samples kept to compare a late copy with (a few seconds at 1 kHz).
+RECENT_SAMPLES = 2000
 
 
 def merge(intervals: list[Interval]) -> list[Interval]:
@@ -85,6 +87,21 @@ def outside(seq: NDArray[np.int64], ranges: list[Interval]) -> NDArray[np.bool_]
     return keep
 
 
+def _differ(copies: NDArray[np.void], stored: NDArray[np.void]) -> int:
+    """How many of ``copies`` differ from the sample of the same ``seq`` in ``stored``
+    (those ``stored`` does not hold are not compared)."""
+    order = np.argsort(stored["seq"], kind="stable")
+    seq = stored["seq"][order]
+    at = np.searchsorted(seq, copies["seq"])
+    found = at < seq.size
+    found[found] = seq[at[found]] == copies["seq"][found]
+    if not found.any():
+        return 0
+    raw = np.dtype((np.void, stored.dtype.itemsize))
+    first = stored[order[at[found]]].view(raw)
+    return int(np.count_nonzero(first != copies[found].view(raw)))
+
+
 @dataclass
 class SessionTrack:
     """One session being recorded."""
@@ -117,6 +134,8 @@ class SessionTrack:
     replay_failures: int = 0  # replays in a row that did not get a complete answer
     #: Samples received twice, the second copy different from the first (the first is kept).
     conflicts: int = 0
+    #: The newest chunks stored (about :data:`RECENT_SAMPLES` samples, oldest first).
+    recent: list[NDArray[np.void]] = field(default_factory=list)
 
     @property
     def ended(self) -> bool:
@@ -186,6 +205,8 @@ class SessionTrack:
             ranges.append((-(1 << 62), self.first_seq - 1))
         keep = outside(seq, ranges)
         if keep is not None:
+            if self.recent and not keep.all():
+                self.conflicts += _differ(samples[~keep], concat(self.recent))
             samples = samples[keep]
         if max_pending is not None and samples.size > max_pending:
             self.dropped_from_memory += int(samples.size - max_pending)
@@ -205,6 +226,9 @@ class SessionTrack:
         done = [(int(c["seq"][0]), int(c["seq"][-1])) for c in chunks if c.size]
         for a, b in done:
             self.mark_stored(a, b)
+        self.recent.extend(c for c in chunks if c.size)  # to compare a later copy with
+        while sum(int(c.size) for c in self.recent[1:]) >= RECENT_SAMPLES:
+            self.recent.pop(0)
         rest: list[NDArray[np.void]] = []
         for p in self.pending:
             keep = outside(p["seq"].astype(np.int64), done)

@@ -193,3 +193,23 @@ def test_the_bridge_figures_are_collected_at_each_scrape(database_url: str) -> N
     assert second["rehab_ingest_chunks_total"] >= 2
     assert second["rehab_db_latency_seconds"] == 0.001
     db.engine.dispose()
+
+
+def test_a_different_copy_of_a_stored_sample_is_counted_and_changes_nothing(
+    database_url: str,
+) -> None:
+    db, sessions, bridge, s = recording(database_url, 1, 500)
+    rig, sid = sessions[0]
+    bridge.writer.flush(list(bridge.tracks.values()), force=True)  # all 500 stored
+    before = _violations(rig, "seq-conflict")
+    late = s[300:350].copy()
+    late["x"] += 0.5  # arrives after the first copy was stored, and differs
+    again = s[400:450].copy()  # a replayed copy, identical: not a violation
+    bridge._handle("telemetry", rig, TelemetryFrame(rig, sid, late))
+    bridge._handle("telemetry", rig, TelemetryFrame(rig, sid, again))
+    bridge.writer.flush(list(bridge.tracks.values()), force=True)
+    assert bridge.tracks[sid].conflicts == 50
+    assert _violations(rig, "seq-conflict") == before + 1
+    with db.sessions() as session:
+        assert_within_half_a_step(load_samples(session, sid), s)
+    db.engine.dispose()
