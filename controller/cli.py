@@ -170,6 +170,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from benchmarks.tls_bench import main as tls_bench
 
         return tls_bench(["--json"] if args.json else [])
+    if args.hardware:  # the loop on a rig file's devices (the HIL bench's, simulated)
+        from controller.runtime.bench import bench_hardware
+
+        seconds = min(args.runtime_seconds, 120.0) or 20.0
+        figures = bench_hardware(args.hardware, seconds, simulate=args.simulate_hardware)
+        if args.json:
+            print(json.dumps(figures))
+        else:
+            for key, value in figures.items():
+                text = f"{value:12.3f}" if isinstance(value, float) else f" {value}"
+                print(f"{key:36s}{text}")
+        return 0
     from controller.bench import run_all
 
     figures = run_all(runtime_seconds=args.runtime_seconds)
@@ -363,6 +375,9 @@ def _cmd_router(args: argparse.Namespace) -> int:
     from controller.runtime.link import zenoh_config
 
     identity, acl_rigs = _bus_identity(args, "router")
+    # Zenoh's own log (Rust tracing): RUST_LOG when set (ACL decisions at trace level, see
+    # docs/deploy.md), else its warnings (refused TLS handshakes).
+    pass  # OLD
     done = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: done.set())
     signal.signal(signal.SIGTERM, lambda *_: done.set())
@@ -409,6 +424,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--tls",
         action="store_true",
         help="instead: Zenoh throughput and latency over mutual TLS + ACL against plain TCP",
+    )
+    p.add_argument(
+        "--hardware",
+        default=None,
+        help="instead: the loop on this rig file's devices, beside the simulated rig "
+        "(--runtime-seconds each, at most 120)",
+    )
+    p.add_argument(
+        "--simulate-hardware",
+        action="store_true",
+        help="with --hardware: the HIL bench's simulated drives and force sensor",
     )
     p.set_defaults(func=_cmd_bench)
 

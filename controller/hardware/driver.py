@@ -50,7 +50,8 @@ class CanopenRigDriver:
 
     ``bus`` is a python-can bus to use instead of the rig file's (the bench's virtual
     bus); ``sensor_address`` overrides the rig file's sensor address (the bench's
-    simulated sensor on 127.0.0.1).
+    simulated sensor on 127.0.0.1); ``answer_wait_s`` how long a read waits for the
+    drives' answers to the last SYNC (default half a period).
     """
 
     def __init__(
@@ -59,6 +60,7 @@ class CanopenRigDriver:
         *,
         bus: can.BusABC | None = None,
         sensor_address: tuple[str, int] | None = None,
+        answer_wait_s: float | None = None,
     ) -> None:
         self.rig = rig
         self.bus = DriveBus(rig, bus)
@@ -77,6 +79,10 @@ class CanopenRigDriver:
         self._rated = [a.rated_current for a in rig.axes]
         self._max = [cia402.max_torque_permille(rig, i) for i in range(len(rig.axes))]
         self._timeout = rig.can.drive_timeout_ms / 1000.0
+        # the longest a read waits for the drives' TPDOs: half a period on a rig (they come
+        # within a few hundred µs); the bench waits longer for its simulated drives, so a
+        # loaded machine slows the loop (overruns) instead of delaying the feedback
+        self._answer_s = answer_wait_s if answer_wait_s is not None else 0.5 / rig.rate_hz
         self._velocity = np.zeros(2)
         self._status: list[tuple[int, int, int, int]] = []
         self._known: list[int] = []  # counts read at homing, until the first TPDOs arrive
@@ -194,6 +200,7 @@ class CanopenRigDriver:
         the readings while it stays latched."""
         self._pending_sync = True
         bus = self.bus
+        bus.wait_answers(self._answer_s)
         stamp, motion, status = bus.latest()
         self._status = status
         now = time.time()

@@ -18,6 +18,7 @@ latch a fault that keeps the drive's error code.
 from __future__ import annotations
 
 import contextlib
+import math
 import struct
 import threading
 import time
@@ -182,9 +183,12 @@ class DriveBus:
         self._own_bus = bus is None
         self.drives: list[Drive] = []
         self.period = 1.0 / rig.rate_hz
-        self._beat_every = max(1, round(rig.can.heartbeat_ms * 1e-3 * rig.rate_hz))
-        self._exchanges = 0
+        self._beat_s = rig.can.heartbeat_ms * 1e-3
+        self._last_beat = -math.inf  # monotonic s of the controller's last heartbeat
         self.last_sync = -1.0  # monotonic s of the last SYNC sent
+        self.last_sync_wall = 0.0  # the same as a time.time() stamp (frames carry those)
+        self.waited = 0  # reads that waited for the drives' answers
+        self.late = 0  # reads whose answers had not come within the wait
         self.syncs = 0
         self._lock = threading.Lock()
         self.connected = False
@@ -242,6 +246,28 @@ class DriveBus:
                 stamp = t1.timestamp
         return stamp, motion, status
 
+    def wait_answers(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s, yielding the interpreter) until every drive has
+        answered the last SYNC with both TPDOs: the cycle is SYNC, answers, compute, RPDO.
+        On a rig they come within a few hundred µs; False when they did not come."""
+        since = self.last_sync_wall
+        if not since:
+            return True
+        end = time.perf_counter() + timeout
+        waited = False
+        while True:
+            if all(
+                (d._tpdo1.timestamp or 0.0) >= since and (d._tpdo2.timestamp or 0.0) >= since
+                for d in self.drives
+            ):
+                self.waited += waited
+                return True
+            if time.perf_counter() > end:
+                self.late += 1
+                return False
+            waited = True
+            time.sleep(0)
+
     def received(self) -> bool:
         """Every drive has sent both TPDOs at least once."""
         return all(
@@ -261,11 +287,12 @@ class DriveBus:
         and answer with their TPDOs), and the controller's heartbeat when due."""
         with self._lock:
             self.send_rpdos()
+            self.last_sync_wall = time.time()
             self.network.sync.transmit()
-            self.last_sync = time.monotonic()
+            self.last_sync = now = time.monotonic()
             self.syncs += 1
-            self._exchanges += 1
-            if self._exchanges % self._beat_every == 0:
+            if now - self._last_beat >= self._beat_s:  # every heartbeat_ms, from the loop
+                self._last_beat = now
                 self.beat()
 
     def beat(self) -> None:

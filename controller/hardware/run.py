@@ -14,6 +14,11 @@ from controller.hardware.twin.bench import HilBench
 from controller.runtime.core import RuntimeLimits
 from controller.runtime.rig import HardwareRig
 
+#: How long a read waits for the bench's simulated drives to answer a SYNC (s): they share
+#: the interpreter with the loop, so on a loaded desktop the loop runs slower (overruns
+#: counted) rather than on stale feedback; a rig's drives answer within half a period.
+BENCH_ANSWER_WAIT_S = 0.05
+
 
 def runtime_limits(rig: RigFile, **overrides: object) -> RuntimeLimits:
     """The runtime's own limits from the rig file's ``[safety]``; drive data goes stale
@@ -91,6 +96,7 @@ def open_hardware(
             rig_file,
             bus=bench.controller_bus if bench else None,
             sensor_address=bench.sensor_address if bench else None,
+            answer_wait_s=BENCH_ANSWER_WAIT_S if bench else None,
         )
         try:
             rig = hardware_rig(driver)  # refuses a kinematics the runtime cannot drive

@@ -347,3 +347,51 @@ def _with_replays(node: RigNode, session: Any, keys: RigKeys, seconds: float) ->
         "replay_loop_overruns": float(overruns),
         "replay_frames_per_s": got[0] / seconds,
     }
+
+
+def _session_figures(node: RigNode, seconds: float, prefix: str) -> dict[str, float]:
+    """A session on ``node`` for ``seconds``: its loop's figures over the last ticks."""
+    node.core.submit_command(Command(command_id=f"b-{prefix}", kind="start", session_id=prefix))
+    start = node.core.ticks
+    time.sleep(seconds)
+    ticks = node.core.ticks - start
+    stats = node.loop.stats
+    summary = stats.summary(last=min(ticks, 10000))
+    out = {f"{prefix}_{key}": value for key, value in summary.items()}
+    out[f"{prefix}_ticks"] = float(ticks)
+    out[f"{prefix}_overruns"] = float(stats.overruns)
+    out[f"{prefix}_missed"] = float(stats.missed)
+    out[f"{prefix}_running_at_end"] = float(node.core.running)
+    return out
+
+
+def bench_hardware(
+    rig_file: str, seconds: float = 20.0, *, simulate: bool = True
+) -> dict[str, Any]:
+    """The loop on the rig of ``rig_file`` (the HIL bench's simulated CiA 402 drives and
+    Net F/T with ``simulate``): tick work and period jitter with the CANopen and UDP I/O
+    in the tick, the SYNC period as the drives receive it, overruns at the file's rate;
+    then the simulated rig's figures over the same time, beside them."""
+    from controller.hardware.run import open_hardware, runtime_limits
+
+    out: dict[str, Any] = machine_reference()
+    with open_hardware(rig_file, simulate=simulate) as setup:
+        node = RigNode(
+            setup.rig_file.rig.id,
+            setup.rig,
+            limits=runtime_limits(setup.rig_file, overrun_streak=1_000_000),
+            rate_hz=setup.rig_file.rate_hz,
+            listen=[_free_endpoint()],
+            loop_options={"switch_hold_s": 0.0} if simulate else None,
+        )
+        with node:
+            out.update(_session_figures(node, seconds, "hardware"))
+            out["hardware_stop_reason"] = node.core.stop_reason
+            bus = setup.driver.bus
+            out["hardware_answers_late"] = float(bus.late)
+            out["hardware_answers_waited"] = float(bus.waited)
+            if setup.bench is not None:
+                out.update({f"hardware_{k}": v for k, v in setup.bench.sync_jitter_us().items()})
+    with RigNode("bench-sim", simulated_rig("passive"), listen=[_free_endpoint()]) as node:
+        out.update(_session_figures(node, seconds, "simulated"))
+    return out

@@ -11,6 +11,11 @@ import pytest
 from controller.hardware.rigfile import EXAMPLES, RigFile, parse_rig_file
 from controller.hardware.run import HardwareSetup, open_hardware, runtime_limits
 from controller.runtime.node import RigNode
+from tests.server.conftest import (  # noqa: F401 (the server's database fixtures, for the API tests)
+    _drop_postgres_template,
+    database_url,
+    fast_password_hashing,
+)
 
 HIL = EXAMPLES / "hil-two-link.toml"
 

@@ -167,6 +167,6 @@ def test_a_stale_force_sensor_faults_the_rig(bench: Bench) -> None:
         assert node.core.state is State.RUNNING
         setup.bench.sensor.frozen = True
         wait_for(lambda: node.core.state is State.STOPPED)
-        assert "force sensor: force reading 101 ticks old" in node.core.stop_reason
+        assert "force sensor: force reading 201 ticks old" in node.core.stop_reason
         assert "torque off" in node.core.stop_reason
         assert setup.driver.state.value == "error"

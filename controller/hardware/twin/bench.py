@@ -16,6 +16,7 @@ so the drives' own fault reaction is seen to stop the robot.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import threading
 import time
@@ -40,18 +41,20 @@ HEARTBEAT_ERROR = 0x8130
 
 
 class BenchBus(VirtualBus):
-    """python-can's virtual bus, handing each frame to the other ends as one shared
-    message instead of a deep copy per receiver (a third of a send's cost; canopen never
-    changes a received frame). For the bench's two ends only."""
+    """python-can's virtual bus, handing each frame to the other ends as one shallow copy
+    with its own data instead of a deep copy per receiver (a third of a send's cost;
+    canopen never changes a received frame, but a sender reuses its PDO's buffer)."""
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
-        msg.timestamp = time.time()
-        msg.channel = self.channel_id
-        msg.is_rx = True
+        frame = copy.copy(msg)
+        frame.data = bytearray(msg.data)
+        frame.timestamp = time.time()
+        frame.channel = self.channel_id
+        frame.is_rx = True
         for bus_queue in self.channel:
             if bus_queue is not self.queue:
-                bus_queue.put(msg, block=True, timeout=timeout)
+                bus_queue.put(frame, block=True, timeout=timeout)
 
 
 class HilBench:
@@ -182,7 +185,7 @@ class HilBench:
                     and drive.state not in ("FAULT", "FAULT REACTION ACTIVE")
                 ):
                     drive.fault(HEARTBEAT_ERROR)
-            if self.steps and time.monotonic() - self.last_sync > 10.0 * self.period:
+            if self.steps and time.monotonic() - self.last_sync > 200.0 * self.period:
                 with self._lock:
                     for _ in range(2):  # about real time at the monitor's rate
                         self._step()
