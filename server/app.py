@@ -178,15 +178,16 @@ def _swagger(app: FastAPI, web_dir: str = "") -> None:
     the dashboard build (``dist/swagger``); offline. Until the dashboard is built the page is a
     503 that says how to build it (``/openapi.json`` is served either way)."""
     from fastapi.openapi.docs import get_swagger_ui_html
-    from fastapi.responses import HTMLResponse
-    from fastapi.staticfiles import StaticFiles
+    from fastapi.responses import FileResponse, HTMLResponse
 
-    from server.web import dist_dir
+    from server.web import dist_dir, inside
 
     built = dist_dir(web_dir) / "swagger"
-    # check_dir=False: a dashboard built after the start is served without a restart
-    assets = StaticFiles(directory=str(built), check_dir=False)
-    app.mount("/docs/assets", assets, name="swagger-assets")
+
+    @app.get("/docs/assets/{rel:path}", include_in_schema=False)
+    async def docs_asset(rel: str) -> FileResponse:
+        """A file of Swagger UI (a 404 until the dashboard is built, or for any other path)."""
+        return FileResponse(inside(built, rel), headers={"Cache-Control": "no-cache"})
 
     @app.get("/docs", include_in_schema=False)
     async def docs() -> Response:

@@ -205,7 +205,7 @@ def _page(request: Request) -> Response:
     return FileResponse(index, media_type="text/html", headers=headers)
 
 
-def _inside(base: Path, rel: str) -> Path:
+def inside(base: Path, rel: str) -> Path:
     """``base/rel`` if it is a file inside ``base``, else a 404."""
     path = (base / rel).resolve()
     if not path.is_file() or not path.is_relative_to(base.resolve()):
@@ -216,7 +216,7 @@ def _inside(base: Path, rel: str) -> Path:
 @router.get("/assets/{rel:path}")
 def asset(rel: str, request: Request) -> FileResponse:
     """A built, content-hashed asset (cached for a year)."""
-    path = _inside(_dist(request) / "assets", rel)
+    path = inside(_dist(request) / "assets", rel)
     return FileResponse(path, headers={"Cache-Control": "public, max-age=31536000, immutable"})
 
 
@@ -234,13 +234,13 @@ def redoc() -> HTMLResponse:
 @router.get("/redoc/{rel:path}")
 def redoc_asset(rel: str, request: Request) -> FileResponse:
     return FileResponse(
-        _inside(_dist(request) / "redoc", rel), headers={"Cache-Control": "no-cache"}
+        inside(_dist(request) / "redoc", rel), headers={"Cache-Control": "no-cache"}
     )
 
 
 @router.get("/favicon.svg")
 def favicon(request: Request) -> FileResponse:
-    return FileResponse(_inside(_dist(request), "favicon.svg"))
+    return FileResponse(inside(_dist(request), "favicon.svg"))
 
 
 @router.get("/")

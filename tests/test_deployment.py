@@ -462,3 +462,31 @@ def test_an_installed_wheel_serves_the_dashboard_and_docs_without_node(
     # the server built nothing: no Node in that venv, and it says nothing about building
     log = (tmp_path / "server.log").read_text()
     assert "building the dashboard" not in log and "could not be built" not in log, log
+
+
+def test_docs_before_the_dashboard_is_built_say_how_to_build(tmp_path: Path) -> None:
+    """/docs is Swagger UI 5 from the dashboard's build only (no Swagger UI 4 fallback)."""
+    from fastapi.testclient import TestClient
+    from pydantic import SecretStr
+
+    from server.app import create_app
+    from server.settings import DEMO_SECRET, Settings
+
+    def client(web_dir: Path) -> TestClient:
+        settings = Settings(
+            database_url=f"sqlite:///{tmp_path / 'docs.db'}",
+            demo=True,
+            secret_key=SecretStr(DEMO_SECRET),
+            zenoh_enabled=False,
+            web_dir=str(web_dir),
+        )
+        return TestClient(create_app(settings, bridge=False))
+
+    built = client(ROOT / "web" / "dist")  # the same app with the dashboard built: served
+    assert built.get("/docs").status_code == 200
+    assert built.get("/docs/assets/swagger-ui-bundle.js").status_code == 200
+    missing = client(tmp_path / "no-dist")
+    page = missing.get("/docs")
+    assert page.status_code == 503 and "rehab web build" in page.text, page.text
+    assert missing.get("/docs/assets/swagger-ui-bundle.js").status_code == 404
+    assert missing.get("/openapi.json").json()["openapi"].startswith("3.1")
