@@ -377,7 +377,7 @@ def _cmd_router(args: argparse.Namespace) -> int:
     identity, acl_rigs = _bus_identity(args, "router")
     # Zenoh's own log (Rust tracing): RUST_LOG when set (ACL decisions at trace level, see
     # docs/deploy.md), else its warnings (refused TLS handshakes).
-    pass  # OLD
+    zenoh.init_log_from_env_or("warn")
     done = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: done.set())
     signal.signal(signal.SIGTERM, lambda *_: done.set())

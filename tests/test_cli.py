@@ -346,3 +346,32 @@ def test_controller_watchdog_parses_and_defaults_to_the_runtime_limit() -> None:
     assert RuntimeLimits(watchdog_s=args.watchdog).watchdog_s == 2.0
     default = build_parser().parse_args(["controller", "--rig", "rig-1", "--sim"])
     assert default.watchdog == RuntimeLimits().watchdog_s
+
+
+def test_the_router_logs_through_zenoh_as_rust_log_asks(tmp_path: Path) -> None:
+    """``RUST_LOG`` reaches Zenoh's own log (the ACL's decisions are logged there at trace
+    level, docs/deploy.md): at ``info`` the router says where it can be reached, before its
+    own start line (which proves the output was read)."""
+    import os
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "REHAB_DEMO": "1", "RUST_LOG": "info", "NO_COLOR": "1"}
+    router = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
+        env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    lines: list[str] = []
+    try:
+        assert router.stdout is not None
+        for line in router.stdout:
+            lines.append(line)
+            if "zenoh router listening" in line:
+                break
+    finally:
+        router.terminate()
+        router.wait(timeout=20)
+    assert any("zenoh router listening" in line for line in lines), lines
+    assert any(f"Zenoh can be reached at: tcp/127.0.0.1:{port}" in line for line in lines), lines
