@@ -4,6 +4,7 @@ compiled 2-DOF step commands zero torque, keeps ``θ̂`` and reports a fault cod
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -15,6 +16,7 @@ from hypothesis import strategies as st
 import controller.law as law
 from controller.arm import TwoLinkArm
 from controller.law import Desired, LawParams, LawState, ParameterError
+from controller.law.checks import MAX_MAGNITUDE
 from controller.law.fast2dof import (
     FAULT_NONE,
     FAULT_NONFINITE,
@@ -150,6 +152,90 @@ def test_every_public_numeric_function_is_covered() -> None:
         and name not in skip
     }
     assert functions == set(PUBLIC)
+
+
+#: Finite magnitudes beyond the law's bound, up to the largest double.
+HUGE = st.builds(
+    lambda x, sign: sign * x,
+    st.floats(MAX_MAGNITUDE, sys.float_info.max, exclude_min=True),
+    st.sampled_from([1.0, -1.0]),
+)
+
+
+def test_the_audit_cases_raise() -> None:
+    """``interaction`` of a 1e300 N force returned NaN; ``weight(1e300)`` raised
+    ``OverflowError``."""
+    f = 1e300 * np.array([1.0, 1.0])
+    with pytest.raises(ParameterError, match=r"(?s)^f_h = .* too large"):
+        law.interaction(f, np.array([-0.1, 0.0]), 0.01, PARAMS)
+    with pytest.raises(ParameterError, match=r"^r = 1e\+300 is too large"):
+        law.weight(1e300, PARAMS)
+    # At the bound the arithmetic is still finite.
+    allowed, _ = law.interaction(MAX_MAGNITUDE * np.array([1.0, 1.0]), [-0.1, 0.0], 0.01, PARAMS)
+    assert np.all(np.isfinite(allowed))
+
+
+@pytest.mark.parametrize(("fn_name", "arg"), NUMERIC)
+@settings(max_examples=15, deadline=None)
+@given(index=st.integers(0, 24), huge=HUGE)
+def test_public_functions_name_a_too_large_argument(
+    fn_name: str, arg: str, index: int, huge: float
+) -> None:
+    fn, kwargs = PUBLIC[fn_name]
+    poisoned = dict(kwargs, **{arg: _poison(kwargs[arg], index, huge)})
+    with pytest.raises(ParameterError, match=rf"(?s)^{arg} = .* too large"):
+        fn(**poisoned)
+
+
+def _all_finite(result: Any) -> bool:
+    if isinstance(result, tuple):
+        return all(_all_finite(r) for r in result)
+    if isinstance(result, float | np.ndarray | np.floating):
+        return bool(np.all(np.isfinite(result)))
+    return True  # a Region, a Sector, a name
+
+
+@pytest.mark.parametrize(("fn_name", "arg"), NUMERIC)
+@settings(max_examples=40, deadline=None)
+@given(
+    index=st.integers(0, 24),
+    value=st.one_of(
+        st.floats(allow_nan=False, allow_infinity=False),
+        st.floats(-MAX_MAGNITUDE, MAX_MAGNITUDE),
+        st.sampled_from([MAX_MAGNITUDE, -MAX_MAGNITUDE, 5e-324, 0.0]),
+    ),
+)
+def test_public_functions_are_finite_or_refuse_for_any_finite_float(
+    fn_name: str, arg: str, index: int, value: float
+) -> None:
+    """Any finite float anywhere: a finite result, or ``ParameterError`` — never NaN, never
+    ``OverflowError``."""
+    fn, kwargs = PUBLIC[fn_name]
+    poisoned = dict(kwargs, **{arg: _poison(kwargs[arg], index, value)})
+    try:
+        result = fn(**poisoned)
+    except ParameterError:
+        return
+    assert _all_finite(result), (fn_name, arg, value, result)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.sampled_from(sorted(_good_inputs())),
+    st.integers(0, 4),
+    st.one_of(st.floats(allow_nan=False, allow_infinity=False), HUGE),
+)
+def test_control_step_is_finite_or_refuses_for_any_finite_float(
+    name: str, index: int, value: float
+) -> None:
+    v = _good_inputs()
+    v[name] = _poison(v[name], index, value)
+    try:
+        result = _call_step(v)
+    except ParameterError as error:
+        assert str(error).startswith(("q = ", f"{name} = "))
+        return
+    assert np.all(np.isfinite(result.tau)) and np.all(np.isfinite(result.state.theta_hat))
 
 
 def test_reference_names_the_non_finite_argument() -> None:
