@@ -22,12 +22,15 @@ from controller.law.params import ParameterError
 #: eight decades below the largest double (1.8e308) for the gains and the sums, while no
 #: physical quantity of a rehabilitation robot (m, N, rad/s, kg·m²) comes near it.
 MAX_MAGNITUDE = 1e75
+#: The bound on a squared input (``z = ‖Δx‖²``), which the law derives from its inputs.
+MAX_SQUARE = MAX_MAGNITUDE * MAX_MAGNITUDE
 _TOO_LARGE = f"is too large: its magnitude must be at most {MAX_MAGNITUDE:g}"
 
 
-def finite_scalar(name: str, value: object) -> float:
+def finite_scalar(name: str, value: object, limit: float = MAX_MAGNITUDE) -> float:
     """``value`` as a float; ``ParameterError`` naming ``name`` if it is not a finite real of
-    magnitude at most :data:`MAX_MAGNITUDE`."""
+    magnitude at most ``limit`` (:data:`MAX_MAGNITUDE`; a square such as ``z = r²`` may
+    reach ``MAX_SQUARE``)."""
     if isinstance(value, bool):
         raise ParameterError.nonfinite(name, value, "must be a finite real number")
     try:
@@ -36,8 +39,10 @@ def finite_scalar(name: str, value: object) -> float:
         raise ParameterError.nonfinite(name, value, "must be a finite real number") from None
     if not math.isfinite(number):
         raise ParameterError.nonfinite(name, value)
-    if abs(number) > MAX_MAGNITUDE:
-        raise ParameterError.nonfinite(name, value, _TOO_LARGE)
+    if abs(number) > limit:
+        raise ParameterError.nonfinite(
+            name, value, f"is too large: its magnitude must be at most {limit:g}"
+        )
     return number
 
 

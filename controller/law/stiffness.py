@@ -26,7 +26,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from controller.law.checks import finite_array, finite_scalar
+from controller.law.checks import MAX_SQUARE, finite_array, finite_scalar
 from controller.law.params import LawParams, ParameterError
 from controller.law.smoothstep import falling_blend
 
@@ -48,7 +48,7 @@ def stiffness(r: ArrayLike, params: LawParams) -> float | NDArray[np.float64]:
 
 def stiffness_z(z: float, params: LawParams) -> tuple[float, float]:
     """``k_p`` and ``dk_p/d(ρ²)`` at ``z = ρ²`` (N/m, N/m³)."""
-    z = finite_scalar("z", z)
+    z = finite_scalar("z", z, MAX_SQUARE)
     if z <= params.a_h**2:
         return 0.0, 0.0
     v = math.exp(-params.a * (z - params.a_h**2))
@@ -98,7 +98,7 @@ def cap_smooth(
 def applied_stiffness_z(z: float, params: LawParams, band: float = CAP_BAND) -> tuple[float, float]:
     """The applied stiffness ``k_c`` and ``dk_c/d(ρ²)`` at ``z = ρ² = ‖δx‖²`` (N/m, N/m³);
     ``band`` is the cap band ``δ`` (0: the hard ``min``)."""
-    z = finite_scalar("z", z)
+    z = finite_scalar("z", z, MAX_SQUARE)
     band = _check_band(band)
     c = params._derived
     if z >= c.a_c * c.a_c:

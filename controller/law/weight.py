@@ -11,14 +11,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from controller.law.checks import finite_array, finite_scalar
+from controller.law.checks import MAX_SQUARE, finite_array, finite_scalar
 from controller.law.params import LawParams
 from controller.law.smoothstep import falling_blend
 
 
 def weight_z(z: float, params: LawParams) -> tuple[float, float, float]:
     """``w``, ``dw/dz`` and ``d²w/dz²`` at ``z = ‖Δx‖²`` (1, 1/m², 1/m⁴)."""
-    z = finite_scalar("z", z)
+    z = finite_scalar("z", z, MAX_SQUARE)
     c = params._derived
     return falling_blend(z, c.a_r * c.a_r, c.a_t * c.a_t)
 
@@ -43,7 +43,7 @@ def gate_z(z: float, params: LawParams) -> tuple[float, float]:
     1 up to ``a_g = a_r + 3h_t/4``, blended to exactly 0 at ``a_t``: in SS-SR the law
     commands no restoring force at all, wherever the weighted target ``x_d`` lies.
     """
-    z = finite_scalar("z", z)
+    z = finite_scalar("z", z, MAX_SQUARE)
     c = params._derived
     g, dg, _ = falling_blend(z, c.a_g * c.a_g, c.a_t * c.a_t)
     return g, dg
