@@ -35,7 +35,7 @@ import queue
 import threading
 import time
 import uuid
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -67,7 +67,15 @@ from server.bridge.gaps import GapFiller
 from server.bridge.guard import SequenceClock
 from server.bridge.ingest import SessionTrack
 from server.bridge.presence import RigPresence
-from server.bridge.tracker import Action, Claim, Outcome, Phase, RigView, SessionTracker
+from server.bridge.tracker import (
+    SETTLE_S,
+    Action,
+    Claim,
+    Outcome,
+    Phase,
+    RigView,
+    SessionTracker,
+)
 from server.bridge.writer import MAX_PENDING_SAMPLES, ChunkWriter
 from server.db import Database, utcnow
 from server.rigs.models import Rig
@@ -172,6 +180,7 @@ class Bridge:
         #: (``None``: never; a test of the therapist's Stop turns it off).
         self.reconcile_s: float | None = 2.0
         self._checked: dict[str, float] = {}  # session → when its record was last checked
+        self._ran: OrderedDict[str, float] = OrderedDict()  # session → last status running it
         self._stopping: dict[str, float] = {}  # session → when the rig was last told to stop
 
     # ------------------------------------------------------------------ lifecycle
@@ -450,6 +459,11 @@ class Bridge:
         if track.add(frame.samples) is not None:
             self._rig_stopped(track)
 
+    def _unsettled(self, session_id: str) -> bool:
+        """A status that runs the session came less than ``SETTLE_S`` ago: one that says it
+        does not is not believed yet (server.bridge.tracker)."""
+        return time.monotonic() - self._ran.get(session_id, -1e18) < SETTLE_S
+
     def _heard(self, rig: str, now: float) -> None:
         """The rig spoke (an accepted status or frame): it is alive (server.bridge.presence)."""
         self.presence.heard(rig, now)
@@ -473,15 +487,22 @@ class Bridge:
         live.status = status
         live.last_status = now
         self._heard(rig, now)
+        if status.state == "running" and status.session_id:
+            self._ran[status.session_id] = now
+            self._ran.move_to_end(status.session_id)
+            while len(self._ran) > 1000:
+                self._ran.popitem(last=False)
         if rig in self._orphans:
             self._rig_back(rig, status)
         view = RigView(status.session_id, status.state, status.seq)
         self._reconcile(rig, status, now)
-        for sid, outcome in self.tracker.status(rig, view):
+        for sid, outcome in self.tracker.status(rig, view, self._unsettled):
             self._carry_out(rig, sid, outcome, status)
         for track in list(self.tracks.values()):
             if track.rig_id != rig or track.ended:
                 continue
+            if self._unsettled(track.session_id):
+                continue  # a status that runs it came just now: this one is not believed yet
             if status.session_id == track.session_id:
                 if status.state in ("stopped", "estop") and track.stop_seq is None:
                     # The rig stopped on its own and its event and flagged samples have not
@@ -682,7 +703,11 @@ class Bridge:
             status = live.status if live is not None else None
             view = RigView(status.session_id, status.state, status.seq) if status else None
             outcome = self.tracker.claim(
-                event.session_id, Claim(event.seq, ("event", event)), ahead, view
+                event.session_id,
+                Claim(event.seq, ("event", event)),
+                ahead,
+                view,
+                self._unsettled(event.session_id),
             )
             if outcome.action is not Action.NONE:
                 if outcome.action is Action.REFUSE_AHEAD:
@@ -858,7 +883,9 @@ class Bridge:
         status = live.status if live is not None else None
         view = RigView(status.session_id, status.state, status.seq) if status else None
         seq = track.stop_seq if track.stop_seq is not None else track.max_seen
-        outcome = self.tracker.claim(track.session_id, Claim(seq, ("samples", seq)), False, view)
+        claim = Claim(seq, ("samples", seq))
+        unsettled = self._unsettled(track.session_id)
+        outcome = self.tracker.claim(track.session_id, claim, False, view, unsettled)
         if outcome.action is Action.NONE:  # not followed (cannot happen): as before
             outcome = Outcome(Action.APPLY, [Claim(seq, ("samples", seq))])
         if outcome.action is Action.HOLD:  # the next status of the rig says (and why)
@@ -878,6 +905,7 @@ class Bridge:
     # ------------------------------------------------------------------ persistence
 
     def _housekeeping(self, now: float) -> None:
+        self._settle_claims()
         self._mark_silent_rigs(now)
         self._expire_lost_rigs(now)
         if self._deferred or self.storage_error:
@@ -924,6 +952,20 @@ class Bridge:
                     self.writer.failed("session", exc)
                     return
         _metric_backlog(sum(t.pending_count() for t in self.tracks.values()))
+
+    def _settle_claims(self) -> None:
+        """A claim held while a status that ran the session was too recent is decided by
+        the rig's newest status once that has settled (the rig may have gone quiet after
+        ending the session)."""
+        for rig in self.tracker.claimed_rigs():
+            live = self.live.get(rig)
+            status = live.status if live is not None else None
+            if status is None or status.state == "running":
+                continue
+            view = RigView(status.session_id, status.state, status.seq)
+            for sid, outcome in self.tracker.status(rig, view, self._unsettled):
+                if outcome.action is not Action.STOP_RIG:
+                    self._carry_out(rig, sid, outcome, status)
 
     def _expire_lost_rigs(self, now: float) -> None:
         """A rig silent (no status, no telemetry) for longer than the grace period: its

@@ -8,6 +8,9 @@ The rules, all here:
   sample flagged stopped) while the rig's own status says it runs the session: a claim is
   held (``CLAIMED``) until a status of the rig built after it says whether the session still
   runs (the claim is refused, counted as ``event-contradicts-status``) or not (applied);
+* "not running" is believed only once no status that runs the session has come for
+  :data:`SETTLE_S` (one status that says otherwise among the rig's own, five a second, is
+  not enough: it may be forged);
 * a claim ahead of the rig's own sequence (:class:`server.bridge.guard.SequenceClock`) is
   refused at once (``seq-ahead``);
 * a rig silent (no status, no telemetry) for longer than the grace ends its sessions,
@@ -21,6 +24,7 @@ The rules, all here:
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -30,6 +34,9 @@ from typing import Any
 RACE = 50
 #: Sessions whose phase is remembered after they end (a late status, a dispute).
 REMEMBER = 1000
+#: s without a status that runs a session before a status that does not is believed (two
+#: and a half of the rig's status periods).
+SETTLE_S = 0.5
 
 
 class Phase(StrEnum):
@@ -115,27 +122,33 @@ class RigView:
         return self.session_id == session_id and self.state == "running"
 
 
-def classify_claim(session_id: str, seq: int, ahead: bool, view: RigView | None) -> Signal:
+def classify_claim(
+    session_id: str, seq: int, ahead: bool, view: RigView | None, unsettled: bool = False
+) -> Signal:
     """A claim that ``session_id`` ended or stopped at sample ``seq``: ``ahead`` when it
     leads the rig's own sequence (``SequenceClock.ahead``); ``view`` the rig's newest
-    status (``None``: none heard yet)."""
+    status (``None``: none heard yet); ``unsettled`` when a status that runs the session
+    came less than :data:`SETTLE_S` ago."""
     if ahead:
         return Signal.CLAIM_AHEAD
     if view is None:
         return Signal.CLAIM_UNCONFIRMED
     if not view.runs(session_id):
-        return Signal.CLAIM_CONFIRMED
+        return Signal.CLAIM_UNCONFIRMED if unsettled else Signal.CLAIM_CONFIRMED
     if view.seq > seq + RACE:
         return Signal.CLAIM_CONTRADICTED
     return Signal.CLAIM_UNCONFIRMED
 
 
-def classify_status(session_id: str, view: RigView, since: int | None) -> Signal:
+def classify_status(
+    session_id: str, view: RigView, since: int | None, unsettled: bool = False
+) -> Signal:
     """A status of the session's rig; ``since``: the sequence number after which a status
     that runs the session says the rig really runs it (the oldest held claim, or the end
-    the server recorded; ``None``: nothing to contradict)."""
+    the server recorded; ``None``: nothing to contradict); ``unsettled``: a status that
+    runs the session came less than :data:`SETTLE_S` ago (this one is not believed yet)."""
     if not view.runs(session_id):
-        return Signal.STATUS_OTHER
+        return Signal.STATUS_RUNS_BEFORE if unsettled else Signal.STATUS_OTHER
     if since is not None and view.seq > since + RACE:
         return Signal.STATUS_RUNS
     return Signal.STATUS_RUNS_BEFORE
@@ -201,12 +214,20 @@ class SessionTracker:
         t.phase, action = step(t.phase, signal)
         return action
 
-    def claim(self, session_id: str, claim: Claim, ahead: bool, view: RigView | None) -> Outcome:
+    def claim(
+        self,
+        session_id: str,
+        claim: Claim,
+        ahead: bool,
+        view: RigView | None,
+        unsettled: bool = False,
+    ) -> Outcome:
         """An end reported for a followed session (unknown: ``NONE``, the caller decides)."""
         t = self.sessions.get(session_id)
         if t is None:
             return Outcome(Action.NONE, [claim])
-        action = self._step(t, classify_claim(session_id, claim.seq, ahead, view))
+        signal = classify_claim(session_id, claim.seq, ahead, view, unsettled)
+        action = self._step(t, signal)
         if action is Action.HOLD:
             t.held.append(claim)
             return Outcome(action, [claim], t.phase)
@@ -215,9 +236,12 @@ class SessionTracker:
             return Outcome(action, sorted(claims, key=lambda c: c.seq), t.phase)
         return Outcome(action, [claim], t.phase)
 
-    def status(self, rig_id: str, view: RigView) -> list[tuple[str, Outcome]]:
+    def status(
+        self, rig_id: str, view: RigView, unsettled: Callable[[str], bool] = lambda _: False
+    ) -> list[tuple[str, Outcome]]:
         """A status of ``rig_id``: what it decides for each of the rig's followed sessions
-        that has held claims or that the server ended (``(session, outcome)``)."""
+        that has held claims or that the server ended (``(session, outcome)``);
+        ``unsettled(session)``: a status that runs it came less than :data:`SETTLE_S` ago."""
         out: list[tuple[str, Outcome]] = []
         for sid, t in list(self.sessions.items()):
             if t.rig_id != rig_id or (t.phase is Phase.RUNNING and not t.held):
@@ -226,7 +250,7 @@ class SessionTracker:
                 since: int | None = min(c.seq for c in t.held)
             else:
                 since = t.end_seq if t.end_seq is not None else -RACE - 1
-            action = self._step(t, classify_status(sid, view, since))
+            action = self._step(t, classify_status(sid, view, since, unsettled(sid)))
             if action in (Action.APPLY, Action.REFUSE_CONTRADICTED):
                 claims, t.held = sorted(t.held, key=lambda c: c.seq), []
                 if claims:
@@ -237,6 +261,10 @@ class SessionTracker:
                     out.append((sid, Outcome(Action.REFUSE_CONTRADICTED, claims, t.phase)))
                 out.append((sid, Outcome(action, [], t.phase)))
         return out
+
+    def claimed_rigs(self) -> set[str]:
+        """Rigs with a session whose claim waits for their status."""
+        return {t.rig_id for t in self.sessions.values() if t.phase is Phase.CLAIMED}
 
     def lost(self, session_id: str) -> Outcome:
         """The session's rig has been silent for longer than the grace."""

@@ -142,7 +142,7 @@ def _stop_and_check(c: Clinic) -> dict[str, Any]:
     header = csv[0].split(",")
     rows = [line.split(",") for line in csv[1:]]
     seq = np.array([int(r[header.index("seq")]) for r in rows])
-    f_h = np.array([float(r[header.index("f_h_0")]) for r in rows], dtype=np.float32)
+    f_h = np.array([float(r[header.index("f_h_0_N")]) for r in rows], dtype=np.float32)
     order = np.argsort(own["seq"])
     assert np.array_equal(seq, own["seq"][order].astype(np.int64))
     step = 2.0**-7  # N: the resolution f_h is stored at (server.sessions.store)
@@ -575,3 +575,32 @@ def test_a_session_the_server_ended_that_the_rig_still_runs_is_stopped_and_said_
     assert "aborted (closed on the server)" in words
     audit = c.client.get(f"/api/audit?entity=session&entity_id={c.session_id}").json()
     assert "rig_stopped_by_server" in [a["action"] for a in audit]
+
+
+def test_a_forged_end_with_a_forged_status_to_confirm_it_still_changes_nothing(
+    clinic: Clinic, thief: zenoh.Session
+) -> None:
+    """The thief also forges the rig's status (idle, just after its forged end): one status
+    among the rig's own, which run the session five times a second, is not believed."""
+    from controller.protocol import Status
+    from controller.protocol.messages import LoopStats
+
+    c = clinic
+    contradicted = _violations(c.client, "event-contradicts-status")
+    seq = c.rig.core.seq + 10
+    loop = LoopStats(rate_hz=1000.0, ticks=seq, period_mean_us=1000.0, jitter_p50_us=1.0,
+                     jitter_p99_us=5.0, jitter_max_us=9.0, overruns=0, queue_depth=0,
+                     dropped_samples=0, frames_sent=seq // 50, frames_held=100,
+                     malformed_messages=0)  # fmt: skip
+    end = Event(kind="session_ended", t=seq / 1000.0, seq=seq, session_id=c.session_id,
+                detail="completed", snapshot={"last_seq": seq})  # fmt: skip
+    idle = Status(rig="rig-A", state="idle", seq=seq + 60, t=seq / 1000.0 + 0.06, loop=loop)
+    thief.put(A.event, encode(end))
+    thief.put(A.status, encode(idle))
+    _after(c, thief, "canary-1")
+    wait_for(lambda: _violations(c.client, "event-contradicts-status") > contradicted)
+    body = _detail(c)
+    assert body["state"] == "running", body["reason"]
+    assert _rig_ran_it(c)
+    ended = _stop_and_check(c)
+    assert [e for e in ended["events"] if e["seq"] == seq] == []

@@ -151,3 +151,23 @@ def test_a_silent_rig_ends_its_session_and_unknown_sessions_are_the_callers() ->
     assert t.lost("s1").action is A.ABORT_LOST and t.phase("s1") is P.ENDED
     assert t.claim("nope", Claim(1), False, None).action is A.NONE
     assert t.lost("nope").action is A.NONE
+
+
+def test_not_running_is_believed_only_once_the_statuses_that_run_it_have_settled() -> None:
+    """A forged status saying the rig no longer runs the session, among the rig's own that
+    run it five times a second, confirms nothing."""
+    t = SessionTracker()
+    t.follow("s1", "rig-1")
+    claim = Claim(1000, ("event", "forged end"))
+    stopped = RigView("", "idle", 1100)
+    assert t.claim("s1", claim, False, stopped, unsettled=True).action is A.HOLD
+    assert t.status("rig-1", stopped, lambda _: True) == []  # still unsettled: held
+    assert t.claimed_rigs() == {"rig-1"}
+    [(_, out)] = t.status("rig-1", RigView("s1", "running", 1200), lambda _: True)
+    assert out.action is A.REFUSE_CONTRADICTED and t.claimed_rigs() == set()
+    # A real end: the statuses that run it stop coming; once settled, it is applied.
+    assert t.claim("s1", Claim(1300), False, stopped, unsettled=True).action is A.HOLD
+    [(_, out)] = t.status("rig-1", stopped, lambda _: False)
+    assert out.action is A.APPLY
+    assert classify_claim("s1", 1, False, stopped, unsettled=True) is S.CLAIM_UNCONFIRMED
+    assert classify_status("s1", stopped, 1, unsettled=True) is S.STATUS_RUNS_BEFORE
