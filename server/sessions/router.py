@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -31,7 +31,7 @@ from server.deps import (
 )
 from server.errors import DomainError, not_found
 from server.patients.models import Patient
-from server.sessions import service
+from server.sessions import export, service
 from server.sessions.models import SessionNote, SessionState, TherapySession
 from server.sessions.schemas import (
     CommandResult,
@@ -520,29 +520,78 @@ def _law(params: dict[str, Any]) -> Any:
     return LawParams(**known)
 
 
-@router.get("/sessions/{session_id}/export.csv")
-def export_csv(session_id: SessionIdPath, user: Staff, db: DB) -> StreamingResponse:
-    """Every stored sample at full rate, as CSV, one row per control period, in SI units:
-    ``seq`` (sample number), ``t`` (s since the rig's process started, exact), ``q_0, q_1``
-    (joint angles, rad), ``qd_0, qd_1`` (rad/s), ``x_0, x_1`` (hand position in the rig's
-    base frame, m), ``x_des_0, x_des_1`` (the path's desired point, m), ``f_h_0, f_h_1``
-    (the patient's measured force, N), ``f_allowed_0, f_allowed_1`` (the part of it the law
-    lets act, N), ``tau_0, tau_1`` (commanded joint torques, N·m), ``region`` (0 H-DR, 1
-    R-DR, 2 TS-SR, 3 SS-SR), ``sector`` (0 RR, 1 PR, 2 CR: the interaction controller's
-    sector), ``k_p`` (restoring stiffness applied, N/m), ``w`` (the path's clock rate, 0–1)
-    and ``flags`` (bits: 1 guard, 2 torque limit, 4 force limit, 8 stopped, 16 emergency
-    stop, 32 fault, 64 in a session, 128 parameter change fading in). About 170 bytes per
-    row: a 30-minute session is about 300 MB."""
+def _export(
+    request: Request, session_id: str, produce: Callable[[Any, str], Iterator[bytes]]
+) -> Iterator[bytes]:
+    """``produce``'s bytes from a database session of the export's own: the request's unit
+    of work ends when the handler returns, before a long download has been streamed."""
+    with request.app.state.db.sessions() as db:
+        yield from produce(db, session_id)
+
+
+def _attachment(row: TherapySession, suffix: str) -> dict[str, str]:
+    return {"Content-Disposition": f'attachment; filename="session-{row.id}{suffix}"'}
+
+
+_CSV = {200: {"content": {"text/csv": {}}, "description": "CSV, its header first"}}
+
+
+@router.get(
+    "/sessions/{session_id}/export.csv",
+    response_class=StreamingResponse,
+    responses=_CSV,  # type: ignore[arg-type]
+    description=(
+        "Every stored sample at full rate, as CSV, one row per control period, in SI units, "
+        "each column named with its unit: " + export.COLUMN_HELP + " About 170 bytes per "
+        "row (a 30-minute session is about 300 MB), streamed from the stored chunks."
+    ),
+)
+def export_csv(
+    session_id: SessionIdPath, request: Request, user: Staff, db: DB
+) -> StreamingResponse:
+    """Every stored sample at full rate, as CSV (streamed)."""
     row = _session(db, session_id)
-    chunks = list(service.iter_chunks(db, row.id))
+    return StreamingResponse(
+        _export(request, row.id, export.full_rate_csv),
+        media_type="text/csv",
+        headers=_attachment(row, ".csv"),
+    )
 
-    def lines() -> Iterator[str]:
-        yield service.csv_header()
-        for chunk in chunks:
-            yield from service.csv_rows(chunk)
 
-    headers = {"Content-Disposition": f'attachment; filename="session-{row.id}.csv"'}
-    return StreamingResponse(lines(), media_type="text/csv", headers=headers)
+@router.get(
+    "/sessions/{session_id}/export-50hz.csv",
+    response_class=StreamingResponse,
+    responses=_CSV,  # type: ignore[arg-type]
+)
+def export_summary_csv(
+    session_id: SessionIdPath, request: Request, user: Staff, db: DB
+) -> StreamingResponse:
+    """The session at 50 Hz (one sample every 20 ms: time, hand and desired position, the
+    patient's and the allowed force, region, sector, stiffness, flags), as CSV with units in
+    the column names: what a spreadsheet wants, about a twentieth of the full-rate file."""
+    row = _session(db, session_id)
+    return StreamingResponse(
+        _export(request, row.id, export.summary_csv),
+        media_type="text/csv",
+        headers=_attachment(row, "-50hz.csv"),
+    )
+
+
+@router.get(
+    "/sessions/{session_id}/export.parquet",
+    response_class=Response,
+    responses={200: {"content": {"application/vnd.apache.parquet": {}}}},
+)
+def export_parquet(session_id: SessionIdPath, user: Staff, db: DB) -> Response:
+    """Every stored sample at full rate as one Parquet file (columnar, zstd; the columns of
+    the CSV export with their units, float32 sensors and the exact float64 time), for
+    analysis tools (pandas, polars, R's arrow, DuckDB). About 5 bytes per sample."""
+    row = _session(db, session_id)
+    return Response(
+        export.parquet_bytes(db, row.id),
+        media_type="application/vnd.apache.parquet",
+        headers=_attachment(row, ".parquet"),
+    )
 
 
 #: seconds of a running session's history a live stream starts with (the live page's window)

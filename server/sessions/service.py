@@ -31,24 +31,6 @@ from server.sessions.models import (
 )
 from server.sessions.store import SUMMARY_DTYPE, decode_chunk, read_summary
 
-#: The telemetry columns a CSV export carries, in order (vectors as _0/_1).
-CSV_FIELDS = (
-    "seq",
-    "t",
-    "q",
-    "qd",
-    "x",
-    "x_des",
-    "f_h",
-    "f_allowed",
-    "tau",
-    "region",
-    "sector",
-    "k_p",
-    "w",
-    "flags",
-)
-
 
 def create_session(
     db: Session,
@@ -262,37 +244,6 @@ def overview(
         while len(_overview_cache) > OVERVIEW_CACHE_SIZE:
             _overview_cache.popitem(last=False)
     return body
-
-
-def csv_rows(samples: NDArray[np.void]) -> Iterator[str]:
-    """CSV lines (no header) of samples."""
-    columns: list[NDArray[Any]] = []
-    for name in CSV_FIELDS:
-        col = samples[name]
-        if col.ndim == 2:
-            columns.extend(col[:, i] for i in range(col.shape[1]))
-        else:
-            columns.append(col)
-    for row in zip(*columns, strict=True):
-        yield ",".join(_fmt(v) for v in row) + "\n"
-
-
-def csv_header() -> str:
-    names: list[str] = []
-    for name in CSV_FIELDS:
-        shape = SAMPLE_DTYPE[name].shape
-        names.extend([f"{name}_{i}" for i in range(shape[0])] if shape else [name])
-    return ",".join(names) + "\n"
-
-
-def _fmt(value: Any) -> str:
-    """A CSV cell: float32 columns (sensors) at their 7 digits; float64 (``t``, s since the
-    rig started, which needs µs over days) as the shortest exact decimal."""
-    if isinstance(value, np.float64):
-        return repr(float(value))
-    if isinstance(value, np.floating):
-        return f"{float(value):.7g}"
-    return str(value)
 
 
 def events_of(db: Session, session_id: str) -> list[SessionEvent]:

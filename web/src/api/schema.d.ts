@@ -632,6 +632,28 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/sessions/{session_id}/export-50hz.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Export Summary Csv
+         * @description The session at 50 Hz (one sample every 20 ms: time, hand and desired position, the
+         *     patient's and the allowed force, region, sector, stiffness, flags), as CSV with units in
+         *     the column names: what a spreadsheet wants, about a twentieth of the full-rate file.
+         */
+        get: operations["export_summary_csv_api_sessions__session_id__export_50hz_csv_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/sessions/{session_id}/export.csv": {
         parameters: {
             query?: never;
@@ -641,19 +663,31 @@ export interface paths {
         };
         /**
          * Export Csv
-         * @description Every stored sample at full rate, as CSV, one row per control period, in SI units:
-         *     ``seq`` (sample number), ``t`` (s since the rig's process started, exact), ``q_0, q_1``
-         *     (joint angles, rad), ``qd_0, qd_1`` (rad/s), ``x_0, x_1`` (hand position in the rig's
-         *     base frame, m), ``x_des_0, x_des_1`` (the path's desired point, m), ``f_h_0, f_h_1``
-         *     (the patient's measured force, N), ``f_allowed_0, f_allowed_1`` (the part of it the law
-         *     lets act, N), ``tau_0, tau_1`` (commanded joint torques, N·m), ``region`` (0 H-DR, 1
-         *     R-DR, 2 TS-SR, 3 SS-SR), ``sector`` (0 RR, 1 PR, 2 CR: the interaction controller's
-         *     sector), ``k_p`` (restoring stiffness applied, N/m), ``w`` (the path's clock rate, 0–1)
-         *     and ``flags`` (bits: 1 guard, 2 torque limit, 4 force limit, 8 stopped, 16 emergency
-         *     stop, 32 fault, 64 in a session, 128 parameter change fading in). About 170 bytes per
-         *     row: a 30-minute session is about 300 MB.
+         * @description Every stored sample at full rate, as CSV, one row per control period, in SI units, each column named with its unit: `seq` (sample number), `t_s` (s since the rig's process started, exact), `q_0_rad, q_1_rad` (joint angles), `qd_0_rad_s, qd_1_rad_s`, `x_0_m, x_1_m` (hand position in the rig's base frame), `x_des_0_m, x_des_1_m` (the path's desired point), `f_h_0_N, f_h_1_N` (the patient's measured force), `f_allowed_0_N, f_allowed_1_N` (the part of it the law lets act), `tau_0_Nm, tau_1_Nm` (commanded joint torques), `region` (0 H-DR, 1 R-DR, 2 TS-SR, 3 SS-SR), `sector` (0 RR, 1 PR, 2 CR: the interaction controller's sector), `k_p_N_m` (restoring stiffness applied), `w` (the path's clock rate, 0–1) and `flags` (bits: 1 guard, 2 torque limit, 4 force limit, 8 stopped, 16 emergency stop, 32 fault, 64 in a session, 128 parameter change fading in). About 170 bytes per row (a 30-minute session is about 300 MB), streamed from the stored chunks.
          */
         get: operations["export_csv_api_sessions__session_id__export_csv_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/export.parquet": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Export Parquet
+         * @description Every stored sample at full rate as one Parquet file (columnar, zstd; the columns of
+         *     the CSV export with their units, float32 sensors and the exact float64 time), for
+         *     analysis tools (pandas, polars, R's arrow, DuckDB). About 5 bytes per sample.
+         */
+        get: operations["export_parquet_api_sessions__session_id__export_parquet_get"];
         put?: never;
         post?: never;
         delete?: never;
@@ -3761,7 +3795,93 @@ export interface operations {
             };
         };
     };
+    export_summary_csv_api_sessions__session_id__export_50hz_csv_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description the session's id (UUID) */
+                session_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description CSV, its header first */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv": unknown;
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
     export_csv_api_sessions__session_id__export_csv_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                /** @description the session's id (UUID) */
+                session_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description CSV, its header first */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/csv": unknown;
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    export_parquet_api_sessions__session_id__export_parquet_get: {
         parameters: {
             query?: never;
             header?: never;
@@ -3779,7 +3899,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": unknown;
+                    "application/vnd.apache.parquet": unknown;
                 };
             };
             /** @description the request was refused (problem details) */

@@ -127,6 +127,29 @@ function csvSize(samples: number): string {
   return mb < 1 ? `${Math.max(1, Math.round(mb * 1000))} kB` : `${mb < 10 ? mb.toFixed(1) : Math.round(mb)} MB`;
 }
 
+/** The session's data, together: a spreadsheet's 50 Hz CSV, every sample as CSV or
+ * Parquet, and the patient's FHIR record (the PDF report sits beside the title). */
+function Exports({ session: s }: { session: SessionDetail }) {
+  const n = s.samples_stored ?? 0;
+  return (
+    <div class="row exports" data-testid="exports">
+      <span class="muted">Download:</span>
+      <a class="button secondary" href={`/api/sessions/${s.id}/export-50hz.csv`} download data-testid="csv-50hz">
+        Spreadsheet (CSV, 50 rows a second{n ? `, about ${csvSize(n / 20)}` : ""})
+      </a>
+      <a class="button secondary" href={`/api/sessions/${s.id}/export.csv`} download data-testid="csv">
+        Export CSV (every sample{n ? `, about ${csvSize(n)}` : ""})
+      </a>
+      <a class="button secondary" href={`/api/sessions/${s.id}/export.parquet`} download data-testid="parquet">
+        Parquet for analysis (every sample)
+      </a>
+      <a class="button secondary" href={`/api/patients/${s.patient_id}/fhir`} download data-testid="fhir">
+        The patient's FHIR record
+      </a>
+    </div>
+  );
+}
+
 type ParamChange = Schemas["ParamChangeOut"];
 type Radii = { a_h: number; a_i: number; a_r: number; a_t: number };
 /** The radii (m) in force from ``from`` (s from the session's first sample) on; ``null`` where
@@ -268,9 +291,6 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
           Session of {s.patient_name ?? "—"} <span class="muted">{s.patient_code} · {fmtDate(s.started_at ?? s.created_at)}</span>
         </h1>
         <div class="row">
-          <a class="button secondary" href={`/api/sessions/${s.id}/export.csv`} download data-testid="csv">
-            Export CSV (every sample{s.samples_stored ? `, about ${csvSize(s.samples_stored)}` : ""})
-          </a>
           {["completed", "stopped", "aborted"].includes(s.state) && <ReportLink sessionId={s.id} />}
           <a class="button secondary" href={`/patients/${s.patient_id}`}>
             The patient
@@ -281,6 +301,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
         State <strong>{s.state}</strong>
         {s.reason && s.reason !== s.state ? ` (${s.reason})` : ""} on {s.rig_id}; {ahSummary(s)}; {s.samples_stored} samples stored.
       </p>
+      <Exports session={s} />
       <ErrorBox error={series.error} />
       <div class="two-col">
         <section class="card">
