@@ -232,10 +232,18 @@ def _quantise(
             k[:, part] = values
             continue
         if base.itemsize == 8:  # t: residuals from the nominal grid
-            scaled = (values - (t_ref + index * period)[:, None]) * scales[part]
+            grid = (t_ref + index * period)[:, None]
+            scaled = (values - grid) * scales[part]
+            bad = ~(np.abs(scaled) <= _LIMIT)  # NaN, ±inf, too large
+            # ... and any stamp the decoder's float64 sum would not bring back within half
+            # a step (a huge grid beside a small stamp loses the residual's last bits)
+            with np.errstate(invalid="ignore", over="ignore"):
+                back = grid + np.rint(scaled) / scales[part]
+                slack = 0.5 / scales[part] + 8.0 * np.spacing(np.abs(values))
+                bad |= ~(np.abs(back - values) <= slack)
         else:
             scaled = values * scales[part]  # float32 → float64, exactly
-        bad = ~(np.abs(scaled) <= _LIMIT)  # NaN, ±inf, too large
+            bad = ~(np.abs(scaled) <= _LIMIT)  # NaN, ±inf, too large
         k[:, part] = np.rint(scaled)  # bad entries are replaced below
         if not bad.any():
             continue
