@@ -10,8 +10,10 @@ therefore projects every update onto a closed convex set ``Ω`` of plausible par
     (:meth:`controller.arm.planar2.TwoLinkParams.plausible_set`); ``K`` (2-link layout
     only) the inertia cone ``θ₁(θ₀ − θ₁) − θ₂² ≥ ε``. For the 2-link arm
     ``det M̂(q) = θ₀θ₁ − θ₁² − θ₂² cos² q₂ ≥ θ₁(θ₀ − θ₁) − θ₂²``, so on ``K`` (with ``θ₁ > 0``
-    from ``B``) the estimated inertia matrix is positive definite at every ``q``, with
-    ``det M̂ ≥ ε``.
+    from ``B``) the estimated inertia matrix is positive definite at every ``q``. What the
+    law keeps is ``f ≥ ε/2`` (``det M̂ ≥ ε/2``): the clip is accepted down to ``ε/2``, and
+    below it the update is projected onto ``f ≥ ε``, a hysteresis that keeps an estimate
+    riding the cone from running the active-set search on every tick.
 
 Projection in the metric of the Lyapunov function, ``‖v‖²_{L⁻¹} = Σ vᵢ²/Lᵢ``, exact: onto
 ``B`` it is a clip per coordinate (``L`` is diagonal); onto ``K`` it follows from the

@@ -144,3 +144,31 @@ def test_unbounded_set_is_the_plain_update() -> None:
     gains = np.asarray(PARAMS.adaptation_for(5))
     Y = ARM.regressor(q, qd, result.ref.qd_r, result.ref.qdd_r)
     np.testing.assert_allclose(result.state.theta_hat, theta - 1e-3 * gains * (Y.T @ result.ref.s))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.floats(2e-5, 1e-4), gains)
+def test_an_estimate_riding_the_cone_keeps_half_the_margin_with_hysteresis(
+    step: float, g: np.ndarray
+) -> None:
+    """What the law keeps is ``f ≥ ε/2``; a projection lands on ``f ≥ ε``. The band between
+    is a hysteresis: an estimate pushed steadily into the cone is projected once per
+    crossing of the band, not on every tick (the active-set search costs some 35 times a
+    whole compiled step), and both sets contain every plausible arm, so the projection
+    still never moves ``θ̂`` away from the true ``θ``."""
+    eps = SET.inertia_margin
+    assert eps is not None
+    theta = SET.project(ARM.theta(), np.array([0.30, 0.15, 0.2, 1.4, 0.5]), g)
+    assert inertia_function(theta) >= eps * (1 - 1e-9)  # on the cone, from below it
+    push = np.array([-1.0, 1.0, 1.0, 0.0, 0.0]) * step  # lowers f = θ₁(θ₀ − θ₁) − θ₂²
+    projections = 0
+    for _ in range(1000):
+        update = theta + push
+        clip = np.clip(update, LO, HI)
+        theta = SET.project(theta, update, g)
+        assert SET.contains(theta)
+        assert inertia_function(theta) >= 0.5 * eps - 1e-15
+        if not np.array_equal(theta, clip):
+            projections += 1
+            assert inertia_function(theta) >= eps * (1 - 1e-9)
+    assert 1 <= projections <= 1000 // 10
