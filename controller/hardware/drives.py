@@ -301,7 +301,12 @@ class DriveBus:
         self.network.send_message(0x700 + self.rig.can.controller_node_id, bytes([NMT_OPERATIONAL]))
 
     def heartbeat_age(self, now: float) -> list[float]:
-        """Seconds since each drive's last heartbeat (message time stamps, ``time.time``)."""
+        """Seconds since each drive's last heartbeat (message time stamps, ``time.time``);
+        zeros while frames still wait in the interface's receive queue (one python-can
+        keeps in the process, as the virtual bus does): this process lagging, not a drive."""
+        queue = getattr(self.network.bus, "queue", None)
+        if queue is not None and hasattr(queue, "empty") and not queue.empty():
+            return [0.0] * len(self.drives)
         return [now - (d.node.nmt.timestamp or 0.0) for d in self.drives]
 
     def close(self) -> None:

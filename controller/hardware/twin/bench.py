@@ -9,8 +9,10 @@ the same bus channel and the sensor's address and cannot tell them from hardware
 Each SYNC (on the bench's own canopen notifier thread, not the control loop's): the drives
 take their RPDO, the plant steps one period with the torques the drives apply, the drives
 answer with their TPDOs and the sensor sends a record. A monitor thread runs the drives'
-heartbeat consumers and, when no SYNC comes (a frozen controller), keeps the physics going
-so the drives' own fault reaction is seen to stop the robot.
+heartbeat consumers and, when no SYNC comes (a frozen controller) and a drive is no longer
+operation enabled (its fault reaction), keeps the physics going so the drives' own fault
+reaction is seen to stop the robot; while they are enabled the plant steps only on SYNC
+(a loaded desktop's stall of the loop is a pause of the bench's time, not a drift).
 """
 
 from __future__ import annotations
@@ -185,7 +187,9 @@ class HilBench:
                     and drive.state not in ("FAULT", "FAULT REACTION ACTIVE")
                 ):
                     drive.fault(HEARTBEAT_ERROR)
-            if self.steps and time.monotonic() - self.last_sync > 200.0 * self.period:
+            reacting = any(d.state != "OPERATION ENABLED" for d in self.drives)
+            silent = time.monotonic() - self.last_sync > 200.0 * self.period
+            if self.steps and silent and reacting:
                 with self._lock:
                     for _ in range(2):  # about real time at the monitor's rate
                         self._step()
