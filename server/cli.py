@@ -112,13 +112,18 @@ def _cmd_server(args: argparse.Namespace) -> int:
     app = create_app(settings)
     attach(app)
     # viser's frames are compressed already: deflating them again costs ~0.1 ms a frame
-    uvicorn.run(
-        app,
-        host=settings.host,
-        port=settings.port,
-        log_level="info",
-        ws_per_message_deflate=False,
-    )
+    try:
+        uvicorn.run(
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level="info",
+            ws_per_message_deflate=False,
+        )
+    finally:
+        from server.insight import worker
+
+        worker.shutdown()  # no child process outlives the server
     return 0
 
 

@@ -311,13 +311,15 @@ def seed_history(
                     params=params, exercise=exercise,
                 )  # fmt: skip
                 simulated.append((i, values, samples))
-            with db.writer() as session:
-                if session.get(Rig, DEMO_RIG) is None:
-                    session.add(Rig(id=DEMO_RIG, name="demo rig (simulated)"))
-                patient = session.scalar(select(Patient).where(Patient.code == code))
-                if patient is None:
-                    continue
-                for i, values, samples in simulated:
+            # One short writer transaction per session (its chunks and metrics): a running
+            # server's writers never wait out the busy timeout ("database is locked").
+            for i, values, samples in simulated:
+                with db.writer() as session:
+                    if session.get(Rig, DEMO_RIG) is None:
+                        session.add(Rig(id=DEMO_RIG, name="demo rig (simulated)"))
+                    patient = session.scalar(select(Patient).where(Patient.code == code))
+                    if patient is None:
+                        break
                     started = _started(now, len(history), i)
                     row = TherapySession(
                         id=demo_session_id(code, i),
@@ -350,8 +352,8 @@ def seed_history(
                     session.flush()
                     finalise_session(session, row.id)
                     row.state = SessionState.COMPLETED.value
-                session.commit()
-            added += len(simulated)
+                    session.commit()
+                added += 1
     finally:
         db.engine.dispose()
     return added
@@ -391,7 +393,7 @@ def drive_session(base: str, rig: str, seconds: float) -> dict[str, Any]:
         )
         r.raise_for_status()
         client.headers["X-CSRF-Token"] = r.json()["csrf_token"]
-        end = time.monotonic() + 15.0
+        end = time.monotonic() + 120.0  # a rig started just now compiles its loop first
         while time.monotonic() < end:
             if any(x["id"] == rig and x["online"] for x in client.get("/api/rigs").json()):
                 break
@@ -455,9 +457,17 @@ def run(
 ) -> int:
     """Start the controller and the server; serve until Ctrl-C (or drive one session).
 
-    The demo history is simulated in the background while the controller and the server
-    start (its progress printed line by line); with ``duration`` it is waited for before
-    the session is driven."""
+    The demo history is simulated in the background while the server starts (its progress
+    printed line by line); the rig's controller starts when it is done, so the seeding's
+    load never stalls the rig's loop into a watchdog stop. With ``duration`` the session is
+    driven after both. SIGTERM ends the demo as Ctrl-C does: its children end with it."""
+    import signal
+
+    def _terminate(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     began = time.monotonic()
     print("rehab demo: preparing the demo database and sign-ins …", flush=True)
     import uvicorn
@@ -476,37 +486,30 @@ def run(
     endpoint = f"tls/127.0.0.1:{rig_port}"
     pki_dir = _demo_pki(var / "pki-demo")
     controller_log = (var / "controller.log").resolve()
-    controller = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "server.cli",
-            "controller",
-            "--sim",
-            "--rig",
-            DEMO_RIG,
-            "--listen",
-            endpoint,
-            "--patient",
-            "tremor",
-            "--journal",
-            str(var / "journal"),
-            "--overrun-streak",  # the demo shares a desktop machine: tolerate hiccups
-            "200",
-            "--watchdog",  # a simulated rig: a 2 s stall of a busy desktop is not a fault
-            "2",
-            "--pki",
-            str(pki_dir),
-        ],
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    assert controller.stdout is not None
-    threading.Thread(
-        target=_relay_controller, args=(controller.stdout, controller_log), daemon=True
-    ).start()
+    argv = [
+        sys.executable,
+        "-m",
+        "server.cli",
+        "controller",
+        "--sim",
+        "--rig",
+        DEMO_RIG,
+        "--listen",
+        endpoint,
+        "--patient",
+        "tremor",
+        "--journal",
+        str(var / "journal"),
+        "--overrun-streak",  # the demo shares a desktop machine: tolerate hiccups
+        "200",
+        "--watchdog",  # a simulated rig: a 2 s stall of a busy desktop is not a fault
+        "2",
+        "--pki",
+        str(pki_dir),
+    ]
+    rig = _Rig(argv, controller_log)
+    if seeder is None:
+        rig.start()
     settings = Settings(
         database_url=database_url,
         demo=True,
@@ -532,6 +535,7 @@ def run(
         print(
             f"  simulated rig '{DEMO_RIG}' on {endpoint} (mutual TLS + access control, "
             f"throw-away CA in {pki_dir}); its log: {controller_log}"
+            + ("; it starts when the demo data is ready" if seeder is not None else "")
         )
         print(f"  data: {database_url} (demo mode: not for patient data)")
         if seeder is not None:
@@ -541,7 +545,9 @@ def run(
                 "simulated in the background (progress below); each patient's history and "
                 "progress appear when theirs is done"
             )
-            threading.Thread(target=_report_seeder, args=(seeder, base, began), daemon=True).start()
+            threading.Thread(
+                target=_report_seeder, args=(seeder, base, began, rig), daemon=True
+            ).start()
         print("  Ctrl-C stops the demo\n", flush=True)
         if duration is not None:
             if seeder is not None:
@@ -550,6 +556,7 @@ def run(
                         raise RuntimeError("simulating the demo history failed (see above)")
                 except subprocess.TimeoutExpired:
                     raise RuntimeError("simulating the demo history took over 600 s") from None
+            rig.started.wait(timeout=60.0)
             body = drive_session(base, DEMO_RIG, duration)
             m = body["metrics"]
             tf = "  ".join(f"{k} {v * 100:.1f}%" for k, v in m["time_fraction"].items())
@@ -575,7 +582,7 @@ def run(
     finally:
         server.should_exit = True
         thread.join(timeout=10.0)
-        for child in (seeder, controller):
+        for child in (seeder, rig.stop()):
             if child is None or child.poll() is not None:
                 continue
             child.terminate()
@@ -583,11 +590,49 @@ def run(
                 child.wait(timeout=10.0)
             except subprocess.TimeoutExpired:
                 child.kill()
+        from server.insight import worker
+
+        worker.shutdown()  # the what-if worker and the resource tracker end with the demo
 
 
-def _report_seeder(seeder: subprocess.Popen[str], base: str, began: float) -> None:
+class _Rig:
+    """The demo rig's controller process: started once (now, or when the seeding is done),
+    never after :meth:`stop`."""
+
+    def __init__(self, argv: list[str], log_path: Path) -> None:
+        self.argv, self.log_path = argv, log_path
+        self.process: subprocess.Popen[str] | None = None
+        self.started = threading.Event()
+        self._lock = threading.Lock()
+        self.stopping = False
+
+    def start(self) -> None:
+        with self._lock:
+            if self.stopping or self.process is not None:
+                return
+            self.process = subprocess.Popen(
+                self.argv,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
+        assert self.process.stdout is not None
+        threading.Thread(
+            target=_relay_controller, args=(self.process.stdout, self.log_path), daemon=True
+        ).start()
+        self.started.set()
+
+    def stop(self) -> subprocess.Popen[str] | None:
+        """No start from now on; the process to end, if one started."""
+        with self._lock:
+            self.stopping = True
+            return self.process
+
+
+def _report_seeder(seeder: subprocess.Popen[str], base: str, began: float, rig: _Rig) -> None:
     """One line when the background seeding ends: done (with the dashboard's address) or
-    failed."""
+    failed; then the rig starts."""
     code = seeder.wait()
     if code == 0:
         print(
@@ -597,6 +642,9 @@ def _report_seeder(seeder: subprocess.Popen[str], base: str, began: float) -> No
         )
     elif code > 0:
         print(f"rehab demo: simulating the demo history failed (exit {code})", file=sys.stderr)
+    if not rig.stopping:
+        print(f"rehab demo: starting the simulated rig '{DEMO_RIG}'", flush=True)
+        rig.start()
 
 
 def _seed_main(argv: Sequence[str]) -> int:

@@ -33,6 +33,12 @@ def test_demo_runs_a_session_end_to_end_and_again_on_its_own_data(tmp_path: Path
     assert " seq " not in first.stdout + first.stderr
     assert (tmp_path / "var" / "controller.log").exists()
     assert "0 missing" in first.stdout
+    # the rig starts once the history is stored (its load never trips the rig's watchdog),
+    # and the seeding's writes never lock the server out
+    out = first.stdout
+    assert out.index("demo data ready") < out.index("starting the simulated rig 'rig-1'")
+    assert "database is locked" not in first.stdout + first.stderr
+    assert "watchdog" not in first.stdout + first.stderr
     assert (tmp_path / "var" / "demo.db").exists()
     again = _demo(tmp_path)  # the rig is remembered as seen: it must be waited for anyway
     assert again.returncode == 0, again.stdout + again.stderr
@@ -113,3 +119,65 @@ def test_demo_history_is_simulated_stored_and_finalised_once(tmp_path: Path) -> 
                 assert entry.reason
         assert changes_seen == {"keep", "widen", "narrow"}  # the demo shows all three
     db.engine.dispose()
+
+
+def _children(pid: int) -> set[int]:
+    """Every living descendant of ``pid`` (from /proc)."""
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    found, todo = set(), [pid]
+    while todo:
+        parent = todo.pop()
+        for child, ppid in parents.items():
+            if ppid == parent and child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_sigterm_ends_the_demo_and_every_child_it_started(tmp_path: Path) -> None:
+    """On its first start the demo has a seeder, the server's what-if worker and
+    multiprocessing's resource tracker as children (the rig starts after the seeding);
+    SIGTERM ends the demo and all of them."""
+    import signal
+    import time
+
+    command = [sys.executable, "-m", "server.cli", "demo",
+               "--port", str(free_port()), "--rig-port", str(free_port())]  # fmt: skip
+    demo = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, text=True)
+    try:
+        assert demo.stdout is not None
+        for line in demo.stdout:
+            if "rehab demo is running" in line:
+                break
+        children: set[int] = set()
+        end = time.monotonic() + 120.0
+        while len(children) < 3 and time.monotonic() < end:  # seeder, worker, tracker
+            children |= _children(demo.pid)
+            time.sleep(0.2)
+        assert len(children) >= 3, children  # the path: the children exist
+        demo.send_signal(signal.SIGTERM)
+        assert demo.wait(timeout=120) == 0
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    end = time.monotonic() + 30.0
+    while any(_alive(c) for c in children) and time.monotonic() < end:
+        time.sleep(0.2)
+    left = {c: Path(f"/proc/{c}/cmdline").read_bytes()[:120] for c in children if _alive(c)}
+    for pid in left:  # leave nothing behind for the next test
+        subprocess.run(["kill", "-9", str(pid)], check=False)
+    assert left == {}, left

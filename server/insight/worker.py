@@ -34,7 +34,16 @@ from contextlib import contextmanager
 from multiprocessing import get_context
 from typing import Any
 
-__all__ = ["BusyError", "OverrunError", "ReplayPool", "UserBusyError", "job", "pool", "warm"]
+__all__ = [
+    "BusyError",
+    "OverrunError",
+    "ReplayPool",
+    "UserBusyError",
+    "job",
+    "pool",
+    "shutdown",
+    "warm",
+]
 
 log = logging.getLogger("rehab.insight")
 
@@ -224,6 +233,8 @@ class ReplayPool:
                 self._users.discard(user)
 
     def shutdown(self) -> None:
+        """End the worker and do not warm another."""
+        self._keep_warm = False
         self._discard()
 
 
@@ -252,6 +263,14 @@ def pool() -> ReplayPool:
     if not _POOL:
         _POOL.append(ReplayPool())
     return _POOL[0]
+
+
+def shutdown() -> None:
+    """At the end of a server process: end the replay worker (its warm-up may run for tens
+    of seconds, and a worker outlived ``rehab server`` with ~230 MB). multiprocessing's
+    resource tracker then ends with the process: the worker no longer holds it open."""
+    if _POOL:
+        _POOL[0].shutdown()
 
 
 # --------------------------------------------------------------------------- the job
