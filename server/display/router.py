@@ -256,6 +256,7 @@ async def _events(
 
     bridge = request.app.state.bridge
     follow: _Follow | None = None
+    sampled: tuple[int, str] | None = None  # (seq, rig state) of the newest sample sent
     last_sent = 0.0
     yield ": paired\n\n"
     while not await request.is_disconnected():
@@ -267,6 +268,10 @@ async def _events(
         live = bridge.live.get(rig_id) if bridge is not None else None
         status = live.status if live is not None else None
         state = status.state if status is not None else "unknown"
+        # The rig's state at its newest word: a sample's flags, unless a status came after
+        # it (a 5 Hz status saying "running" must not undo the stop the samples show).
+        if sampled is not None and (status is None or status.seq <= sampled[0]):
+            state = sampled[1]
         session_id = status.session_id if status is not None else ""
         if follow is not None and session_id != follow.session_id:
             samples = bridge.live_samples(rig_id, follow.progress.last_seq, follow.session_id)
@@ -290,7 +295,8 @@ async def _events(
             samples = bridge.live_samples(rig_id, follow.progress.last_seq, follow.session_id)
             if samples.size:
                 follow.progress.feed(samples)
-                out["state"] = state_of_flags(int(samples["flags"][-1]))
+                sampled = (int(samples["seq"][-1]), state_of_flags(int(samples["flags"][-1])))
+                out["state"] = sampled[1]
                 out["t"] = [round(float(v), 4) for v in samples["t"]]
                 out["x"] = [[round(float(a), 5), round(float(b), 5)] for a, b in samples["x"]]
                 out["x_des"] = [
