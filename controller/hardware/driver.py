@@ -228,7 +228,7 @@ class CanopenRigDriver:
             force = self.sensor.latest  # kept only for the record: torque is off
         if self.fault and not self._reported:
             self._reported = True
-            raise RigFault(self.fault)
+            raise RigFault(self.fault, self.fault_code)
         if not stamp and self._known:  # no TPDO yet: where homing found the joints, at rest
             motion = [(c, 0) for c in self._known]
         self._velocity = np.array([float(motion[0][1]), float(motion[1][1])])

@@ -488,7 +488,11 @@ class ControlCore:
         try:
             reading = self.rig.read()
         except Exception as exc:
-            self._fault_off(f"rig read failed ({type(exc).__name__}: {exc})")
+            code = getattr(exc, "code", None)
+            self._fault_off(
+                f"rig read failed ({type(exc).__name__}: {exc})",
+                {"device_code": code} if isinstance(code, int) else None,
+            )
             self._write(np.zeros(2))
             return
         self._check_reading(reading)
@@ -565,7 +569,7 @@ class ControlCore:
         except Exception:  # nothing more can be done from software
             self.counters.extra["disable_failed"] = self.counters.extra.get("disable_failed", 0) + 1
 
-    def _fault_off(self, reason: str) -> None:
+    def _fault_off(self, reason: str, extra: dict[str, Any] | None = None) -> None:
         """Latch a fault and remove motor power at once (the rig cannot be trusted to
         damp): rig read or write failed, the loop stalled, an error in the stop itself, or
         a hand still too fast once the stop's damping is at its maximum."""
@@ -576,11 +580,11 @@ class ControlCore:
         if first:
             self.counters.torque_offs += 1
         if self.state not in (State.STOPPED, State.ESTOP):
-            self._stop(State.STOPPED, f"{reason}: torque off", "fault")
+            self._stop(State.STOPPED, f"{reason}: torque off", "fault", extra)
         elif first:
             self.counters.faults += 1
             self.fault_detail = self.fault_detail or reason
-            self._event("fault", f"{reason}: torque off", {"torque_off": True})
+            self._event("fault", f"{reason}: torque off", {"torque_off": True, **(extra or {})})
 
     def _drain_inbox(self) -> None:
         if self._inbox.empty():  # the common tick: no exception raised and caught
@@ -665,6 +669,12 @@ class ControlCore:
                 accepted, reason = False, "start needs a session_id"
             elif self.session_id:
                 accepted, reason = False, f"session {self.session_id} is still open"
+            elif (lifecycle := getattr(self.rig, "lifecycle", "active")) != "active":
+                accepted, reason = (
+                    False,
+                    f"the rig is {lifecycle}, not active: a session starts only on an active "
+                    "rig (configured, homed and powered)",
+                )
             elif self.limits.start_needs_config and cmd.session_id != self._configured_for:
                 accepted, reason = (
                     False,
@@ -768,13 +778,19 @@ class ControlCore:
         self._rest_ticks = 0
         self._event("emergency_stop", "emergency stop (category 1)")
 
-    def _stop(self, state: State, reason: str, kind: Literal["safety_stop", "fault"]) -> None:
+    def _stop(
+        self,
+        state: State,
+        reason: str,
+        kind: Literal["safety_stop", "fault"],
+        extra: dict[str, Any] | None = None,
+    ) -> None:
         if self.state in (State.STOPPED, State.ESTOP):
             if kind == "fault" and not self.fault_detail:
                 self.fault_detail = reason
                 self.counters.faults += 1
                 self._cancel_in_stop = False
-                self._event(kind, reason)
+                self._event(kind, reason, extra)
             return
         self.state, self.stop_reason = state, reason
         self._cancel_in_stop = kind == "safety_stop"
@@ -786,7 +802,7 @@ class ControlCore:
             self.fault_detail = reason
         else:
             self.counters.safety_stops += 1
-        self._event(kind, reason)
+        self._event(kind, reason, extra)
 
     def _check_reading(self, reading: RigReading) -> None:
         """Sensor checks in plain floats (a few µs where numpy took tens): non-finite

@@ -212,7 +212,13 @@ class SimulatedRig:
 
 class RigFault(RuntimeError):  # noqa: N818 (the runtime's word for it)
     """A device reports a fault (a drive's error code, a silent drive, a stale force): the
-    runtime latches it with torque off; the message says which device and why in words."""
+    runtime latches it with torque off; the message says which device and why in words,
+    ``code`` is the device's own error code when it gave one (CiA 402 0x603F / EMCY), kept
+    in the fault event's snapshot as ``device_code``."""
+
+    def __init__(self, message: str, code: int | None = None) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 class RigDriver(Protocol):
@@ -286,6 +292,12 @@ class HardwareRig:
     @property
     def enabled(self) -> bool:
         return self._enabled
+
+    @property
+    def lifecycle(self) -> str:
+        """The driver's lifecycle state (``active`` when it has none): a session starts only
+        on an ``active`` rig."""
+        return str(getattr(self.driver, "state", "active"))
 
     def enable(self) -> None:
         self.driver.set_power(True)

@@ -116,6 +116,7 @@ def test_an_emcy_mid_session_stops_it_with_the_drives_code_in_the_record(
 
         fault = wait_for(recorded, timeout=30.0)[0]
         assert "drive 2 (elbow): EMCY 0x2310 continuous over-current" in fault["detail"]
+        assert fault["snapshot"]["device_code"] == 0x2310  # the code as data, not only words
         # the therapist's Reset: a fault reset on the drive, power on, the rig active again
         r = client.post("/api/rigs/rig-2/reset", json={"reason": "checked the elbow"})
         assert r.status_code == 200, r.text

@@ -346,3 +346,22 @@ def test_a_configuration_for_another_session_waits_until_the_rig_is_idle() -> No
     assert not ack.accepted and "estop" in ack.reason and "reset it first" in ack.reason
     assert core.params.a_h == pytest.approx(0.035)
     assert not [m for m in messages if getattr(m, "kind", "") == "config_applied"]
+
+
+class LifecycleRig(FaultyRig):
+    """A simulated rig with a hardware rig's lifecycle state (``active`` when powered)."""
+
+    lifecycle = "homed"
+
+
+def test_a_session_starts_only_on_an_active_rig() -> None:
+    core, rig = make_core()
+    lifecycle_rig = LifecycleRig(rig.inner)
+    core.rig = lifecycle_rig
+    start(core)
+    acks = [m for m in outbox(core) if isinstance(m, CommandAck)]
+    assert not acks[-1].accepted and "the rig is homed, not active" in acks[-1].reason
+    assert state_of(core) is State.IDLE
+    lifecycle_rig.lifecycle = "active"
+    start(core)  # the same start on the active rig runs: the path works
+    assert state_of(core) is State.RUNNING
