@@ -375,3 +375,48 @@ def test_the_router_logs_through_zenoh_as_rust_log_asks(tmp_path: Path) -> None:
         router.wait(timeout=20)
     assert any("zenoh router listening" in line for line in lines), lines
     assert any(f"Zenoh can be reached at: tcp/127.0.0.1:{port}" in line for line in lines), lines
+
+
+def test_rehab_server_ends_its_worker_processes_on_a_clean_shutdown(tmp_path: Path) -> None:
+    """``rehab server`` starts the what-if worker (and with it multiprocessing's resource
+    tracker); Ctrl-C ends the server and both (a worker of ~230 MB outlived it)."""
+    import os
+    import signal
+    import socket
+    import time
+
+    import httpx
+
+    from server.web import WEB_ROOT
+    from tests.test_demo import _alive, _children
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "REHAB_DEMO": "1", "REHAB_ZENOH_ENABLED": "false",
+           "REHAB_DATABASE_URL": f"sqlite:///{tmp_path / 'server.db'}",
+           "REHAB_WEB_DIR": str(WEB_ROOT / "dist")}  # fmt: skip
+    server = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "server", "--port", str(port)],
+        env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    children: set[int] = set()
+    try:
+        end = time.monotonic() + 120.0
+        while len(children) < 2 and time.monotonic() < end:  # the worker and the tracker
+            children |= _children(server.pid)
+            time.sleep(0.2)
+        assert len(children) >= 2, children  # the path: the children exist
+        assert httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=30).status_code == 200
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=60)
+        end = time.monotonic() + 30.0
+        while any(_alive(c) for c in children) and time.monotonic() < end:
+            time.sleep(0.2)
+        assert [c for c in children if _alive(c)] == []
+    finally:
+        if server.poll() is None:
+            server.kill()
+        for pid in children:  # nothing left behind for the next test
+            if _alive(pid):
+                subprocess.run(["kill", "-9", str(pid)], check=False)

@@ -171,13 +171,14 @@ def test_sigterm_ends_the_demo_and_every_child_it_started(tmp_path: Path) -> Non
         assert len(children) >= 3, children  # the path: the children exist
         demo.send_signal(signal.SIGTERM)
         assert demo.wait(timeout=120) == 0
+        end = time.monotonic() + 30.0
+        while any(_alive(c) for c in children) and time.monotonic() < end:
+            time.sleep(0.2)
+        left = {c: Path(f"/proc/{c}/cmdline").read_bytes()[:120] for c in children if _alive(c)}
+        assert left == {}, left
     finally:
         if demo.poll() is None:
             demo.kill()
-    end = time.monotonic() + 30.0
-    while any(_alive(c) for c in children) and time.monotonic() < end:
-        time.sleep(0.2)
-    left = {c: Path(f"/proc/{c}/cmdline").read_bytes()[:120] for c in children if _alive(c)}
-    for pid in left:  # leave nothing behind for the next test
-        subprocess.run(["kill", "-9", str(pid)], check=False)
-    assert left == {}, left
+        for pid in children:  # leave nothing behind for the next test
+            if _alive(pid):
+                subprocess.run(["kill", "-9", str(pid)], check=False)
