@@ -75,7 +75,7 @@ export function PatientScreen({ rigId }: { rigId: string }) {
       )}
       {paired && (
         <span class="muted" data-testid="patient-screen-code">
-          Move the new window to the patient's monitor, or on the patient's tablet open <code>{location.origin}/display</code> and type <strong>{paired.code}</strong> (within {Math.round(paired.code_expires_in_s / 60)} minutes).
+          Move the new window to the patient's monitor, or on the patient's tablet open <code>{location.origin}/display</code> and type <strong class="nowrap" style={{ whiteSpace: "nowrap" }}>{paired.code}</strong> (within {Math.round(paired.code_expires_in_s / 60)} minutes).
         </span>
       )}
       {note && (

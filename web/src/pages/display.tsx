@@ -110,6 +110,7 @@ function Screen({ rig, token, onRefused }: { rig: string; token: string; onRefus
   const canvas = useRef<HTMLCanvasElement>(null);
   const [mode, setMode] = useState<Mode>("connecting");
   const [name, setName] = useState("");
+  const [band, setBand] = useState(true); // a free band to show (a_h > 0)
   const [counts, setCounts] = useState<{ reps: number; of: number | null; left: number | null; elapsed: number } | null>(null);
   const [summary, setSummary] = useState<Summary | null>(null);
   const [countdown, setCountdown] = useState(0);
@@ -202,6 +203,7 @@ function Screen({ rig, token, onRefused }: { rig: string; token: string; onRefus
           scene = m;
           backdropDirty = true;
           setName(m.first_name);
+          setBand(m.a_h > 0);
         } else if (m.type === "frame") onFrame(m);
         else if (m.type === "summary") {
           summaryUntil = performance.now() / 1000 + m.show_s;
@@ -318,8 +320,8 @@ function Screen({ rig, token, onRefused }: { rig: string; token: string; onRefus
         )}
       </header>
       {mode === "running" && cue >= 0 && (
-        <p class={`display-cue cue-${cue === 0 ? "free" : "back"}`} data-testid="display-cue" style={{ borderColor: REGION_COLOURS[Math.min(cue, 1)] }}>
-          {cue === 0 ? "Follow the white ring" : "Gently back towards the green band"}
+        <p class={`display-cue cue-${cue === 0 ? "free" : "back"}`} data-testid="display-cue" style={{ borderColor: band ? REGION_COLOURS[Math.min(cue, 1)] : "transparent" }}>
+          {cue === 1 && band ? "Gently back towards the green band" : "Follow the white ring"}
         </p>
       )}
       {mode === "countdown" && (
@@ -342,10 +344,12 @@ function Screen({ rig, token, onRefused }: { rig: string; token: string; onRefus
       {mode === "summary" && summary && (
         <div class="display-overlay" role="status" data-testid="display-summary">
           <span class="display-big-text">Well done</span>
-          <span>
-            Time in the green band: <strong>{clock(summary.in_free_s)}</strong>
-            {summary.total_s > 0 ? ` (${Math.round((100 * summary.in_free_s) / summary.total_s)} %)` : ""}
-          </span>
+          {band && (
+            <span>
+              Time in the green band: <strong>{clock(summary.in_free_s)}</strong>
+              {summary.total_s > 0 ? ` (${Math.round((100 * summary.in_free_s) / summary.total_s)} %)` : ""}
+            </span>
+          )}
           <span>
             Repetitions: <strong>{summary.of != null ? `${summary.repetitions} of ${summary.of}` : summary.repetitions}</strong>
           </span>
