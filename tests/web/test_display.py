@@ -330,6 +330,13 @@ def test_the_tablet_screen_paired_by_code_pauses_on_a_safety_stop(
             assert r.status_code == 200, r.text
         paused = screen.get_by_test_id("display-paused")
         expect(paused).to_contain_text("Paused — relax your arm")
+        # ... and it stays paused (a 5 Hz status still saying "running" once flickered it
+        # away between the stopped samples): every one of 30 looks over 1.5 s is paused.
+        modes = []
+        for _ in range(30):
+            modes.append(_probe(screen)["mode"])
+            screen.wait_for_timeout(50)
+        assert set(modes) == {"paused"}, modes
         assert _probe(screen)["cursor"] is None
         shot(screen, "display-tablet-paused", full=False)
     finally:
