@@ -40,9 +40,12 @@ class Progress:
     last_seq: int = -1
 
     def feed(self, samples: NDArray[np.void]) -> None:
-        """Add samples (records with ``seq, t, x_des, w, region``) newer than the last fed."""
+        """Add samples (records with ``seq, t, x_des, region`` and ``w`` when there is one)
+        newer than the last fed."""
         n = len(self.points)
         window = max(2, n // 8)
+        # Stored summaries carry no w: their clock runs outside the safety stop's region.
+        has_w = "w" in (samples.dtype.names or ())
         for s in samples:
             seq = int(s["seq"])
             if seq <= self.last_seq:
@@ -53,7 +56,8 @@ class Progress:
             self._t = t
             dt = dt if 0.0 < dt < 1.0 else 0.0  # a gap (or the first sample) counts nothing
             self.total += dt
-            if int(s["region"]) == 0:
+            region = int(s["region"])
+            if region == 0:
                 self.in_free += dt
             d = np.hypot(*(self.points - np.asarray(s["x_des"], dtype=np.float64)).T)
             if self._index < 0:
@@ -69,7 +73,7 @@ class Progress:
                 if not self.closed:
                     near = near[(near >= 0) & (near < n)]
                 nearest = int(near[int(np.argmin(d[near]))])
-                self.tau += dt * max(0.0, float(s["w"]))
+                self.tau += dt * (max(0.0, float(s["w"])) if has_w else float(region < 2))
             if self._index >= 0:
                 step = nearest - self._index
                 if self.closed:
