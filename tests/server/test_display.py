@@ -301,3 +301,22 @@ def test_a_timed_exercise_counts_down_its_path_time_and_the_free_band() -> None:
     assert 60.0 - path_s - 0.101 <= (p.time_left() or 0.0) <= 60.0 - path_s + 0.001
     assert p.in_free == pytest.approx((len(samples) - 1 - 100) * 0.02, abs=0.03)
     assert p.total == pytest.approx((len(samples) - 1) * 0.02)
+
+
+def test_stored_summaries_without_w_are_counted_too() -> None:
+    """A screen opened mid-session starts from the stored 50 Hz summaries, which carry no
+    ``w``: they count, their clock running outside the safety stop's region."""
+    from server.sessions.store import SUMMARY_DTYPE
+
+    ex = Exercise(kind="circle", size=(0.1, 0.1), period=8.0, repetitions=5)
+    full = _run(ex, 1.5, 400)
+    full["region"][-50:] = 3  # the last second held in SS-SR
+    stored = np.zeros(len(full), dtype=SUMMARY_DTYPE)
+    for name in ("seq", "t", "x_des", "region"):
+        stored[name] = full[name]
+    points, closed = path_points(ex)
+    p = Progress(points, closed, ex.period, repetitions=5)
+    p.feed(stored)
+    assert abs(p.laps - 1.5) < 0.03 and p.done == 1
+    on_path = (len(full) - 30 - 50) * 0.02
+    assert on_path - 0.001 <= p.tau <= on_path + 0.1 + 0.001, (p.tau, on_path)
