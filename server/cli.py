@@ -306,7 +306,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     ensure_built()
     if args.scenarios:
         controller_main(["demo", "--out", args.out])
-    return run(port=args.port, rig_port=args.rig_port, duration=args.duration, var=Path("var"))
+    return run(
+        port=args.port,
+        rig_port=args.rig_port,
+        duration=args.duration,
+        var=Path("var"),
+        hil=args.hil,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -321,8 +327,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.choices["demo"]
     demo.description = (
-        "The product on one machine: a simulated rig's controller (Zenoh on loopback), the "
-        "session server on SQLite under var/, demo users and patients."
+        "The product on one machine: a simulated rig's controller (Zenoh on loopback), a "
+        "second rig through the hardware path on the HIL bench's simulated CANopen drives and "
+        "force sensor, the session server on SQLite under var/, demo users and patients."
     )
     demo.add_argument(
         "--duration",
@@ -331,7 +338,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="run one session through the API for this many seconds, then exit",
     )
     demo.add_argument("--port", type=int, default=8000, help="server port (default 8000)")
-    demo.add_argument("--rig-port", type=int, default=7447, help="the rig's Zenoh port")
+    demo.add_argument(
+        "--rig-port", type=int, default=7447, help="rig-1's Zenoh port (rig-2: the next one)"
+    )
+    demo.add_argument(
+        "--no-hil",
+        dest="hil",
+        action="store_false",
+        help="leave out rig-2 (the hardware path on simulated devices) on a slow machine",
+    )
     demo.add_argument(
         "--scenarios",
         action="store_true",

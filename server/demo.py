@@ -84,6 +84,12 @@ DEMO_HISTORY: dict[str, tuple[DemoSession, ...]] = {
 #: the shortest session the recommendation counts (``progress.MIN_SESSION_S``).
 DEMO_SESSION_S = 60.0
 DEMO_RIG = "rig-1"
+#: The demo's second rig: the same product through the hardware path (CiA 402 drives on
+#: python-can's virtual bus, a Net F/T on loopback: the hardware-in-the-loop bench).
+HIL_RIG = "rig-2"
+HIL_RIG_FILE = (
+    Path(__file__).resolve().parent.parent / "controller/hardware/examples/hil-two-link.toml"
+)
 #: ``sessions.reason`` of the seeded sessions (so they can be told from recorded ones).
 DEMO_REASON = "demo history, simulated"
 #: Days between seeded sessions.
@@ -360,7 +366,8 @@ def seed_history(
 
 
 def _demo_pki(root: Path) -> Path:
-    """A throw-away CA with the demo's server and rig-1, new on every run (not for clinics)."""
+    """A throw-away CA with the demo's server, rig-1 and rig-2, new on every run (not for
+    clinics)."""
     import shutil
 
     from controller.protocol.pki import Pki
@@ -368,7 +375,7 @@ def _demo_pki(root: Path) -> Path:
     shutil.rmtree(root, ignore_errors=True)
     pki = Pki(root)
     pki.init(clinic="rehab demo (throw-away)", days=2)
-    for name in ("server", "rig-1"):
+    for name in ("server", DEMO_RIG, HIL_RIG):
         pki.issue(name, days=2)
     return pki.root
 
@@ -426,15 +433,15 @@ def drive_session(base: str, rig: str, seconds: float) -> dict[str, Any]:
 _CONTROLLER_CHATTER = re.compile(r"^(rig \S+: simulated, |\s+\S+\s+seq\s+\d+\s)")
 
 
-def _relay_controller(stream: IO[str], log_path: Path) -> None:
+def _relay_controller(stream: IO[str], log_path: Path, prefix: str = "controller") -> None:
     """Copy the controller's output to ``log_path``; echo to stderr what is not periodic
-    status (errors, warnings, tracebacks), prefixed ``controller:``."""
+    status (errors, warnings, tracebacks), prefixed ``prefix:``."""
     with log_path.open("a", encoding="utf-8") as log:
         for line in stream:
             log.write(line)
             log.flush()
             if not _CONTROLLER_CHATTER.match(line):
-                print(f"controller: {line.rstrip()}", file=sys.stderr, flush=True)
+                print(f"{prefix}: {line.rstrip()}", file=sys.stderr, flush=True)
 
 
 def _start_seeder(database_url: str, codes: Sequence[str]) -> subprocess.Popen[str]:
@@ -454,8 +461,12 @@ def run(
     rig_port: int = 7447,
     duration: float | None = None,
     var: Path = Path("var"),
+    hil: bool = True,
 ) -> int:
-    """Start the controller and the server; serve until Ctrl-C (or drive one session).
+    """Start the controllers and the server; serve until Ctrl-C (or drive one session).
+
+    ``hil``: rig-2 runs too, through the hardware path on the simulated devices of the
+    hardware-in-the-loop bench (``--no-hil`` leaves it out on a slow machine).
 
     The demo history is simulated in the background while the server starts (its progress
     printed line by line); the rig's controller starts when it is done, so the seeding's
@@ -507,14 +518,36 @@ def run(
         "--pki",
         str(pki_dir),
     ]
-    rig = _Rig(argv, controller_log)
+    hil_endpoint = f"tls/127.0.0.1:{rig_port + 1}"
+    hil_log = (var / "controller-rig-2.log").resolve()
+    hil_argv = [
+        sys.executable,
+        "-m",
+        "server.cli",
+        "controller",
+        "--hardware",
+        str(HIL_RIG_FILE),
+        "--simulate-hardware",
+        "--listen",
+        hil_endpoint,
+        "--patient",
+        "intent",
+        "--journal",
+        str(var / "journal"),
+        "--overrun-streak",
+        "200",
+        "--pki",
+        str(pki_dir),
+    ]
+    hil_rig = _Rig(hil_argv, hil_log, prefix=f"controller {HIL_RIG}")
+    rig = _Rig(argv, controller_log, [hil_rig] if hil else [])
     if seeder is None:
         rig.start()
     settings = Settings(
         database_url=database_url,
         demo=True,
         secret_key=SecretStr(DEMO_SECRET),
-        zenoh_connect=[endpoint],
+        zenoh_connect=[endpoint, hil_endpoint] if hil else [endpoint],
         pki_dir=str(pki_dir),
         host=host,
         port=port,
@@ -537,6 +570,12 @@ def run(
             f"throw-away CA in {pki_dir}); its log: {controller_log}"
             + ("; it starts when the demo data is ready" if seeder is not None else "")
         )
+        if hil:
+            print(
+                f"  rig '{HIL_RIG}' through the hardware path on {hil_endpoint}: CiA 402 drives "
+                f"on a virtual CAN bus and a Net F/T on loopback, simulated (the rig file "
+                f"{HIL_RIG_FILE.name}); its log: {hil_log}"
+            )
         print(f"  data: {database_url} (demo mode: not for patient data)")
         if seeder is not None:
             n = sum(len(DEMO_HISTORY[c]) for c in todo)
@@ -582,7 +621,7 @@ def run(
     finally:
         server.should_exit = True
         thread.join(timeout=10.0)
-        for child in (seeder, rig.stop()):
+        for child in (seeder, *rig.stop()):
             if child is None or child.poll() is not None:
                 continue
             child.terminate()
@@ -599,8 +638,15 @@ class _Rig:
     """The demo rig's controller process: started once (now, or when the seeding is done),
     never after :meth:`stop`."""
 
-    def __init__(self, argv: list[str], log_path: Path) -> None:
-        self.argv, self.log_path = argv, log_path
+    def __init__(
+        self,
+        argv: list[str],
+        log_path: Path,
+        also: list[_Rig] | None = None,
+        prefix: str = "controller",
+    ) -> None:
+        self.argv, self.log_path, self.prefix = argv, log_path, prefix
+        self.also = also or []  # rigs started and stopped with this one
         self.process: subprocess.Popen[str] | None = None
         self.started = threading.Event()
         self._lock = threading.Lock()
@@ -619,15 +665,21 @@ class _Rig:
             )
         assert self.process.stdout is not None
         threading.Thread(
-            target=_relay_controller, args=(self.process.stdout, self.log_path), daemon=True
+            target=_relay_controller,
+            args=(self.process.stdout, self.log_path, self.prefix),
+            daemon=True,
         ).start()
+        for other in self.also:
+            other.start()
         self.started.set()
 
-    def stop(self) -> subprocess.Popen[str] | None:
-        """No start from now on; the process to end, if one started."""
+    def stop(self) -> list[subprocess.Popen[str] | None]:
+        """No start from now on; the processes to end (this rig's and its companions'), as
+        far as they started."""
         with self._lock:
             self.stopping = True
-            return self.process
+            mine = self.process
+        return [mine, *(p for other in self.also for p in other.stop())]
 
 
 def _report_seeder(seeder: subprocess.Popen[str], base: str, began: float, rig: _Rig) -> None:

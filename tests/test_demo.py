@@ -38,7 +38,11 @@ def test_demo_runs_a_session_end_to_end_and_again_on_its_own_data(tmp_path: Path
     out = first.stdout
     assert out.index("demo data ready") < out.index("starting the simulated rig 'rig-1'")
     assert "database is locked" not in first.stdout + first.stderr
-    assert "watchdog" not in first.stdout + first.stderr
+    rig_1 = [x for x in (first.stdout + first.stderr).splitlines() if "controller rig-2:" not in x]
+    assert "watchdog" not in "\n".join(rig_1)
+    # rig-2 runs through the hardware path: CANopen drives and a Net F/T, simulated
+    assert "rig 'rig-2' through the hardware path" in out
+    assert "hil-two-link.toml (HIL bench" in (tmp_path / "var" / "controller-rig-2.log").read_text()
     assert (tmp_path / "var" / "demo.db").exists()
     again = _demo(tmp_path)  # the rig is remembered as seen: it must be waited for anyway
     assert again.returncode == 0, again.stdout + again.stderr

@@ -270,7 +270,7 @@ class ControlCore:
         self.limits = limits or RuntimeLimits()
         self.arm = TwoLinkArm(rig.arm)
         self.params = params
-        self.packed = pack(params, rig.arm)
+        self.packed = self._pack(params)
         self.exercise = exercise
         self.trajectory = self._check(exercise, params)
         self.theta = self.arm.theta()
@@ -340,6 +340,17 @@ class ControlCore:
         emergency stop); a reset restores it."""
         return self._torque_off
 
+    def _pack(self, params: LawParams) -> Vec:
+        """The compiled step's parameters for this rig: its arm, the plausible set with the
+        rig's adaptation dead-zone and its measured joint friction fed forward at ``q̇_r``
+        (``rig.friction`` and ``rig.adaptation_deadzone(K_s)`` when the rig states them;
+        docs/control-law.md, adaptation). Without them the law adapts with projection alone."""
+        arm = self.rig.arm
+        friction = getattr(self.rig, "friction", None)
+        deadzone_of = getattr(self.rig, "adaptation_deadzone", None)
+        deadzone = float(deadzone_of(params.gains_for(2)[0])) if callable(deadzone_of) else 0.0
+        return pack(params, arm, arm.plausible_set(deadzone=deadzone), friction=friction)
+
     def _check(self, exercise: Exercise, params: LawParams) -> Trajectory:
         arm = self.rig.arm
         return check_exercise(
@@ -407,7 +418,7 @@ class ControlCore:
                     f"the hand is {self._last_r * 100:.1f} cm from the desired point, beyond the "
                     f"new a_r = {radii(params).a_r * 100:.1f} cm: it would be in the safety stop"
                 )
-            packed = pack(params, self.rig.arm)
+            packed = self._pack(params)
         except Exception as exc:  # a malformed request is refused, never raised
             if not isinstance(exc, ParameterError | TrajectoryError | ValueError):
                 exc = ValueError(f"invalid request ({type(exc).__name__}: {exc})")

@@ -16,6 +16,7 @@ from typing import Literal, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.arm.friction import JointFriction
 from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams, drive_table, hand, rig_force, rig_step
@@ -137,6 +138,17 @@ class SimulatedRig:
         t = np.arange(start - lead, start + self._per) * self.dt
         drive = self.patient.drive(t, self.exercise.sample(t), self._rng)
         return (lead, *drive_table(drive.compiled()))
+
+    @property
+    def friction(self) -> JointFriction | None:
+        """The rig's joint friction as measured (the simulated plant's, exactly): the law
+        feeds it forward at ``q̇_r``; ``None`` for a rig whose friction is not known."""
+        return self.plant.friction_model()
+
+    def adaptation_deadzone(self, k_s: tuple[float, ...]) -> float:
+        """The adaptation's dead-zone (N·m) for sliding gains ``k_s``: the sliding torque the
+        velocity noise alone produces, friction being compensated."""
+        return self.plant.adaptation_deadzone(k_s, compensated=True)
 
     def _prefetch_window(self, start: int) -> None:
         self._prefetch[start] = self._compute_window(start)

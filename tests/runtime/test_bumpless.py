@@ -11,6 +11,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
+from controller.arm.friction import JointFriction
 from controller.law.presets import SIM_DEFAULT
 from controller.protocol import Command, ConfigAck, ConfigRequest, Exercise, RegionParams
 from controller.runtime.core import SMOOTHSTEP_SLOPE, ControlCore, RuntimeLimits, State
@@ -112,8 +113,22 @@ def test_ramp_s_zero_cannot_make_a_step(k1: float | None) -> None:
     assert steps[0] < 1e-9  # the first tick applies exactly the torque of the one before
 
 
+class UncompensatedRig(LoggingRig):
+    """The logging rig with its friction unknown to the law (the audit's rig: the hand lags
+    the path, 2-3 cm into the free band)."""
+
+    @property
+    def friction(self) -> JointFriction | None:
+        return None
+
+
 def test_the_fade_length_follows_the_size_of_the_change() -> None:
-    core, rig = make_core()
+    plant = PlantParams(arm=TRUE_ARM, force_noise=0.0, velocity_noise=0.0)
+    exercise = Exercise()
+    rig = UncompensatedRig(plant, pt.Passive(), build_trajectory(exercise))
+    core = ControlCore("rig-b", rig, PARAMS, exercise)
+    core.warm_up()
+    rig.enable()
     start(core)
     for _ in range(4000):
         core.tick()
