@@ -82,6 +82,9 @@ class Relay:
 
     def cut(self) -> None:
         assert self.listener is not None
+        # (shutdown first: close alone leaves a blocked accept() listening on Linux)
+        with suppress(OSError):
+            self.listener.shutdown(socket.SHUT_RDWR)
         self.listener.close()
         with self.lock:
             for c in self.conns:
@@ -259,7 +262,14 @@ def test_the_tv_screen_from_the_live_page_link(
         relay.cut()
         expect(screen.get_by_test_id("display-reconnecting")).to_be_visible()
         assert _probe(screen)["cursor"] is None
+        # It stays so while the connection is down (not only a flash before a retry).
+        modes = []
+        for _ in range(20):
+            modes.append(_probe(screen)["mode"])
+            screen.wait_for_timeout(100)
+        assert set(modes) == {"reconnecting"}, modes
         shot(screen, "display-tv-reconnecting", full=False)
+        expect(screen.get_by_test_id("display-reconnecting")).to_be_visible()
         relay.mend()
         wait_until(lambda: _probe(screen).get("cursor"), timeout=30.0)
         expect(screen.get_by_test_id("display-reconnecting")).to_have_count(0)
