@@ -490,3 +490,154 @@ def test_docs_before_the_dashboard_is_built_say_how_to_build(tmp_path: Path) -> 
     assert page.status_code == 503 and "rehab web build" in page.text, page.text
     assert missing.get("/docs/assets/swagger-ui-bundle.js").status_code == 404
     assert missing.get("/openapi.json").json()["openapi"].startswith("3.1")
+
+
+# --- the image, built with buildah (opt-in: about 20 minutes on the 2-core test machine) -----
+
+BASE_IMAGE = "localhost/rehab-base:bookworm-python3.11"
+BUILDAH = ["buildah", "--storage-driver", "vfs"]
+
+
+def _buildah(*args: str, timeout: float = 3600) -> str:
+    result = subprocess.run(
+        [*BUILDAH, *args], capture_output=True, text=True, timeout=timeout, check=False
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result.stdout.strip()
+
+
+def _base_image(tmp: Path) -> str:
+    """``python:3.11-slim-bookworm`` cannot be pulled here (no container registry), so the base
+    is made from Debian's own packages (mmdebstrap, deb.debian.org): Python 3.11 with pip, as
+    the official image has it, and this machine's certificate store (its TLS proxy's CA)."""
+    if subprocess.run([*BUILDAH, "inspect", BASE_IMAGE], capture_output=True).returncode == 0:
+        return BASE_IMAGE
+    rootfs = tmp / "rootfs.tar"
+    subprocess.run(
+        [
+            "mmdebstrap",
+            "--variant=apt",
+            "--include=python3,python3-pip,python3-venv,python-is-python3,ca-certificates,passwd",
+            "bookworm",
+            str(rootfs),
+            "http://deb.debian.org/debian",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=1800,
+    )
+    ctr = _buildah("from", "scratch")
+    _buildah("add", ctr, str(rootfs), "/")
+    _buildah("copy", ctr, "/etc/ssl/certs/ca-certificates.crt", "/etc/ssl/certs/")
+    _buildah(
+        "run",
+        "--isolation",
+        "chroot",
+        ctr,
+        "--",
+        "sh",
+        "-c",
+        "rm -f /usr/lib/python3*/EXTERNALLY-MANAGED",
+    )
+    certs = "/etc/ssl/certs/ca-certificates.crt"
+    _buildah(
+        "config",
+        "--env",
+        f"SSL_CERT_FILE={certs}",
+        "--env",
+        f"NODE_EXTRA_CA_CERTS={certs}",
+        "--env",
+        "LANG=C.UTF-8",
+        ctr,
+    )
+    _buildah("commit", "-q", ctr, BASE_IMAGE)
+    _buildah("rm", ctr)
+    return BASE_IMAGE
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("REHAB_IMAGE_TEST") != "1",
+    reason="opt-in (REHAB_IMAGE_TEST=1, needs buildah and mmdebstrap): builds the image",
+)
+def test_the_image_builds_and_serves_the_dashboard_as_its_service_user(tmp_path: Path) -> None:
+    from tests.runtime.conftest import free_port
+
+    base = _base_image(tmp_path)
+    _buildah(
+        "bud",
+        "--isolation",
+        "chroot",
+        "--layers",
+        "--format",
+        "docker",  # an OCI image has no HEALTHCHECK
+        "--build-arg",
+        f"PYTHON_IMAGE={base}",
+        "-t",
+        "localhost/rehab:0.1.0",
+        str(ROOT),
+    )
+    config = _buildah("inspect", "--format", "{{.OCIv1.Config.User}}", "localhost/rehab:0.1.0")
+    assert config == "10001:10001"
+    health = _buildah(
+        "inspect", "--format", "{{.Docker.Config.Healthcheck}}", "localhost/rehab:0.1.0"
+    )
+    assert "/readyz" in health, health
+    ctr = _buildah("from", "localhost/rehab:0.1.0")
+    port = free_port()
+    log = (tmp_path / "server.log").open("w")
+    server = subprocess.Popen(
+        [
+            *BUILDAH,
+            "run",
+            "--isolation",
+            "chroot",
+            "--user",
+            "10001:10001",
+            "--env",
+            "REHAB_DEMO=1",
+            "--env",
+            "REHAB_ZENOH_ENABLED=false",
+            "--env",
+            "REHAB_DATABASE_URL=sqlite:////app/var/rehab.db",
+            ctr,
+            "--",
+            "rehab",
+            "server",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        _wait_ready(port, tmp_path / "server.log")
+        base_url = f"http://127.0.0.1:{port}"
+        status, page = _get(base_url + "/")
+        assert status == 200 and b'<div id="app"' in page, page[:300]
+        status, docs = _get(base_url + "/docs")
+        assert status == 200 and b"swagger-ui-bundle.js" in docs
+        assert _get(base_url + "/docs/assets/swagger-ui-bundle.js")[0] == 200
+        # nothing of the build in the runtime, and the compiled code is there already
+        probe = _buildah(
+            "run",
+            "--isolation",
+            "chroot",
+            "--user",
+            "10001:10001",
+            ctr,
+            "--",
+            "sh",
+            "-c",
+            "command -v node npm uv gcc cc; id -u; "
+            "find /var/cache/rehab/numba -name '*.nbi' | wc -l",
+        )
+        lines = probe.splitlines()
+        assert lines[0] == "10001" and int(lines[1]) >= 10, probe
+    finally:
+        server.terminate()
+        server.wait(timeout=60)
+        log.close()
+        subprocess.run([*BUILDAH, "rm", ctr], capture_output=True, check=False)
