@@ -202,7 +202,13 @@ def simulated_samples(
     """Telemetry (``SAMPLE_DTYPE``) of a simulated session: the compiled simulator with the
     named patient model, as a rig would have recorded it. ``params`` (``LawParams``, its
     ``a_h`` replaced by ``a_h`` m) default to the simulator's; ``exercise`` (an
-    ``Exercise``) to the simulator's default circle."""
+    ``Exercise``) to the simulator's default circle.
+
+    The demo's history was recorded on a rig whose joint friction was not yet identified:
+    the law without the friction feed-forward (``friction=None``), so the hand lags the
+    path by a centimetre or two and the bands, the stops and the recommendations have
+    something to show (with friction compensated the simulated patients all stay within
+    0.6 cm of the path, inside every stage's free band)."""
     import numpy as np
 
     from controller.law.presets import SIM_DEFAULT
@@ -214,7 +220,9 @@ def simulated_samples(
 
     law = (params if params is not None else SIM_DEFAULT).replace(a_h=a_h)
     path = exercise.path() if exercise is not None else Circle()
-    result = simulate(law, path, make_patient(patient), duration=seconds, seed=seed, name=patient)
+    result = simulate(
+        law, path, make_patient(patient), duration=seconds, seed=seed, name=patient, friction=None
+    )
     log = result.log
     s = np.zeros(log.shape[0], dtype=tm.SAMPLE_DTYPE)
     s["seq"] = first_seq + np.arange(log.shape[0])
