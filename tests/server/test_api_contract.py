@@ -39,9 +39,14 @@ from server.settings import Settings
 from tests.server.conftest import SECRET, backends, build_app, fresh_postgres, signed_in
 
 METHODS = ("get", "put", "post", "patch", "delete", "head", "options")
-PUBLIC_API = {("POST", "/api/auth/login")}
+#: Operations open without a sign-in: signing in, and a patient's screen claiming its
+#: pairing code (one use, ten minutes, throttled; it yields a display-only capability).
+PUBLIC_API = {("POST", "/api/auth/login"), ("POST", "/api/display/claim")}
 #: Operations about the browser's own sign-in: a bearer token (the fuzzing client) gets 401.
 BROWSER_ONLY = {("GET", "/api/auth/session")}
+#: Read with a patient screen's display-only capability, never a sign-in (a sign-in gets 401;
+#: tests/server/test_display.py covers what a capability gets).
+DISPLAY_ONLY = {("GET", "/api/display/{rig_id}/stream")}
 PATIENT_PREFIX = "/api/patients"
 
 Operation = tuple[str, str]  # (METHOD, path template)
@@ -321,7 +326,7 @@ def test_no_server_errors(
     try:
         response = case.call(session=admin_api)
         case.validate_response(response, checks=[not_a_server_error])
-        if (case.method, case.path) not in PUBLIC_API | BROWSER_ONLY:
+        if (case.method, case.path) not in PUBLIC_API | BROWSER_ONLY | DISPLAY_ONLY:
             assert response.status_code != 401, "the case was not signed in: nothing was tested"
     finally:
         keep_admin()
