@@ -6,6 +6,7 @@ and an aborted session with no change says so; at desktop and tablet widths."""
 from __future__ import annotations
 
 import uuid
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -272,6 +273,17 @@ def test_a_live_change_of_the_band_shape_steps_the_bands_exactly(stack: Stack, t
     expect(tab.get_by_test_id("param-change")).to_contain_text("a 3000 → 1500")
     # 40 000 samples of about 170 bytes: the export says what it will weigh.
     expect(tab.get_by_test_id("csv")).to_have_text("Export CSV (every sample, about 6.8 MB)")
+    # ... beside the spreadsheet's 50 Hz file (a twentieth), Parquet and the FHIR record.
+    exports = tab.get_by_test_id("exports")
+    expect(exports.get_by_test_id("csv-50hz")).to_have_text(
+        "Spreadsheet (CSV, 50 rows a second, about 340 kB)"
+    )
+    for testid, path in (("parquet", "/export.parquet"), ("fhir", "/fhir")):
+        assert (exports.get_by_test_id(testid).get_attribute("href") or "").endswith(path)
+    with tab.expect_download() as download:
+        exports.get_by_test_id("csv-50hz").click()
+    rows = Path(download.value.path()).read_text().splitlines()
+    assert rows[0].startswith("seq,t_s,x_0_m,x_1_m") and len(rows) == 40_000 // 20 + 1
     # How far the bands moved, from the server's radii: R-DR reaches 5.2 cm, then 7.1 cm.
     expect(tab.get_by_test_id("param-change-bands")).to_have_text(
         " — bands: a_r 5.2 → 7.1 cm, a_t 6.2 → 8.1 cm"
