@@ -704,7 +704,10 @@ def _event_forces(
 
 def replay(fit: Fit, params: LawParams, *, seed: int = 0) -> NDArray[np.void]:
     """Simulate the recording's exercise with ``params`` and the fitted patient; the result
-    as telemetry samples (one per ``LOG_EVERY`` control periods, rig time of the recording)."""
+    as telemetry samples (one per ``LOG_EVERY`` control periods, rig time of the recording).
+    The law runs as on a rig whose friction is not identified (no feed-forward), as the
+    patient model was fitted: the recordings a what-if is asked of (the demo's history, rigs
+    without a friction model) were made so."""
     duration = min(fit.recording.duration, MAX_REPLAY_S)
     result = simulate(
         params,
@@ -717,6 +720,7 @@ def replay(fit: Fit, params: LawParams, *, seed: int = 0) -> NDArray[np.void]:
         start_offset=fit.recording.start_offset,
         name="what-if",
         log_every=LOG_EVERY,
+        friction=None,
     )
     return samples_from_sim(result, t0=fit.recording.t_start)
 

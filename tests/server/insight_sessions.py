@@ -94,7 +94,7 @@ def store_session(
     session of ``patient_id`` (rig time from ``t0``, ``seq`` from ``first_seq``)."""
     ex = exercise or Exercise(duration=duration)
     law = (params or STAGE_PRESETS[2].params).replace(a_h=a_h)
-    result = simulate(law, ex.path(), model, duration=duration, seed=seed)
+    result = simulate(law, ex.path(), model, duration=duration, seed=seed, friction=None)
     samples = samples_from_sim(result, t0=t0, first_seq=first_seq)
     stop = stop_index(result)
     with db.sessions() as s:

@@ -20,6 +20,7 @@ from controller.runtime.core import RuntimeLimits
 from controller.runtime.node import RigNode, simulated_rig
 from server.app import create_app
 from server.auth.service import create_user
+from server.sessions.store import STEPS
 from server.settings import Settings
 from tests.runtime.conftest import free_port
 from tests.server.conftest import PASSWORD, SECRET, migrate
@@ -146,8 +147,8 @@ def test_a_session_is_recorded_with_no_missing_samples(
         for code, name in enumerate(("H-DR", "R-DR", "TS-SR", "SS-SR")):
             share = float(np.mean(own["region"] == code))
             assert body["metrics"]["time_fraction"][name] == pytest.approx(share, abs=1e-9)
-        assert body["metrics"]["max_error_m"] == pytest.approx(
-            float(np.max(np.hypot(*(own["x"] - own["x_des"]).T))), rel=1e-5
+        assert body["metrics"]["max_error_m"] == pytest.approx(  # to the storage's step
+            float(np.max(np.hypot(*(own["x"] - own["x_des"]).T))), rel=1e-5, abs=2.0 ** STEPS["x"]
         )
         csv = client.get(f"/api/sessions/{session['id']}/export.csv")
         assert csv.status_code == 200 and len(csv.text.splitlines()) == expected + 1

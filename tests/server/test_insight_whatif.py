@@ -33,7 +33,9 @@ def test_the_prediction_at_a_wider_a_h_matches_the_true_patient_there() -> None:
     compare with the same patient simulated at 3 cm."""
     ex = Exercise(duration=30.0)
     law = STAGE_PRESETS[2].params  # a_h = 2 cm
-    samples = samples_from_sim(simulate(law, ex.path(), EDGE_RIDER, duration=30.0, seed=3))
+    samples = samples_from_sim(
+        simulate(law, ex.path(), EDGE_RIDER, duration=30.0, seed=3, friction=None)
+    )
     fit = fit_patient(samples, ex)
     assert fit.r2 > 0.9
     assert fit.model.stiffness > 50.0  # the pull toward the path is found
@@ -45,7 +47,9 @@ def test_the_prediction_at_a_wider_a_h_matches_the_true_patient_there() -> None:
     assert own["predicted"]["rms_error_m"] == pytest.approx(rec["rms_error_m"], rel=RMS_TOLERANCE)
     wider = law.replace(a_h=0.03)
     truth = session_metrics(
-        samples_from_sim(simulate(wider, ex.path(), EDGE_RIDER, duration=30.0, seed=3))
+        samples_from_sim(
+            simulate(wider, ex.path(), EDGE_RIDER, duration=30.0, seed=3, friction=None)
+        )
     )
     predicted = compare(fit, wider, rec)["predicted"]
     assert predicted["time_fraction"]["H-DR"] == pytest.approx(
@@ -180,7 +184,9 @@ def test_the_open_loop_force_of_a_replay_is_the_fitted_models() -> None:
     model's vectorised one."""
     ex = Exercise(duration=20.0)
     fit = fit_patient(
-        samples_from_sim(simulate(STAGE_PRESETS[2].params, ex.path(), EDGE_RIDER, duration=20.0)),
+        samples_from_sim(
+            simulate(STAGE_PRESETS[2].params, ex.path(), EDGE_RIDER, duration=20.0, friction=None)
+        ),
         ex,
     )
     rng = np.random.default_rng(3)
