@@ -194,7 +194,7 @@ def test_sim_paper_test_side_by_side(capsys: pytest.CaptureFixture[str], tmp_pat
     data = run_json(capsys, "sim", "--scenario", "paper-iii", "--plot", str(target), "--json")
     assert data["test"] == "iii"
     assert "S-SR" in data["paper"]
-    assert set(data["figures"]) == {"ideal", "realistic"}
+    assert set(data["figures"]) == {"ideal", "realistic", "compensated"}
     assert data["figures"]["realistic"]["final_region"] == "SS-SR"
     assert data["figures"]["ideal"]["stop_reason"] == "none"
     assert target.read_bytes().startswith(PNG_SIGNATURE)
