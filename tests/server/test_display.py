@@ -282,8 +282,10 @@ def test_repetitions_follow_the_desired_point_around_the_path(
     for i in range(0, len(samples), batch):
         p.feed(samples[i : i + batch])
     p.feed(samples)  # fed again: nothing counts twice
-    assert abs(p.laps - laps) < 0.03, (p.laps, laps)
-    assert p.done == min(5, int(laps + 0.02))
+    # to the path's sampling: two samples of a lap (a line's turn-around is two samples wide)
+    assert abs(p.laps - laps) < 0.03 + 2.0 / per_lap, (p.laps, laps)
+    slack = 0.02 + 2.0 / per_lap
+    assert min(5, int(laps - slack)) <= p.done <= min(5, int(laps + slack)), (p.done, laps)
     on_path = (len(samples) - 30) * 0.02  # counting starts up to 0.1 s before the path
     assert on_path - 0.001 <= p.tau <= on_path + 0.1 + 0.001, (p.tau, on_path)
     assert p.time_left() == pytest.approx(max(0.0, (5 - p.laps) * 8.0))

@@ -141,7 +141,9 @@ def test_reset_asks_whether_the_patient_was_checked_and_the_audit_keeps_the_answ
     sign_in(tab, stack.base, path="/patients")
     latched = tab.get_by_test_id("latched-rig-web")
     expect(latched).to_contain_text("rig-web is in emergency stop")
-    expect(tab.get_by_test_id("stop-cause-rig-web")).to_have_text("(cause: emergency stop)")
+    # the cause of an emergency stop is the press: the banner does not repeat it
+    expect(latched).to_contain_text("rig-web is in emergency stop — check the patient, then Reset")
+    expect(tab.get_by_test_id("stop-cause-rig-web")).to_have_count(0)
     tab.get_by_test_id("reset-rig-web").click()
     dialog = tab.get_by_test_id("reset-confirm")
     expect(dialog).to_contain_text("Have you checked the patient on rig-web?")

@@ -207,8 +207,11 @@ function LatchedRigs() {
           <strong>
             {r.id} is in {r.state === "estop" ? "emergency stop" : "a safety stop"}
           </strong>{" "}
-          <span data-testid={`stop-cause-${r.id}`}>({stopCause(r) ? `cause: ${stopCause(r)}` : "the rig reported no cause"})</span>
-          {" "}— check the patient, then Reset. It cannot start a session until then.{" "}
+          {!(r.state === "estop" && stopCause(r).toLowerCase() === "emergency stop") && (
+            // an emergency stop's cause is the press itself: not said twice
+            <span data-testid={`stop-cause-${r.id}`}>({stopCause(r) ? `cause: ${stopCause(r)}` : "the rig reported no cause"}) </span>
+          )}
+          — check the patient, then Reset. It cannot start a session until then.{" "}
           <button class="secondary" onClick={() => setAsking(r.id)} data-testid={`reset-${r.id}`}>
             Reset {r.id}
           </button>{" "}
