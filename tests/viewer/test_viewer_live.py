@@ -295,9 +295,10 @@ def test_the_app_shutdown_stops_every_viser_server_and_thread(tmp_path: Path) ->
         finally:
             replay.close()
         wait_for(lambda: sum(v.viewers for v in views) == 1)
-        threads = hub.threads()
+        # the playback of the viewer that left may be ending this very moment: the threads
+        # the shutdown must stop are the ones alive now
+        threads = [t for t in hub.threads() if t.is_alive()]
         ports = [v.port for v in views]
-        assert all(t.is_alive() for t in threads)
         assert {t.name for t in threads} >= {"viewer-rig-v", "viewer-reaper"}
         assert all(not _closed(port) for port in ports)
     # the stack is gone: uvicorn ran the app's shutdown
