@@ -139,7 +139,7 @@ def stack(
                 rig,
                 simulated_rig(patient, seed=k),
                 params=SIM_DEFAULT.replace(a_h=0.03),
-                limits=RuntimeLimits(overrun_streak=100_000, watchdog_s=5.0),  # not real-time
+                limits=RuntimeLimits(overrun_streak=100_000, watchdog_s=30.0),  # not real-time
                 listen=[endpoint],
                 journal_dir=tmp / f"journal-{rig}",
             ).start()

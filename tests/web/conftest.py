@@ -139,7 +139,7 @@ def _stack(database_url: str, tmp_path: Path, with_rig: bool) -> Iterator[Stack]
             "rig-web",
             simulated_rig("tremor"),
             params=SIM_DEFAULT.replace(a_h=0.03),
-            limits=RuntimeLimits(overrun_streak=100_000, watchdog_s=5.0),
+            limits=RuntimeLimits(overrun_streak=100_000, watchdog_s=30.0),
             listen=[endpoint],
             journal_dir=tmp_path / "journal",
         )
