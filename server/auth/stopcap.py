@@ -13,10 +13,6 @@ The emergency stop it allows is audited as its original user's, ``via`` the capa
 
 from __future__ import annotations
 
-import base64
-import hashlib
-import hmac
-import json
 import time
 from dataclasses import dataclass
 from typing import Annotated, Any
@@ -25,6 +21,7 @@ from fastapi import Depends, Request
 
 from server.auth.models import Role, User
 from server.auth.service import require_role
+from server.auth.signed import UnsignedError, sign, unsign
 from server.deps import DB, AppSettings, current_user
 from server.errors import DomainError
 
@@ -55,18 +52,6 @@ class Capability:
         return rig_id in self.rigs
 
 
-def _b64(raw: bytes) -> str:
-    return base64.urlsafe_b64encode(raw).rstrip(b"=").decode()
-
-
-def _unb64(text: str) -> bytes:
-    return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
-
-
-def _mac(secret: str, body: str) -> str:
-    return hmac.new(secret.encode(), (_DOMAIN + body).encode(), hashlib.sha256).hexdigest()
-
-
 def issue(
     secret: str,
     *,
@@ -82,8 +67,7 @@ def issue(
     cap = Capability(user_id, username, sign_in, tuple(sorted(set(rigs))), expires)
     claims = {"k": KIND, "u": user_id, "n": username, "s": sign_in, "r": list(cap.rigs),
               "e": expires}  # fmt: skip
-    body = _b64(json.dumps(claims, separators=(",", ":"), sort_keys=True).encode())
-    return f"{body}.{_mac(secret, body)}", cap
+    return sign(secret, _DOMAIN, claims), cap
 
 
 def _refuse(why: str, status: int = 401) -> DomainError:
@@ -94,13 +78,12 @@ def verify(secret: str, token: str, now: float | None = None) -> Capability:
     """What ``token`` names, or a 401 saying why it is refused (malformed, not signed by
     this server, of another kind, expired). Whether it covers a rig is the caller's check
     (:meth:`Capability.covers`)."""
-    if len(token) > 4096 or token.count(".") != 1:
-        raise _refuse("malformed")
-    body, mac = token.split(".")
-    if not hmac.compare_digest(_mac(secret, body), mac):
-        raise _refuse("not signed by this server")
     try:
-        claims: Any = json.loads(_unb64(body))
+        signed: Any = unsign(secret, _DOMAIN, token, 4096)
+    except UnsignedError as exc:
+        raise _refuse(str(exc)) from None
+    try:
+        claims = signed
         cap = Capability(
             user_id=int(claims["u"]),
             username=str(claims["n"]),

@@ -15,16 +15,14 @@ anything that needs a sign-in answers 401.
 
 from __future__ import annotations
 
-import base64
-import hashlib
 import hmac
-import json
 import secrets
 import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from server.auth.signed import UnsignedError, sign, unsign
 from server.errors import DomainError
 
 __all__ = [
@@ -52,18 +50,6 @@ _ALPHABET = "ABCDEFGHJKMNPQRSTUVWXYZ23456789"
 CODE_LENGTH = 8
 
 
-def _b64(raw: bytes) -> str:
-    return base64.urlsafe_b64encode(raw).rstrip(b"=").decode()
-
-
-def _unb64(text: str) -> bytes:
-    return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
-
-
-def _mac(secret: str, body: str) -> str:
-    return hmac.new(secret.encode(), (_DOMAIN + body).encode(), hashlib.sha256).hexdigest()
-
-
 @dataclass(frozen=True)
 class Claims:
     """What a well-signed token names: its rig, its pairing and its expiry (Unix time, s)."""
@@ -76,8 +62,7 @@ class Claims:
 def issue(secret: str, rig: str, pairing: str, expires: float) -> str:
     """The token of one pairing."""
     claims = {"k": KIND, "r": rig, "p": pairing, "e": round(expires, 3)}
-    body = _b64(json.dumps(claims, separators=(",", ":"), sort_keys=True).encode())
-    return f"{body}.{_mac(secret, body)}"
+    return sign(secret, _DOMAIN, claims)
 
 
 def _refuse(why: str, status: int = 401) -> DomainError:
@@ -90,13 +75,12 @@ def verify(secret: str, token: str, rig: str, now: float | None = None) -> Claim
     live is :meth:`Pairings.live`'s."""
     if not token:
         raise _refuse(f"no {HEADER} header")
-    if len(token) > 2048 or token.count(".") != 1:
-        raise _refuse("malformed")
-    body, mac = token.split(".")
-    if not hmac.compare_digest(_mac(secret, body), mac):
-        raise _refuse("not signed by this server")
     try:
-        raw: Any = json.loads(_unb64(body))
+        signed: Any = unsign(secret, _DOMAIN, token, 2048)
+    except UnsignedError as exc:
+        raise _refuse(str(exc)) from None
+    try:
+        raw = signed
         claims = Claims(rig=str(raw["r"]), pairing=str(raw["p"]), expires=float(raw["e"]))
         kind = raw["k"]
     except (ValueError, KeyError, TypeError):

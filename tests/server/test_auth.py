@@ -1059,8 +1059,9 @@ def test_forged_expired_or_foreign_capabilities_are_refused(app: FastAPI) -> Non
     import json
 
     def signed(claims: dict[str, Any], secret: str = SECRET) -> str:
-        raw = base64.urlsafe_b64encode(json.dumps(claims).encode()).rstrip(b"=").decode()
-        return f"{raw}.{stopcap._mac(secret, raw)}"
+        from server.auth.signed import sign
+
+        return sign(secret, stopcap._DOMAIN, claims)
 
     claims = json.loads(base64.urlsafe_b64decode(body + "=" * (-len(body) % 4)))
     other, _ = stopcap.issue("another-" + SECRET, user_id=tina.id, username="tina",
