@@ -286,6 +286,9 @@ class ControlCore:
         self.journal_dir = journal_dir
         self.journal: SessionJournal | None = None
         self.journals: dict[str, SessionJournal] = {}
+        #: The last sample number of each ended session whose journal is still held: the
+        #: journal's own index lags it by the frames still waiting for the sender.
+        self.session_last: dict[str, int] = {}
         self.counters = Counters()
         self.builder = FrameBuilder(rig_id, frame_size)
         self.ring = FrameRing(ring_capacity)
@@ -758,6 +761,8 @@ class ControlCore:
 
     def _end_session(self, reason: str) -> None:
         self._flush()
+        if self.session_id in self.journals:
+            self.session_last[self.session_id] = self.seq - 1
         self._event(
             "session_ended", reason, {"first_seq": self.session_first_seq, "last_seq": self.seq - 1}
         )
@@ -1220,10 +1225,13 @@ class ControlCore:
         journal = self.journals.get(session)
         if journal is None or session == self.session_id:
             return
-        last = journal.last_seq
+        # The session's own last sample when it ended here (frames of it may still wait
+        # for the sender, not yet in the journal); the journal's last for a reloaded one.
+        last = self.session_last.get(session, journal.last_seq)
         if last is None or up_to_seq >= last:
             journal.delete()
             self.journals.pop(session, None)
+            self.session_last.pop(session, None)
 
 
 def _largest_generalized_eigenvalue(

@@ -148,13 +148,18 @@ class SessionJournal:
         with self.path.open("r+b") as f:
             f.truncate(offset)
 
-    def append(self, frame: TelemetryFrame, payload: bytes | None = None) -> None:
+    def append(self, frame: TelemetryFrame, payload: bytes | None = None) -> bool:
+        """Write ``frame``; ``False`` (nothing written) once the journal is closed: the
+        server stored the whole session, so a frame of it still on its way is not needed."""
         raw = payload if payload is not None else encode_frame(frame)
         with self._lock:
+            if self._file.closed:
+                return False
             offset = self._file.tell() + _LEN.size
             self._file.write(_LEN.pack(len(raw)) + raw)
             self._file.flush()
             self._index.append((frame.first_seq, frame.last_seq, offset, len(raw)))
+            return True
 
     @property
     def last_seq(self) -> int | None:

@@ -345,24 +345,44 @@ class Sender(threading.Thread):
         except Exception:  # a malformed sample or a closed session: skip this one
             core.counters.extra["state_errors"] = core.counters.extra.get("state_errors", 0) + 1
 
+    def _count(self, what: str) -> None:
+        extra = self.core.counters.extra
+        extra[what] = extra.get(what, 0) + 1
+
     def _drain(self) -> bool:
+        """Send every frame handed off (journalled first) and every queued message. A frame
+        or message that raises is counted (``sender_errors``, ``journal_errors``) and the
+        rest still go: nothing here may stop the sender, which carries the rig's acks."""
         busy = False
         handoff = self.core.handoff
         while handoff:
             frame, journal = handoff.popleft()
-            payload = encode(frame)
-            if journal is not None:
-                journal.append(frame, payload)
-            self.link.telemetry.put(payload)
-            self.core.counters.frames_sent += 1
             busy = True
+            try:
+                payload = encode(frame)
+            except Exception:
+                self._count("sender_errors")
+                continue
+            if journal is not None:
+                try:
+                    journal.append(frame, payload)
+                except Exception:  # a full or failing disk: the frame still goes out
+                    self._count("journal_errors")
+            try:
+                self.link.telemetry.put(payload)
+                self.core.counters.frames_sent += 1
+            except Exception:
+                self._count("sender_errors")
         while True:
             try:
                 message = self.core.outbox.get_nowait()
             except queue.Empty:
                 break
-            self.link.publish(message)
             busy = True
+            try:
+                self.link.publish(message)
+            except Exception:
+                self._count("sender_errors")
         return busy
 
     def offer_journals(self) -> None:
@@ -404,9 +424,15 @@ class Sender(threading.Thread):
                 if next_state <= now:  # late: the next one a full period from now
                     next_state = now + self.state_period
             if now >= next_status:
-                self.link.publish(self.status())
                 next_status = now + self.status_period
+                try:
+                    self.link.publish(self.status())
+                except Exception:
+                    self._count("sender_errors")
             if self.offers and now >= next_offer:
-                self.offer_journals()
                 next_offer = now + self.offer_period
+                try:
+                    self.offer_journals()
+                except Exception:
+                    self._count("sender_errors")
         self._drain()

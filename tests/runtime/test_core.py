@@ -365,3 +365,38 @@ def test_a_session_starts_only_on_an_active_rig() -> None:
     lifecycle_rig.lifecycle = "active"
     start(core)  # the same start on the active rig runs: the path works
     assert state_of(core) is State.RUNNING
+
+
+def test_an_early_stored_ack_keeps_an_ended_sessions_journal_until_all_of_it_is_in(
+    tmp_path: object,
+) -> None:
+    """The server may acknowledge an ended session (it took the last frames from the ring
+    by replay) while frames of it still wait for the sender: the journal is kept until the
+    ack covers the session's last sample, and a frame arriving after that is not an error."""
+    from pathlib import Path
+
+    rig = simulated_rig("passive")
+    core = ControlCore("rig-j", rig, PARAMS, Exercise(), journal_dir=Path(str(tmp_path)))
+    core.warm_up()
+    rig.enable()
+    start(core)
+    for _ in range(500):
+        core.tick()
+    core.submit_command(Command(command_id="t", kind="stop"))
+    for _ in range(2000):
+        core.tick()
+    assert core.session_id == "" and "s-1" in core.journals
+    ended = [m for m in outbox(core) if isinstance(m, Event) and m.kind == "session_ended"]
+    last = ended[0].snapshot["last_seq"]
+    pending = [(f, j) for f, j in core.handoff if j is not None]
+    assert pending and pending[-1][0].last_seq == last
+    journal = core.journals["s-1"]
+    # An ack up to the middle of the session, before any frame was journalled: kept.
+    core.stored("s-1", last - 100)
+    assert "s-1" in core.journals and journal.path.exists()
+    for frame, held in pending:
+        assert held.append(frame)
+    assert journal.last_seq == last
+    core.stored("s-1", last)
+    assert "s-1" not in core.journals and not journal.path.exists()
+    assert not journal.append(pending[-1][0])  # closed: dropped, never raises

@@ -339,3 +339,28 @@ def test_a_restarted_controller_reloads_its_journals_and_offers_them(
             assert "crash" not in again.core.journals
         finally:
             lis.close()
+
+
+def test_a_failing_journal_does_not_silence_the_rig(endpoint: str, tmp_path: Any) -> None:
+    """A journal that raises (a full disk) is counted; the frames, the acks and the status
+    still go out: the sender thread carries the rig's answers, it must not die."""
+    limits = RuntimeLimits(overrun_streak=100_000, watchdog_s=5.0)
+    with RigNode("rig-z", simulated_rig("passive"), listen=[endpoint], limits=limits,
+                 journal_dir=tmp_path / "journal") as node:  # fmt: skip
+        lis = Listener(endpoint)
+        try:
+            lis.wait_for(lambda: lis.of(Status))
+            assert command(lis, "start", "full").accepted
+            journal = lis.wait_for(lambda: node.core.journals.get("full"))
+
+            def full(*_: Any) -> bool:
+                raise OSError(28, "No space left on device")
+
+            journal.append = full
+            sent = node.core.counters.frames_sent
+            lis.wait_for(lambda: node.core.counters.extra.get("journal_errors", 0) > 10)
+            assert command(lis, "stop").accepted  # the ack still comes
+            lis.wait_for(lambda: node.core.counters.frames_sent > sent + 100)
+            assert node.sender is not None and node.sender.is_alive()
+        finally:
+            lis.close()
