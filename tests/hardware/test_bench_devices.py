@@ -20,20 +20,9 @@ from controller.hardware.twin.bench import HEARTBEAT_ERROR
 from controller.protocol.messages import Command
 from controller.runtime.core import State
 from tests.hardware.conftest import HIL, hil_node, hil_rig
+from tests.waiting import wait_for
 
 Bench = Callable[..., HardwareSetup]
-
-
-def wait_for(
-    predicate: Callable[[], Any], timeout: float = 30.0, why: Callable[[], str] = str
-) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.01)
-    raise AssertionError(f"condition not met in time {why()}")
 
 
 def state_of(node: Any) -> Callable[[], str]:

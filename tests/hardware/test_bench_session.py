@@ -17,7 +17,8 @@ from controller.hardware.run import HardwareSetup
 from controller.runtime.node import RigNode
 from tests.hardware.conftest import hil_node
 from tests.runtime.conftest import free_port
-from tests.server.test_end_to_end import finished, login, new_patient, prepare, server_app, wait_for
+from tests.server.test_end_to_end import finished, login, new_patient, prepare, server_app
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.slow
 

@@ -39,7 +39,8 @@ from server.settings import Settings
 from tests.runtime.conftest import free_port
 from tests.security.conftest import plain_config
 from tests.server.conftest import SECRET
-from tests.server.test_end_to_end import finished, prepare, ready, wait_for
+from tests.server.test_end_to_end import finished, prepare, ready
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.slow
 A = RigKeys("rig-A")

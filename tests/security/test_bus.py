@@ -13,7 +13,8 @@ import zenoh
 from controller.protocol.keys import SERVER_ALIVE, RigKeys
 from controller.protocol.pki import Pki
 from controller.protocol.transport import zenoh_config
-from tests.security.conftest import Bus, plain_config, wait_for
+from tests.security.conftest import Bus, plain_config
+from tests.waiting import wait_for
 
 A, B = RigKeys("rig-A"), RigKeys("rig-B")
 

@@ -22,7 +22,8 @@ from server.app import create_app
 from server.settings import Settings
 from tests.runtime.conftest import free_port
 from tests.server.conftest import SECRET
-from tests.server.test_end_to_end import finished, prepare, ready, wait_for
+from tests.server.test_end_to_end import finished, prepare, ready
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.slow
 

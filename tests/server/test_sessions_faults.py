@@ -26,7 +26,8 @@ from controller.runtime.frames import FrameRing
 from controller.runtime.node import RigNode, simulated_rig
 from server.bridge.ingest import SessionTrack
 from tests.runtime.conftest import free_port
-from tests.server.test_end_to_end import finished, login, prepare, ready, server_app, wait_for
+from tests.server.test_end_to_end import finished, login, prepare, ready, server_app
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.slow
 

@@ -5,8 +5,7 @@ SQLite file, and the users of ``tests.server.conftest`` (tina therapist, eddie e
 from __future__ import annotations
 
 import threading
-import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,26 +24,7 @@ from server.auth.service import create_user
 from server.settings import Settings
 from tests.runtime.conftest import free_port
 from tests.server.conftest import PASSWORD, SECRET, USERS, migrate
-
-
-def poll(predicate: Callable[[], Any], timeout: float = 20.0, every: float = 0.05) -> Any:
-    """``predicate()`` every ``every`` s until it is truthy or ``timeout`` s passed; its
-    last value."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(every)
-    return predicate()
-
-
-def wait_for(predicate: Callable[[], Any], timeout: float = 20.0, every: float = 0.05) -> Any:
-    """:func:`poll`, failing the test when the condition is not met in time."""
-    value = poll(predicate, timeout, every)
-    if not value:
-        raise AssertionError("condition not met in time")
-    return value
+from tests.waiting import wait_for
 
 
 @dataclass

@@ -18,7 +18,8 @@ import pytest
 from server.viewer.router import live_view
 from tests.browser import chromium, require_chromium
 from tests.server.conftest import PASSWORD
-from tests.viewer.stack import Stack, stack, wait_for
+from tests.viewer.stack import Stack, stack
+from tests.waiting import wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 SHOTS = Path(__file__).resolve().parents[2] / "build" / "screenshots" / "viewer"

@@ -21,7 +21,8 @@ from controller.law import radii
 from controller.protocol import RegionParams
 from controller.protocol.telemetry import FLAG_CONFIG_RAMP
 from server.viewer.router import hub_of, live_view
-from tests.viewer.stack import Stack, stack, wait_for
+from tests.viewer.stack import Stack, stack
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.slow
 PROTOCOL = f"viser-v{viser.__version__}"
