@@ -261,6 +261,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
             setup = open_hardware(
                 rig_file,
                 simulate=args.simulate_hardware,
+                process=True,  # the bench's drives in a process of their own, as hardware
                 patient=args.patient,
                 seed=args.seed,
                 home=args.home,
@@ -304,7 +305,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         journal_dir=Path(args.journal) / args.rig,
         identity=identity,
         acl_rigs=acl_rigs,
-        loop_options={"switch_hold_s": 0.0} if setup is not None and setup.bench else None,
+        loop_options={"switch_hold_s": 0.0} if setup is not None and setup.simulated else None,
     )
     done = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: done.set())

@@ -8,9 +8,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 
+import can
+
 from controller.hardware.driver import CanopenRigDriver, hardware_rig
 from controller.hardware.rigfile import RigFile, load_rig_file
 from controller.hardware.twin.bench import HilBench
+from controller.hardware.twin.host import BenchProcess
 from controller.runtime.core import RuntimeLimits
 from controller.runtime.rig import HardwareRig
 
@@ -44,7 +47,13 @@ class HardwareSetup:
     driver: CanopenRigDriver
     rig: HardwareRig
     bench: HilBench | None = None
+    bench_process: BenchProcess | None = None
     closed: bool = field(default=False)
+
+    @property
+    def simulated(self) -> bool:
+        """The devices are the HIL bench's."""
+        return self.bench is not None or self.bench_process is not None
 
     def close(self) -> None:
         if self.closed:
@@ -56,6 +65,8 @@ class HardwareSetup:
             self.driver.shutdown()
         if self.bench is not None:
             self.bench.close()
+        if self.bench_process is not None:
+            self.bench_process.close()
 
     def __enter__(self) -> HardwareSetup:
         return self
@@ -73,6 +84,7 @@ def open_hardware(
     source: RigFile | str | Path,
     *,
     simulate: bool = False,
+    process: bool = False,
     patient: str = "passive",
     seed: int = 0,
     home: bool = False,
@@ -80,23 +92,33 @@ def open_hardware(
     physical: RigFile | None = None,
 ) -> HardwareSetup:
     """Configure and home the rig of ``source`` (a rig file or its path); ``simulate``
-    runs it against the bench's simulated devices; ``stale_ticks`` overrides the force
-    sensor's freshness limit (the bench shares one interpreter with the loop: on a loaded
-    desktop its replies can lag a few ticks); ``physical`` is the rig the bench simulates
-    when it differs from the file the controller is given (a wrong calibration). Raises
-    with the reason in words when a device is missing, refuses its configuration, or the
-    rig is not homed."""
+    runs it against the bench's simulated devices, in a process of their own with
+    ``process`` (as ``rehab controller --simulate-hardware`` does: the loop then runs at
+    the rig's rate) or in this interpreter (the tests' handles on the devices' insides);
+    ``stale_ticks`` overrides the force sensor's freshness limit; ``physical`` is the rig
+    the bench simulates when it differs from the file the controller is given (a wrong
+    calibration). Raises with the reason in words when a device is missing, refuses its
+    configuration, or the rig is not homed."""
     rig_file = source if isinstance(source, RigFile) else load_rig_file(source)
     if stale_ticks is not None:
         sensor = rig_file.force_sensor.model_copy(update={"stale_ticks": stale_ticks})
         rig_file = rig_file.model_copy(update={"force_sensor": sensor})
-    bench = HilBench(physical or rig_file, patient=patient, seed=seed) if simulate else None
+    bench: HilBench | None = None
+    host: BenchProcess | None = None
+    bus: can.BusABC | None = None
+    sensor_address: tuple[str, int] | None = None
+    if simulate and process:
+        host = BenchProcess(physical or rig_file, patient=patient, seed=seed)
+        bus, sensor_address = host.controller_bus, host.sensor_address
+    elif simulate:
+        bench = HilBench(physical or rig_file, patient=patient, seed=seed)
+        bus, sensor_address = bench.controller_bus, bench.sensor_address
     try:
         driver = CanopenRigDriver(
             rig_file,
-            bus=bench.controller_bus if bench else None,
-            sensor_address=bench.sensor_address if bench else None,
-            answer_wait_s=BENCH_ANSWER_WAIT_S if bench else None,
+            bus=bus,
+            sensor_address=sensor_address,
+            answer_wait_s=BENCH_ANSWER_WAIT_S if simulate else None,
         )
         try:
             rig = hardware_rig(driver)  # refuses a kinematics the runtime cannot drive
@@ -107,7 +129,8 @@ def open_hardware(
                 driver.shutdown()
             raise
     except BaseException:
-        if bench is not None:
-            bench.close()
+        for device in (bench, host):
+            if device is not None:
+                device.close()
         raise
-    return HardwareSetup(rig_file, driver, rig, bench)
+    return HardwareSetup(rig_file, driver, rig, bench, host)

@@ -375,7 +375,7 @@ def bench_hardware(
     from controller.hardware.run import open_hardware, runtime_limits
 
     out: dict[str, Any] = machine_reference()
-    with open_hardware(rig_file, simulate=simulate) as setup:
+    with open_hardware(rig_file, simulate=simulate, process=True) as setup:
         node = RigNode(
             setup.rig_file.rig.id,
             setup.rig,
@@ -390,8 +390,9 @@ def bench_hardware(
             bus = setup.driver.bus
             out["hardware_answers_late"] = float(bus.late)
             out["hardware_answers_waited"] = float(bus.waited)
-            if setup.bench is not None:
-                out.update({f"hardware_{k}": v for k, v in setup.bench.sync_jitter_us().items()})
+            if setup.bench_process is not None:
+                jitter = setup.bench_process.sync_jitter_us()
+                out.update({f"hardware_{k}": v for k, v in jitter.items()})
     with RigNode("bench-sim", simulated_rig("passive"), listen=[_free_endpoint()]) as node:
         out.update(_session_figures(node, seconds, "simulated"))
     return out

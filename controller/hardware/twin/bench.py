@@ -32,6 +32,7 @@ from can.interfaces.virtual import VirtualBus
 from controller.hardware.rigfile import RigFile
 from controller.hardware.twin.drive import SimDrive
 from controller.hardware.twin.netft import SimNetFT
+from controller.hardware.twin.udpcan import UdpCanBus
 from controller.protocol.messages import Exercise
 from controller.runtime.rig import RigReading, SimulatedRig
 from controller.sim import patients as pt
@@ -62,7 +63,9 @@ class BenchBus(VirtualBus):
 class HilBench:
     """The simulated devices of ``rig`` on virtual bus ``channel`` (a fresh name by
     default), with the named simulated patient. Give :attr:`controller_bus` and
-    :attr:`sensor_address` to the controller's driver."""
+    :attr:`sensor_address` to the controller's driver. With ``bus`` the drives are on that
+    bus instead (the bench in its own process, :mod:`~controller.hardware.twin.host`) and
+    there is no :attr:`controller_bus`."""
 
     def __init__(
         self,
@@ -73,6 +76,7 @@ class HilBench:
         exercise: Exercise | None = None,
         channel: str | None = None,
         plant: PlantParams | None = None,
+        bus: UdpCanBus | None = None,
     ) -> None:
         from controller.sim.trajectories import build_trajectory
 
@@ -81,8 +85,13 @@ class HilBench:
         self.rig = rig
         self.channel = channel or f"hil-{rig.rig.id}-{uuid.uuid4().hex[:8]}"
         self.period = 1.0 / rig.rate_hz
-        self.bus = BenchBus(channel=self.channel)
-        self.controller_bus = BenchBus(channel=self.channel)
+        self.bus: BenchBus | UdpCanBus
+        self.controller_bus: BenchBus | None
+        if bus is None:  # the controller in this interpreter, on the virtual bus
+            self.bus = BenchBus(channel=self.channel)
+            self.controller_bus = BenchBus(channel=self.channel)
+        else:  # the bench in a process of its own (host.py): the controller is elsewhere
+            self.bus, self.controller_bus = bus, None
         self.network = canopen.Network(self.bus)
         self.network.connect()
         self.drives = [SimDrive(self.network, rig, i) for i in range(len(rig.axes))]
@@ -174,7 +183,11 @@ class HilBench:
             beat = self.last_beat
             # A heartbeat is judged on the bus's own time line: while frames still wait for
             # the bench's thread (the bench lagging, not the controller), none is missing.
-            caught_up = self.bus.queue.empty()
+            caught_up = (
+                not self.bus.pending()
+                if isinstance(self.bus, UdpCanBus)
+                else self.bus.queue.empty()
+            )
             for drive in self.drives:
                 consumer = drive.consumer
                 if (
@@ -230,8 +243,9 @@ class HilBench:
                 drive.node.nmt.stop_heartbeat()
         with contextlib.suppress(Exception):
             self.network.disconnect()
-        with contextlib.suppress(Exception):
-            self.controller_bus.shutdown()
+        if self.controller_bus is not None:
+            with contextlib.suppress(Exception):
+                self.controller_bus.shutdown()
         self.sensor.close()
 
     def __enter__(self) -> HilBench:
