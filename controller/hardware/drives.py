@@ -191,6 +191,7 @@ class DriveBus:
         self.late = 0  # reads whose answers had not come within the wait
         self.syncs = 0
         self._lock = threading.Lock()
+        self._answered = threading.Event()  # every TPDO of the last SYNC is in
         self.connected = False
 
     def connect(self) -> None:
@@ -217,6 +218,8 @@ class DriveBus:
             drive.node.nmt.state = "PRE-OPERATIONAL"
         for drive in self.drives:
             drive.configure()
+            drive._tpdo1.add_callback(self._on_tpdo)
+            drive._tpdo2.add_callback(self._on_tpdo)
         for drive in self.drives:
             drive.node.nmt.state = "OPERATIONAL"
         timeout = 3.0 * self.rig.can.drive_heartbeat_ms / 1000.0 + 0.5
@@ -246,27 +249,31 @@ class DriveBus:
                 stamp = t1.timestamp
         return stamp, motion, status
 
-    def wait_answers(self, timeout: float) -> bool:
-        """Wait (at most ``timeout`` s, yielding the interpreter) until every drive has
-        answered the last SYNC with both TPDOs: the cycle is SYNC, answers, compute, RPDO.
-        On a rig they come within a few hundred µs; False when they did not come."""
+    def _answers_in(self, since: float) -> bool:
+        return all(
+            (d._tpdo1.timestamp or 0.0) >= since and (d._tpdo2.timestamp or 0.0) >= since
+            for d in self.drives
+        )
+
+    def _on_tpdo(self, _pdo: object) -> None:  # canopen's notifier thread
         since = self.last_sync_wall
-        if not since:
+        if since and self._answers_in(since):
+            self._answered.set()
+
+    def wait_answers(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s, asleep: the notifier thread wakes it) until every
+        drive has answered the last SYNC with both TPDOs: the cycle is SYNC, answers,
+        compute, RPDO. On a rig they come within a few hundred µs; False when they did not
+        come."""
+        since = self.last_sync_wall
+        if not since or self._answers_in(since):
             return True
-        end = time.perf_counter() + timeout
-        waited = False
-        while True:
-            if all(
-                (d._tpdo1.timestamp or 0.0) >= since and (d._tpdo2.timestamp or 0.0) >= since
-                for d in self.drives
-            ):
-                self.waited += waited
-                return True
-            if time.perf_counter() > end:
-                self.late += 1
-                return False
-            waited = True
-            time.sleep(0)
+        self._answered.wait(timeout)
+        if self._answers_in(since):
+            self.waited += 1
+            return True
+        self.late += 1
+        return False
 
     def received(self) -> bool:
         """Every drive has sent both TPDOs at least once."""
@@ -288,6 +295,7 @@ class DriveBus:
         with self._lock:
             self.send_rpdos()
             self.last_sync_wall = time.time()
+            self._answered.clear()
             self.network.sync.transmit()
             self.last_sync = now = time.monotonic()
             self.syncs += 1
@@ -304,8 +312,12 @@ class DriveBus:
         """Seconds since each drive's last heartbeat (message time stamps, ``time.time``);
         zeros while frames still wait in the interface's receive queue (one python-can
         keeps in the process, as the virtual bus does): this process lagging, not a drive."""
-        queue = getattr(self.network.bus, "queue", None)
+        bus = self.network.bus
+        queue = getattr(bus, "queue", None)
         if queue is not None and hasattr(queue, "empty") and not queue.empty():
+            return [0.0] * len(self.drives)
+        pending = getattr(bus, "pending", None)  # the bench's UDP bus: its socket's backlog
+        if callable(pending) and pending():
             return [0.0] * len(self.drives)
         return [now - (d.node.nmt.timestamp or 0.0) for d in self.drives]
 
