@@ -84,8 +84,9 @@ DEMO_HISTORY: dict[str, tuple[DemoSession, ...]] = {
 #: the shortest session the recommendation counts (``progress.MIN_SESSION_S``).
 DEMO_SESSION_S = 60.0
 DEMO_RIG = "rig-1"
-#: The demo's second rig: the same product through the hardware path (CiA 402 drives on
-#: python-can's virtual bus, a Net F/T on loopback: the hardware-in-the-loop bench).
+#: The demo's second rig: the same product through the hardware path (CiA 402 drives on a
+#: CAN bus over loopback UDP, a Net F/T on loopback: the hardware-in-the-loop bench, in a
+#: process of its own).
 HIL_RIG = "rig-2"
 HIL_RIG_FILE = (
     Path(__file__).resolve().parent.parent / "controller/hardware/examples/hil-two-link.toml"
