@@ -197,7 +197,7 @@ export function StopRecords({ sessionId, t0 }: { sessionId: string; t0: number }
             {s.value != null && s.limit != null ? `: ${measure(s.value, s.unit)} against the limit ${measure(s.limit, s.unit)}. ` : ". "}
             <span data-testid="stop-explanation">{s.explanation}</span>
           </p>
-          <div class="row">
+          <div class="stop-charts">
             <Chart title="distance (cm)" testId={`stop-${i}-distance`} data={[s.window.t, s.window.distance_m.map((v) => v * 100)]} series={[{ label: "distance (cm)", stroke: "#1f2937", width: 1.5 }]} xLabel="s from the stop" yLabel="cm" height={140} />
             <Chart title="speed (m/s)" testId={`stop-${i}-speed`} data={[s.window.t, s.window.speed_m_s]} series={[{ label: "speed (m/s)", stroke: "#e0a100", width: 1.5 }]} xLabel="s from the stop" yLabel="m/s" height={140} />
             <Chart

@@ -1,0 +1,67 @@
+"""The review page's stop forensics (issue 23): each stop's three small charts (distance,
+speed, force) are drawn whole inside their cards, the force chart shows the patient's line,
+and the legends are not cut; at 1280 and 768 px."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from playwright.sync_api import Page, ViewportSize, expect
+
+from tests.server.insight_sessions import SPIKER, add_patient, store_session
+from tests.web.conftest import Stack, shot, sign_in
+
+WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
+    ("1280", {"width": 1280, "height": 800}),
+    ("768", {"width": 768, "height": 1024}),
+)
+SHOTS = Path("/work/scratch/shots")
+
+#: For each stop chart: its figure's and canvas's boxes, each legend entry's overflow, and
+#: how many pixels of the first series' colour the canvas holds.
+_LAYOUT = """(rgb) => [...document.querySelectorAll('[data-testid=stop-records] figure.chart')]
+  .map((fig) => {
+    const canvas = fig.querySelector('canvas');
+    const f = fig.getBoundingClientRect(), c = canvas.getBoundingClientRect();
+    const ctx = canvas.getContext('2d');
+    const p = ctx.getImageData(0, 0, canvas.width, canvas.height).data;
+    let line = 0;
+    for (let i = 0; i < p.length; i += 4)
+      if (Math.abs(p[i] - rgb[0]) + Math.abs(p[i + 1] - rgb[1]) + Math.abs(p[i + 2] - rgb[2]) < 30
+          && p[i + 3] > 200) line++;
+    const labels = [...fig.querySelectorAll('.u-legend .u-label')].map((l) => {
+      const r = l.getBoundingClientRect();
+      return { text: l.textContent, cut: l.scrollWidth > l.clientWidth + 1
+        || r.right > f.right + 1 || r.left < f.left - 1 };
+    });
+    return { id: fig.dataset.testid, fig: [f.left, f.right], canvas: [c.left, c.right],
+             width: f.width, line, labels };
+  })"""
+
+
+def test_the_stop_charts_are_drawn_whole_and_readable(stack: Stack, tab: Page) -> None:
+    pid = add_patient(stack.app.state.db, code="F-1")
+    sid = store_session(stack.app.state.db, pid, SPIKER, duration=8.0, t0=100.0)
+    sign_in(tab, stack.base)
+    for width, size in WIDTHS:
+        tab.set_viewport_size(size)
+        tab.goto(stack.url(f"/sessions/{sid}"))
+        expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+        records = tab.get_by_test_id("stop-records")
+        expect(records.locator("canvas")).to_have_count(3)
+        records.scroll_into_view_if_needed()
+        shot(tab, f"23-stop-forensics-{width}")
+        tab.screenshot(path=str(SHOTS / f"stop-forensics-{width}.png"), full_page=True)
+        # The patient's force (navy), in the force chart; speed (amber), distance (grey).
+        colours = {"distance": (31, 41, 55), "speed": (224, 161, 0), "force": (31, 58, 147)}
+        for kind, rgb in colours.items():
+            [chart] = [c for c in tab.evaluate(_LAYOUT, list(rgb)) if c["id"].endswith(f"-{kind}")]
+            # Wide enough to read (not ~130 px), the canvas inside its card.
+            assert chart["width"] >= 260, (width, chart)
+            assert chart["canvas"][0] >= chart["fig"][0] - 1, (width, chart)
+            assert chart["canvas"][1] <= chart["fig"][1] + 1, (width, chart)
+            assert chart["line"] > 40, (width, kind, chart)
+            assert chart["labels"] and not any(lab["cut"] for lab in chart["labels"]), (
+                width,
+                chart,
+            )
