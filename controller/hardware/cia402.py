@@ -70,11 +70,19 @@ def power_state(statusword: int) -> str:
 
 def next_controlword(state: str, want_on: bool, fault_reset: bool) -> int:
     """The controlword that moves a drive one transition towards operation enabled
-    (``want_on``) or towards power off; a fault is left only with ``fault_reset``."""
+    (``want_on``) or towards power off; a fault is left only with ``fault_reset``.
+
+    Power goes off through the drive's own quick stop: from operation enabled the
+    controlword is *quick stop*, and it stays so while the drive's quick-stop reaction runs
+    (0x605A, set from the rig file's stop category: 0 off at once, 1 brake then off, 2 brake
+    and hold), so the drive brakes a moving arm by itself even when the controller can no
+    longer (a *disable voltage* there would cut the brake short and let the arm coast)."""
     if state in ("FAULT", "FAULT REACTION ACTIVE"):
         return CW_FAULT_RESET if fault_reset and state == "FAULT" else CW_DISABLE_VOLTAGE
     if not want_on:
-        return CW_SHUTDOWN if state in ("OPERATION ENABLED", "SWITCHED ON") else CW_DISABLE_VOLTAGE
+        if state in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
+            return CW_QUICK_STOP
+        return CW_SHUTDOWN if state == "SWITCHED ON" else CW_DISABLE_VOLTAGE
     return {
         "SWITCH ON DISABLED": CW_SHUTDOWN,
         "READY TO SWITCH ON": CW_SWITCH_ON,

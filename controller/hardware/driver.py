@@ -172,9 +172,11 @@ class CanopenRigDriver:
                 self._to(Lifecycle.ACTIVE)
                 return
             self._want_on = False
-            for drive in self.bus.drives:
+            status = self._status
+            for i, drive in enumerate(self.bus.drives):
                 drive.target = 0
-                drive.controlword = cia402.CW_SHUTDOWN
+                state = cia402.power_state(status[i][0]) if status else "SWITCH ON DISABLED"
+                drive.controlword = cia402.next_controlword(state, False, False)
             if self.state is Lifecycle.ACTIVE:
                 self._to(Lifecycle.HOMED)
             if not self.bus.connected:

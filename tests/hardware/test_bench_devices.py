@@ -29,6 +29,18 @@ def state_of(node: Any) -> Callable[[], str]:
     return lambda: f"({node.core.state.value}: {node.core.stop_reason})"
 
 
+def ticker(rig: Any) -> Callable[[tuple[float, float]], Any]:
+    """One tick by hand: read the rig, write ``tau`` (N·m), wait a period; the reading."""
+
+    def tick(tau: tuple[float, float]) -> Any:
+        reading = rig.read()
+        rig.write(np.array(tau))
+        time.sleep(0.001)
+        return reading
+
+    return tick
+
+
 def test_drives_are_configured_over_sdo_and_mapped(bench: Bench) -> None:
     setup = bench()
     rig = setup.rig_file
@@ -54,11 +66,7 @@ def test_lifecycle_power_torque_emcy_and_reset(bench: Bench) -> None:
     assert setup.bench is not None
     rig, driver, twin = setup.rig, setup.driver, setup.bench
 
-    def tick(tau: tuple[float, float]) -> Any:
-        reading = rig.read()
-        rig.write(np.array(tau))
-        time.sleep(0.001)
-        return reading
+    tick = ticker(rig)
 
     rig.enable()
     wait_for(lambda: tick((0.0, 0.0)) and all(d.state == "OPERATION ENABLED" for d in twin.drives))
@@ -159,3 +167,42 @@ def test_a_stale_force_sensor_faults_the_rig(bench: Bench) -> None:
         assert "force sensor: force reading 201 ticks old" in node.core.stop_reason
         assert "torque off" in node.core.stop_reason
         assert setup.driver.state.value == "error"
+
+
+@pytest.mark.parametrize("category", [1, 0])
+def test_power_off_goes_through_the_drives_quick_stop(bench: Bench, category: int) -> None:
+    """The runtime's torque off (a failed read, the watchdog, a hand too fast) on a moving
+    arm: with stop category 1 the drives get *quick stop* and brake the arm by themselves
+    (their own reaction, 0x605A) before power goes; with category 0 power goes at once and
+    the arm coasts (the drives apply no torque)."""
+    setup = bench(hil_rig(("stop_category = 1", f"stop_category = {category}")))
+    assert setup.bench is not None
+    rig, twin = setup.rig, setup.bench
+
+    tick = ticker(rig)
+
+    rig.enable()
+    wait_for(lambda: tick((0.0, 0.0)) and all(d.state == "OPERATION ENABLED" for d in twin.drives))
+    wait_for(lambda: tick((3.0, 0.0)) is not None and twin.speed() > 0.8)  # swing the arm
+    swing = twin.speed()
+    rig.disable()
+    seen: set[str] = set()
+    braking: list[float] = []
+
+    def stopped() -> bool:
+        tick((0.0, 0.0))
+        seen.update(d.state for d in twin.drives)
+        braking.append(float(twin.tau[0] * twin._reading.qd[0]))  # torque · speed, W
+        return all(d.state == "SWITCH ON DISABLED" for d in twin.drives)
+
+    wait_for(stopped)
+    if category == 1:
+        assert "QUICK STOP ACTIVE" in seen
+        assert min(braking) < -0.1  # the drive's torque opposed the motion: it braked
+        # each drive ends its reaction when its own joint is at rest (< 0.02 rad/s); the
+        # other joint's motion may stir it again a little
+        assert twin.speed() < 0.3 * swing, (twin.speed(), swing)
+    else:
+        assert "QUICK STOP ACTIVE" not in seen
+        assert all(p == 0.0 for p in braking[1:])  # no torque after power off: it coasts
+        assert twin.speed() > 0.6 * swing, (twin.speed(), swing)
