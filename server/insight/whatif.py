@@ -725,12 +725,15 @@ def replay(fit: Fit, params: LawParams, *, seed: int = 0) -> NDArray[np.void]:
     return samples_from_sim(result, t0=fit.recording.t_start)
 
 
-def _stop_time(samples: NDArray[np.void]) -> float | None:
-    """Seconds from the first sample to the first stopped one, or ``None``."""
-    stopped = np.flatnonzero((samples["flags"] & (FLAG_STOPPED | FLAG_ESTOP)) != 0)
+def _stop_time(samples: NDArray[np.void]) -> tuple[float | None, bool]:
+    """Seconds from the first sample to the first stopped one (``None``: none), and whether
+    that stop was an emergency stop (pressed by a person, not the rig's own safety stop)."""
+    flags = samples["flags"]
+    stopped = np.flatnonzero((flags & (FLAG_STOPPED | FLAG_ESTOP)) != 0)
     if stopped.size == 0:
-        return None
-    return float(samples["t"][stopped[0]] - samples["t"][0])
+        return None, False
+    first = int(stopped[0])
+    return float(samples["t"][first] - samples["t"][0]), bool(flags[first] & FLAG_ESTOP)
 
 
 def window_metrics(samples: NDArray[np.void]) -> dict[str, Any]:
@@ -738,8 +741,11 @@ def window_metrics(samples: NDArray[np.void]) -> dict[str, Any]:
     summaries, or the replay logged at 50 Hz): ``time_fraction`` per region (fractions of
     the samples), ``rms_error_m`` and ``max_error_m`` (m, distance to the desired point),
     ``work_patient_J`` (J, ``Σ ½(f_i + f_{i+1})·Δx`` of the allowed force),
-    ``smoothness_sparc`` (SPARC of the hand speed), ``duration_s``, ``safety_stop`` and
-    ``stopped_at_s`` (s after the first sample, or ``None``)."""
+    ``smoothness_sparc`` (SPARC of the hand speed), ``duration_s``, ``stopped_at_s`` (s
+    after the first sample to the first stop of either kind, or ``None``), ``safety_stop``
+    (the rig stopped on its own: the band, a limit or a fault) and ``emergency_stop`` (a
+    person pressed the emergency stop first: no band could have avoided it, and a replay,
+    which has no one to press it, never predicts one)."""
     n = int(samples.size)
     t = np.asarray(samples["t"], dtype=np.float64)
     x = np.asarray(samples["x"], dtype=np.float64)
@@ -757,7 +763,7 @@ def window_metrics(samples: NDArray[np.void]) -> dict[str, Any]:
         if dt > 0:
             v = np.gradient(x, t, axis=0)
             smooth = sparc(np.hypot(v[:, 0], v[:, 1]), 1.0 / dt)
-    stopped = _stop_time(samples)
+    stopped, pressed = _stop_time(samples)
     out = {
         "time_fraction": fractions,
         "rms_error_m": float(np.sqrt(np.mean(error * error))) if n else None,
@@ -765,7 +771,8 @@ def window_metrics(samples: NDArray[np.void]) -> dict[str, Any]:
         "work_patient_J": work,
         "smoothness_sparc": smooth,
         "duration_s": float(t[-1] - t[0]) if n > 1 else 0.0,
-        "safety_stop": stopped is not None,
+        "safety_stop": stopped is not None and not pressed,
+        "emergency_stop": pressed,
         "stopped_at_s": stopped,
     }
     return out

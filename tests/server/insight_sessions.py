@@ -5,6 +5,7 @@ sessions service, as for a session a rig recorded."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from datetime import timedelta
 from typing import Any
 
@@ -14,6 +15,7 @@ from numpy.typing import NDArray
 from controller.law import LawParams
 from controller.law.presets import STAGE_PRESETS
 from controller.protocol.messages import Exercise
+from controller.protocol.telemetry import FLAG_ESTOP
 from controller.sim import patients as pt
 from controller.sim.scenarios import simulate
 from server.db import Database, utcnow
@@ -89,14 +91,21 @@ def store_session(
     first_seq: int = 50_000,
     user: str = "tina",
     exercise: Exercise | None = None,
+    estop_at: float | None = None,
 ) -> str:
     """Simulate ``model`` for ``duration`` s on the default circle and store it as an ended
-    session of ``patient_id`` (rig time from ``t0``, ``seq`` from ``first_seq``)."""
+    session of ``patient_id`` (rig time from ``t0``, ``seq`` from ``first_seq``). With
+    ``estop_at`` (s from the first sample) a person pressed the emergency stop then: the
+    samples from there carry the e-stop flag and the rig's ``emergency_stop`` event."""
     ex = exercise or Exercise(duration=duration)
     law = (params or STAGE_PRESETS[2].params).replace(a_h=a_h)
     result = simulate(law, ex.path(), model, duration=duration, seed=seed, friction=None)
     samples = samples_from_sim(result, t0=t0, first_seq=first_seq)
     stop = stop_index(result)
+    if estop_at is not None:
+        stop = int(np.searchsorted(samples["t"] - t0, estop_at))
+        samples["flags"][stop:] |= FLAG_ESTOP
+        result = replace(result, stop_reason="emergency stop")
     with db.sessions() as s:
         patient = s.get(Patient, patient_id)
         assert patient is not None
@@ -113,10 +122,12 @@ def store_session(
                 SessionEvent(
                     session_id=row.id,
                     rig_id="rig-sim",
-                    kind="safety_stop",
+                    kind="safety_stop" if estop_at is None else "emergency_stop",
                     seq=int(samples["seq"][stop]),
                     t=float(samples["t"][stop]),
-                    detail=result.stop_reason,
+                    detail=result.stop_reason
+                    if estop_at is None
+                    else "braked to 0.011 m/s; motor power removed",
                     snapshot={"state": "stopped"},
                 )
             )

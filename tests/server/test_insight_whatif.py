@@ -200,3 +200,19 @@ def test_the_open_loop_force_of_a_replay_is_the_fitted_models() -> None:
     t = np.arange(0.0, 20.0, 1e-3)
     phi, _, _ = ex.path().phase(t)
     np.testing.assert_allclose(model.open_loop_fast(t, phi), model.open_loop(t, phi), atol=1e-6)
+
+
+def test_an_emergency_stop_pressed_by_a_person_is_not_a_recorded_safety_stop(
+    app: FastAPI, therapist: TestClient
+) -> None:
+    """The therapist pressed the emergency stop 6 s into the session: the recording shows an
+    emergency stop, not a safety stop a wider band could have avoided (it read "safety stop:
+    recorded yes, predicted no"); the replay has no one to press it."""
+    pid = add_patient(app.state.db)
+    sid = store_session(app.state.db, pid, EDGE_RIDER, a_h=0.02, duration=10.0, estop_at=6.0)
+    r = therapist.post(f"/api/sessions/{sid}/what-if", json={"a_h": 0.03}, timeout=120)
+    assert r.status_code == 200, r.text
+    recorded, predicted = r.json()["recorded"], r.json()["predicted"]
+    assert recorded["emergency_stop"] is True and recorded["safety_stop"] is False, recorded
+    assert recorded["stopped_at_s"] is not None
+    assert predicted["emergency_stop"] is False

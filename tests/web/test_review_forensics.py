@@ -8,7 +8,7 @@ from pathlib import Path
 
 from playwright.sync_api import Page, ViewportSize, expect
 
-from tests.server.insight_sessions import SPIKER, add_patient, store_session
+from tests.server.insight_sessions import EDGE_RIDER, SPIKER, add_patient, store_session
 from tests.web.conftest import Stack, shot, sign_in
 
 WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
@@ -65,3 +65,37 @@ def test_the_stop_charts_are_drawn_whole_and_readable(stack: Stack, tab: Page) -
                 width,
                 chart,
             )
+
+
+def test_the_what_if_tells_an_emergency_stop_from_a_safety_stop(stack: Stack, tab: Page) -> None:
+    """The therapist's own emergency stop is not a "safety stop, recorded yes, predicted no"
+    (which read as if another band would have avoided it): the table says who stopped it;
+    and the table is styled as the page's other tables (header shaded, rows ruled)."""
+    pid = add_patient(stack.app.state.db, code="F-2")
+    sid = store_session(stack.app.state.db, pid, EDGE_RIDER, a_h=0.02, duration=10.0, estop_at=6.0)
+    sign_in(tab, stack.base)
+    for width, size in WIDTHS:
+        tab.set_viewport_size(size)
+        tab.goto(stack.url(f"/sessions/{sid}"))
+        expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+        tab.get_by_test_id("what-if-a-h").fill("3")
+        tab.get_by_test_id("what-if-run").click()
+        table = tab.get_by_test_id("what-if-table")
+        expect(table).to_be_visible(timeout=120_000)
+        safety = table.locator("tr", has_text="safety stop")
+        expect(safety.locator("td").first).to_have_text("no")
+        estop = table.locator("tr", has_text="emergency stop pressed by a person")
+        expect(estop.locator("td").first).to_contain_text("yes, at 6.0 s")
+        expect(estop.locator("td").nth(1)).to_contain_text("not predicted")
+        expect(tab.get_by_test_id("what-if-estop")).to_contain_text(
+            "no free band, wider or narrower, would have avoided it"
+        )
+        style = table.evaluate(
+            """(t) => { const h = getComputedStyle(t.querySelector('thead th'));
+                const d = getComputedStyle(t.querySelector('tbody td'));
+                return [h.backgroundColor, d.paddingLeft, d.borderBottomStyle]; }"""
+        )
+        assert style[0] not in ("rgba(0, 0, 0, 0)", "transparent"), style
+        assert float(style[1].removesuffix("px")) >= 6 and style[2] == "solid", style
+        tab.get_by_test_id("what-if").scroll_into_view_if_needed()
+        tab.screenshot(path=str(SHOTS / f"what-if-estop-{width}.png"), full_page=True)

@@ -17,6 +17,8 @@ type Metrics = {
   smoothness_sparc?: number | null;
   work_patient_J?: number | null;
   safety_stop?: boolean;
+  /** A person pressed the emergency stop (never in a replay). */
+  emergency_stop?: boolean;
   stopped_at_s?: number | null;
 };
 type WhatIf = {
@@ -139,7 +141,8 @@ export function WhatIfCard({ sessionId, aH, startAH = null }: { sessionId: strin
       {adopted && <p data-testid="what-if-adopted">{adopted.text}</p>}
       {tries.map((w) => (
         <div key={w.params.a_h} class="what-if-result">
-          <table class="plain" data-testid="what-if-table">
+          <div class="table-wrap">
+          <table class="list what-if" data-testid="what-if-table">
             <caption>
               a_h {cm(w.params.a_h)} — the model explains {(w.fit.force_r2 * 100).toFixed(0)}% of the patient's recorded force; replayed in {w.timing.wall_s.toFixed(1)} s
             </caption>
@@ -156,9 +159,16 @@ export function WhatIfCard({ sessionId, aH, startAH = null }: { sessionId: strin
               {row("time in the safety-stop zones", pct(stopZone(w.recorded)), pct(stopZone(w.predicted)))}
               {row("typical distance from the path (RMS)", cm(w.recorded.rms_error_m, 2), cm(w.predicted.rms_error_m, 2))}
               {row("largest distance from the path", cm(w.recorded.max_error_m, 1), cm(w.predicted.max_error_m, 1))}
-              {row("safety stop", w.recorded.safety_stop ? "yes" : "no", w.predicted.safety_stop ? "yes" : "no")}
+              {row("safety stop: the rig stopped on its own", w.recorded.safety_stop ? "yes" : "no", w.predicted.safety_stop ? "yes" : "no")}
+              {w.recorded.emergency_stop && row("emergency stop pressed by a person", `yes${w.recorded.stopped_at_s != null ? `, at ${w.recorded.stopped_at_s.toFixed(1)} s` : ""}`, "not predicted: a replay has no one to press it")}
             </tbody>
           </table>
+          </div>
+          {w.recorded.emergency_stop && (
+            <p class="muted" data-testid="what-if-estop">
+              This session ended with an emergency stop that a person pressed: it is not a safety stop, and no free band, wider or narrower, would have avoided it.
+            </p>
+          )}
           {w.fit.force_r2 < WEAK_FIT && (
             <p class="notice" role="note" data-testid="what-if-weak">
               The patient model explains only {(w.fit.force_r2 * 100).toFixed(0)}% of the force this patient recorded: read this prediction as a rough guide, not a measurement, and
