@@ -7,7 +7,9 @@ root: ``python benchmarks/web_bench.py [--only review] [--live-seconds 60] [--js
   simulator and stored as the bridge stores it): time from navigation to the page ready
   (metrics, path and charts drawn).
 - **live charts**: a session on a simulated rig over Zenoh on loopback, the live page open
-  for ``--live-seconds``: frames drawn per second and the JS heap over time.
+  for ``--live-seconds``: frames drawn per second and the JS heap over time; then the
+  emergency stop pressed on that page: time from the click to the rig latched in ``estop``
+  (browser → server → Zenoh → rig, all on this machine).
 
 Figures vary with the machine; nothing here asserts a time.
 """
@@ -182,7 +184,7 @@ def _timed(page: Any, url: str, ready: str, runs: int) -> list[float]:
 
 
 @contextlib.contextmanager
-def _rig(endpoint: str, tmp: Path) -> Iterator[None]:
+def _rig(endpoint: str, tmp: Path) -> Iterator[Any]:
     """A simulated rig listening on ``endpoint`` (Zenoh on loopback)."""
     from controller.law.presets import SIM_DEFAULT
     from controller.runtime.core import RuntimeLimits
@@ -194,7 +196,7 @@ def _rig(endpoint: str, tmp: Path) -> Iterator[None]:
         journal_dir=tmp / "journal",
     )  # fmt: skip
     with node:
-        yield
+        yield node
 
 
 def _requests(page: Any) -> list[dict[str, Any]]:
@@ -209,8 +211,34 @@ def _requests(page: Any) -> list[dict[str, Any]]:
     return list(entries)
 
 
-def _live(page: Any, context: Any, base: str, seconds: float) -> list[dict[str, Any]]:
-    """Frames per second and JS heap of the live page of a session on the simulated rig."""
+def _estop_ms(page: Any, core: Any) -> float:
+    """Click the page's emergency stop; ms from the click to ``core`` latched in estop."""
+    latched: list[float] = []
+
+    def watch() -> None:
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and not latched:
+            if core.state.value == "estop":
+                latched.append(time.time() * 1000.0)
+            time.sleep(0.0002)
+
+    page.evaluate(
+        "document.addEventListener('click', () => { window.__clickAt = Date.now(); }, true)"
+    )
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    page.get_by_test_id(f"estop-{core.rig_id}").click()
+    watcher.join(timeout=12.0)
+    if not latched:
+        return float("nan")
+    return latched[0] - float(page.evaluate("window.__clickAt"))
+
+
+def _live(
+    page: Any, context: Any, base: str, seconds: float, core: Any
+) -> tuple[list[dict[str, Any]], float]:
+    """Frames per second and JS heap of the live page of a session on the simulated rig,
+    then the emergency stop's latency (ms) from that page."""
     import httpx
 
     with httpx.Client(base_url=base, timeout=10.0) as c:
@@ -220,7 +248,10 @@ def _live(page: Any, context: Any, base: str, seconds: float) -> list[dict[str, 
         while time.monotonic() < end and not any(x["online"] for x in c.get("/api/rigs").json()):
             time.sleep(0.2)
         pid = c.get("/api/patients", params={"q": "B-0001"}).json()[0]["id"]
-        live = c.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-live"}).json()
+        created = c.post("/api/sessions", json={"patient_id": pid, "rig_id": "rig-live"})
+        live = created.json()
+        if created.status_code != 201:
+            raise SystemExit(f"web_bench: the live session was refused: {created.text}")
         page.close()  # a fresh page: no DOM left from the list and the review
         page = context.new_page()
         page.goto(f"{base}/sessions/{live['id']}/live")
@@ -245,8 +276,8 @@ def _live(page: Any, context: Any, base: str, seconds: float) -> list[dict[str, 
                 }
             )
             last_frames, last_t = frames, now
-        c.post(f"/api/sessions/{live['id']}/stop", json={})
-    return samples
+        estop = _estop_ms(page, core)
+    return samples, estop
 
 
 def main() -> None:
@@ -277,9 +308,10 @@ def main() -> None:
 
         with contextlib.ExitStack() as stack:
             endpoint = ""
+            node: Any = None
             if "live" in wanted:
                 endpoint = f"tcp/127.0.0.1:{_free_port()}"
-                stack.enter_context(_rig(endpoint, Path(tmp)))
+                node = stack.enter_context(_rig(endpoint, Path(tmp)))
             p = stack.enter_context(sync_playwright())
             base, server, thread = _serve(url, [endpoint] if endpoint else [])
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
@@ -305,7 +337,9 @@ def main() -> None:
                     "requests": _requests(page),
                 }
             if "live" in wanted:
-                figures["live"] = _live(page, context, base, args.live_seconds)
+                figures["live"], figures["estop_click_to_rig_ms"] = _live(
+                    page, context, base, args.live_seconds, node.core
+                )
             browser.close()
             server.should_exit = True
             thread.join(timeout=15)
@@ -336,6 +370,7 @@ def main() -> None:
                 f"          {s['t_s']:6.1f} {s['fps']:5.1f}   {s['js_heap_mb']:8.2f}"
                 f"      {s['dom_nodes']}"
             )
+        print(f"emergency stop: click -> rig latched {figures['estop_click_to_rig_ms']:.1f} ms")
 
 
 if __name__ == "__main__":
