@@ -17,6 +17,7 @@ and event dicts, plus :func:`session_stops` that reads them from the database.
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
@@ -37,6 +38,7 @@ __all__ = [
     "BEFORE_S",
     "STOP_KINDS",
     "RigLimits",
+    "braked_to",
     "classify",
     "explain",
     "session_stops",
@@ -139,6 +141,23 @@ def params_at(row_params: Mapping[str, Any], changes: Sequence[Any], seq: int) -
     return params
 
 
+#: How the rig reports the end of an emergency stop's braking (controller/runtime/core.py:
+#: "braked to 0.011 m/s; motor power removed").
+_BRAKED = re.compile(r"\bbraked to ([0-9]+(?:\.[0-9]+)?) m/s")
+
+
+def braked_to(*details: str) -> float | None:
+    """The hand's speed (m/s) when the rig ended an emergency stop's braking and removed
+    motor power, as the rig measured and reported it in an event's ``detail`` (the first of
+    ``details`` that says it), else ``None``. The one figure of an emergency stop's braking:
+    the events list, the stop's sentence (dashboard and PDF) all show this one."""
+    for detail in details:
+        found = _BRAKED.search(detail or "")
+        if found:
+            return float(found.group(1))
+    return None
+
+
 def stop_record(
     event: Mapping[str, Any],
     samples: NDArray[np.void],
@@ -146,10 +165,12 @@ def stop_record(
     *,
     step: int = 1,
     limits: RigLimits | None = None,
+    follow_up: str = "",
 ) -> dict[str, Any]:
     """The record of one event (``kind``, ``detail``, ``seq``, ``t``) from the samples around
     it, the parameters then in force and the rig's ``limits`` (default: its defaults);
-    ``step`` > 1 thins the window (plots)."""
+    ``step`` > 1 thins the window (plots); ``follow_up`` is the detail of the rig's second
+    report of an emergency stop (motor power removed, with the speed it braked to)."""
     lim = limits or RigLimits()
     kind, detail = str(event.get("kind", "")), str(event.get("detail", ""))
     seq, t_event = int(event.get("seq", 0)), float(event.get("t", 0.0))
@@ -206,6 +227,7 @@ def stop_record(
         "max_distance_m": float(np.max(distance[inside])) if np.any(inside) else None,
         "max_speed_after_m_s": float(np.max(speed[after_idx])) if after_idx.size else None,
         "speed_end_m_s": float(speed[after_idx[-1]]) if after_idx.size else None,
+        "braked_to_m_s": braked_to(detail, follow_up) if kind == "emergency_stop" else None,
     }
     record: dict[str, Any] = {
         "kind": kind,
@@ -249,8 +271,10 @@ def explain(record: Mapping[str, Any]) -> str:
     s = record.get("at_stop", {})
     cause, which = record.get("cause"), record.get("which")
     dist, speed, force = s.get("distance_m"), s.get("speed_m_s"), s.get("force_N")
-    end = s.get("speed_end_m_s")
-    if end is None:
+    end, braked = s.get("speed_end_m_s"), s.get("braked_to_m_s")
+    if braked is not None:
+        robot = f"the robot braked the hand to {braked:.3f} m/s and removed motor power"
+    elif end is None:
         robot = "the robot stopped the exercise"
     elif end <= STILL_M_S:
         robot = "the robot held still"
@@ -293,14 +317,23 @@ def _stop_events(events: list[Any]) -> list[Any]:
     """The events that get a record: stops and faults, but not the rig's second report of
     one emergency stop (motor power removed once the hand is braked), which the first
     record's window already shows."""
-    out: list[Any] = []
+    return [e for e, _ in _stops_with_follow_up(events)]
+
+
+def _stops_with_follow_up(events: list[Any]) -> list[tuple[Any, str]]:
+    """Each event of :func:`_stop_events` with the detail of its emergency stop's second
+    report ("" when none)."""
+    out: list[tuple[Any, str]] = []
     last = ""
     for e in events:
         if e.kind == "reset":
             last = ""
         elif e.kind in STOP_KINDS:
-            if not (e.kind == last == "emergency_stop"):
-                out.append(e)
+            if e.kind == last == "emergency_stop":
+                if out and not out[-1][1]:
+                    out[-1] = (out[-1][0], str(e.detail or ""))
+            else:
+                out.append((e, ""))
             last = e.kind
     return out
 
@@ -308,20 +341,22 @@ def _stop_events(events: list[Any]) -> list[Any]:
 def session_stops(db: Session, row: TherapySession, *, step: int = 1) -> list[dict[str, Any]]:
     """Every stop and fault of a stored session, with its window of samples."""
     all_events = service.events_of(db, row.id)
-    events = _stop_events(all_events)
+    events = _stops_with_follow_up(all_events)
     if not events:
         return []
     started = next((e.snapshot for e in all_events if e.kind == "session_started"), None)
     changes = service.param_changes_of(db, row.id)
     out: list[dict[str, Any]] = []
-    for e in events:
+    for e, follow_up in events:
         lo = max(0, e.seq - int(BEFORE_S * 1000) - 50)
         hi = e.seq + int(AFTER_S * 1000) + 50
         samples = service.load_samples(db, row.id, lo, hi)
         params = params_at(row.params or {}, changes, e.seq)
         event = {"kind": e.kind, "detail": e.detail, "seq": e.seq, "t": e.t}
         limits = RigLimits.reported(e.snapshot, started)
-        out.append(stop_record(event, samples, params, step=step, limits=limits))
+        out.append(
+            stop_record(event, samples, params, step=step, limits=limits, follow_up=follow_up)
+        )
     return out
 
 

@@ -40,6 +40,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from controller.law import ParameterError, radii
+from server import glossary
 from server.auth.models import User
 from server.insight import forensics
 from server.insight.simdata import law_params
@@ -51,25 +52,17 @@ __all__ = ["METRIC_MEANINGS", "session_report"]
 
 REGION_COLOURS = ("#2e7d32", "#f9a825", "#ef6c00", "#c62828")
 
-#: (metric key, label, unit formatter, meaning in plain words).
-METRIC_MEANINGS: tuple[tuple[str, str, str], ...] = (
-    ("time_fraction.H-DR", "Time in the free band (H-DR)",
-     "moving on their own, within a_h of the path"),
-    ("time_fraction.R-DR", "Time in the restoring band (R-DR)",
-     "the robot pushed the hand back toward the path"),
-    ("time_fraction.TS-SR", "Time in the transition band (TS-SR)",
-     "close to the safety limit; the exercise slows"),
-    ("time_fraction.SS-SR", "Time in the safety-stop region", "beyond the stop radius"),
-    ("rms_error_m", "RMS distance to the path", "typical distance of the hand from the target"),
-    ("max_error_m", "Largest distance to the path", "the furthest the hand strayed"),
-    ("smoothness_sparc", "Smoothness (SPARC)",
-     "closer to 0 is smoother movement (about -1.5 is smooth, -3 jerky)"),
-    ("work_patient_J", "Patient's useful work", "work of the force the robot let through"),
-    ("speed_tracking_rms_m_s", "Speed tracking error", "how far the hand's speed was off the pace"),
-    ("repetitions_completed", "Repetitions completed", "laps of the exercise path"),
-    ("safety_stops", "Safety stops", "stops and emergency stops"),
-    ("duration_s", "Duration", "length of the recording"),
+#: The metrics the report lists, in order; their words are the glossary's
+#: (:data:`server.glossary.METRICS`), as on the dashboard.
+REPORT_METRICS = (
+    "time_fraction.H-DR", "time_fraction.R-DR", "time_fraction.TS-SR", "time_fraction.SS-SR",
+    "rms_error_m", "max_error_m", "smoothness_sparc", "work_patient_J",
+    "speed_tracking_rms_m_s", "repetitions_completed", "safety_stops", "duration_s",
 )  # fmt: skip
+#: (metric key, label, meaning in plain words).
+METRIC_MEANINGS: tuple[tuple[str, str, str], ...] = tuple(
+    (key, *glossary.METRICS[key]) for key in REPORT_METRICS
+)
 
 
 #: Law parameters the report lists: key, words, unit, factor from SI to that unit.
@@ -82,22 +75,6 @@ PARAMETERS: tuple[tuple[str, str, str, float], ...] = (
     ("force_limit", "largest force the robot commands", "N", 1.0),
     ("speed_limit", "hand speed that stops the robot", "m/s", 1.0),
 )
-#: The region radii in words.
-RADII = {
-    "a_h": "free band ends (a_h)",
-    "a_i": "the exercise starts to slow (a_i)",
-    "a_r": "restoring band ends (a_r)",
-    "a_t": "the robot stops (a_t)",
-}
-#: A stop's cause in words.
-CAUSES = {
-    "region": "the hand left the safe zone",
-    "speed": "the hand moved too fast",
-    "force": "the patient pushed too hard",
-    "watchdog": "a controller safeguard",
-    "emergency stop": "emergency stop",
-    "other": "stop",
-}
 
 
 def _param(value: Any, unit: str, scale: float) -> str:
@@ -355,7 +332,9 @@ def session_report(db: Session, row: TherapySession, zone: tzinfo = UTC) -> byte
     story.append(_table(prow, (7, 5, 5)))
     if band:
         text = "; ".join(
-            f"{RADII.get(k, k)} {100 * v:.1f} cm" for k, v in band.items() if k in RADII
+            f"{glossary.RADII[k]} ({k}) {100 * v:.1f} cm"
+            for k, v in band.items()
+            if k in glossary.RADII
         )
         story.append(Paragraph(f"Distances from the path at the end: {text}.", small))
     if changes:
@@ -396,7 +375,7 @@ def session_report(db: Session, row: TherapySession, zone: tzinfo = UTC) -> byte
         block: list[Flowable] = [
             Paragraph(
                 f"<b>Stop {i}</b> at {stop['t'] - t0:.1f} s: "
-                f"{CAUSES.get(str(stop['cause']), str(stop['cause']))}"
+                f"{glossary.STOP_CAUSES.get(str(stop['cause']), str(stop['cause']))}"
                 f" ({stop['which']}){vs}. {stop['explanation']}",
                 small,
             ),

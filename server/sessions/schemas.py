@@ -8,6 +8,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from controller.protocol import Exercise
+from server.glossary import RADII, radius_description
 from server.inputs import RIG_ID_PATTERN, Id, Line, Name, StrictBool
 
 
@@ -144,4 +145,7 @@ class OverviewOut(BaseModel):
     samples: int = Field(description="summary samples the overview was made from (50 Hz)")
     charts: OverviewCharts
     trace: OverviewTrace
-    radii: dict[str, float] = Field(description="a_h, a_i, a_r, a_t of the session's end, m")
+    radii: dict[str, float] = Field(
+        description="the radii at the session's end, m: "
+        + "; ".join(radius_description(k).removesuffix(", m") for k in RADII)
+    )

@@ -7,15 +7,16 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 from controller.law import Radii
+from server.glossary import radius_description
 
 
 class RadiiOut(BaseModel):
     """Region radii (m), as ``controller.law.radii`` computes them for the rig."""
 
-    a_h: float = Field(description="radius of the human-dominant region H-DR, m")
-    a_i: float = Field(description="where the restoring stiffness peaks, m")
-    a_r: float = Field(description="edge of the robot-dominant region R-DR, m")
-    a_t: float = Field(description="edge of the transitional safety-stop subregion TS-SR, m")
+    a_h: float = Field(description=radius_description("a_h"))
+    a_i: float = Field(description=radius_description("a_i"))
+    a_r: float = Field(description=radius_description("a_r"))
+    a_t: float = Field(description=radius_description("a_t"))
 
     @classmethod
     def of(cls, radii: Radii) -> RadiiOut:

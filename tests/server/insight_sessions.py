@@ -30,6 +30,10 @@ from server.stages.models import Stage
 #: path, 2.2 cm off it in a fixed direction and a little late.
 EDGE_RIDER = pt.IntentFollowing(strength=150.0, damping=5.0, lag=0.1, offset=(0.022, 0.0))
 CHUNK = 1000
+#: A stored emergency stop (``store_session(estop_at=…)``): the rig's second report, motor
+#: power removed, this long after the press (s), and the speed it says it braked to (m/s).
+ESTOP_POWER_OFF_S = 0.4
+ESTOP_BRAKED_M_S = 0.011
 
 
 def add_chunks(db: Any, session_id: str, samples: NDArray[np.void], size: int = CHUNK) -> None:
@@ -117,18 +121,23 @@ def store_session(
         row.ended_at = ended
         row.first_seq, row.last_seq = first_seq, first_seq + samples.size - 1
         add_chunks(s, row.id, samples)
-        if stop is not None:
+        reports = [(stop, "safety_stop", result.stop_reason)] if stop is not None else []
+        if estop_at is not None and stop is not None:  # the press, then the power removed
+            later = min(stop + round(ESTOP_POWER_OFF_S / result.dt), samples.size - 1)
+            reports = [
+                (stop, "emergency_stop", "emergency stop (category 1)"),
+                (later, "emergency_stop", f"braked to {ESTOP_BRAKED_M_S} m/s; motor power removed"),
+            ]
+        for i, kind, detail in reports:
             s.add(
                 SessionEvent(
                     session_id=row.id,
                     rig_id="rig-sim",
-                    kind="safety_stop" if estop_at is None else "emergency_stop",
-                    seq=int(samples["seq"][stop]),
-                    t=float(samples["t"][stop]),
-                    detail=result.stop_reason
-                    if estop_at is None
-                    else "braked to 0.011 m/s; motor power removed",
-                    snapshot={"state": "stopped"},
+                    kind=kind,
+                    seq=int(samples["seq"][i]),
+                    t=float(samples["t"][i]),
+                    detail=detail,
+                    snapshot={"state": "stopped" if kind == "safety_stop" else "estop"},
                 )
             )
         s.commit()

@@ -101,7 +101,7 @@ def test_one_emergency_stop_gets_one_record() -> None:
 
     kinds = ["session_started", "emergency_stop", "emergency_stop", "fault", "reset",
              "emergency_stop", "config_applied", "emergency_stop"]  # fmt: skip
-    events = [SimpleNamespace(kind=k, n=i) for i, k in enumerate(kinds)]
+    events = [SimpleNamespace(kind=k, n=i, detail="") for i, k in enumerate(kinds)]
     assert [e.n for e in _stop_events(events)] == [1, 3, 5]
 
 

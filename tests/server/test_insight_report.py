@@ -133,3 +133,39 @@ def test_the_report_gives_times_in_the_clinics_time_zone(
     assert local.strftime("%Y-%m-%d %H:%M") == "2026-12-14 09:30"
     assert "2026-12-14 09:30 AEDT" in text, text[:600]
     assert "UTC" not in text
+
+
+def test_the_report_the_api_and_the_glossary_say_the_same(
+    app: FastAPI, therapist: TestClient, anonymous: TestClient, tmp_path: Path
+) -> None:
+    """One glossary and one computation (issue 23): a_i is where the robot pulls back hardest
+    (the PDF said "the exercise starts to slow"), in the PDF and in the API's descriptions;
+    an emergency stop braked to the speed the rig reported when it removed motor power, in the
+    stop's sentence (dashboard and PDF alike) as in the rig's event (the sentence gave the
+    hand's speed 1 s after the press: "0.07 m/s" against the event's "0.011 m/s")."""
+    from server import glossary
+    from tests.server.insight_sessions import ESTOP_BRAKED_M_S
+
+    db = app.state.db
+    sid = store_session(db, add_patient(db), EDGE_RIDER, duration=8.0, estop_at=5.0)
+    stops = therapist.get(f"/api/sessions/{sid}/stops").json()["stops"]
+    assert len(stops) == 1 and stops[0]["cause"] == "emergency stop"
+    assert stops[0]["at_stop"]["braked_to_m_s"] == ESTOP_BRAKED_M_S
+    braked = f"braked the hand to {ESTOP_BRAKED_M_S:.3f} m/s and removed motor power"
+    assert braked in stops[0]["explanation"], stops[0]["explanation"]
+    r = therapist.get(f"/api/sessions/{sid}/report.pdf")
+    assert r.status_code == 200, r.text
+    pdf = tmp_path / "report.pdf"
+    pdf.write_bytes(r.content)
+    text = " ".join(_text(pdf).split())
+    assert braked in text and "starts to slow" not in text
+    assert f"{glossary.RADII['a_i']} (a_i)" in text
+    for key, (label, meaning) in glossary.METRICS.items():
+        if key in ("work_patient_J", "safety_stops"):
+            assert label in text and meaning in text, (label, meaning)
+    assert glossary.STOP_CAUSES["emergency stop"] in text
+    # The API's description of the radii: the same words.
+    schemas = anonymous.get("/openapi.json").json()["components"]["schemas"]
+    assert schemas["RadiiOut"]["properties"]["a_i"]["description"] == (
+        f"a_i: {glossary.RADII['a_i']}, m"
+    )

@@ -39,14 +39,19 @@ _LAYOUT = """(rgb) => [...document.querySelectorAll('[data-testid=stop-records] 
   })"""
 
 
+def _review(tab: Page, stack: Stack, sid: str, size: ViewportSize) -> None:
+    """The review page of session ``sid`` at ``size``, loaded."""
+    tab.set_viewport_size(size)
+    tab.goto(stack.url(f"/sessions/{sid}"))
+    expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+
+
 def test_the_stop_charts_are_drawn_whole_and_readable(stack: Stack, tab: Page) -> None:
     pid = add_patient(stack.app.state.db, code="F-1")
     sid = store_session(stack.app.state.db, pid, SPIKER, duration=8.0, t0=100.0)
     sign_in(tab, stack.base)
     for width, size in WIDTHS:
-        tab.set_viewport_size(size)
-        tab.goto(stack.url(f"/sessions/{sid}"))
-        expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+        _review(tab, stack, sid, size)
         records = tab.get_by_test_id("stop-records")
         expect(records.locator("canvas")).to_have_count(3)
         records.scroll_into_view_if_needed()
@@ -75,9 +80,7 @@ def test_the_what_if_tells_an_emergency_stop_from_a_safety_stop(stack: Stack, ta
     sid = store_session(stack.app.state.db, pid, EDGE_RIDER, a_h=0.02, duration=10.0, estop_at=6.0)
     sign_in(tab, stack.base)
     for width, size in WIDTHS:
-        tab.set_viewport_size(size)
-        tab.goto(stack.url(f"/sessions/{sid}"))
-        expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
+        _review(tab, stack, sid, size)
         tab.get_by_test_id("what-if-a-h").fill("3")
         tab.get_by_test_id("what-if-run").click()
         table = tab.get_by_test_id("what-if-table")
@@ -99,3 +102,34 @@ def test_the_what_if_tells_an_emergency_stop_from_a_safety_stop(stack: Stack, ta
         assert float(style[1].removesuffix("px")) >= 6 and style[2] == "solid", style
         tab.get_by_test_id("what-if").scroll_into_view_if_needed()
         tab.screenshot(path=str(SHOTS / f"what-if-estop-{width}.png"), full_page=True)
+
+
+def test_the_dashboard_speaks_the_glossary(stack: Stack, tab: Page) -> None:
+    """The patient page's radii and the review's metrics and stop sentence use the server's
+    glossary (server/glossary.py, the PDF's words): a_i is where the robot pulls back hardest;
+    the emergency stop's braking is the speed the rig reported, the same in the event and in
+    the sentence (it said 0.011 m/s in one and the speed 1 s later in the other)."""
+    from server import glossary
+    from tests.server.insight_sessions import ESTOP_BRAKED_M_S
+
+    pid = add_patient(stack.app.state.db, code="F-3")
+    sid = store_session(stack.app.state.db, pid, EDGE_RIDER, duration=8.0, estop_at=5.0)
+    sign_in(tab, stack.base)
+    for width, size in WIDTHS:
+        tab.set_viewport_size(size)
+        tab.goto(stack.url(f"/patients/{pid}"))
+        radius = tab.get_by_test_id("radii").locator("div", has=tab.get_by_test_id("radius-a_i"))
+        expect(radius.locator("dd.muted")).to_have_text(glossary.RADII["a_i"])
+        tab.screenshot(path=str(SHOTS / f"glossary-patient-{width}.png"), full_page=True)
+        _review(tab, stack, sid, size)
+        figure = f"{ESTOP_BRAKED_M_S:.3f} m/s"
+        expect(tab.get_by_test_id("stops")).to_contain_text(f"braked to {figure}")
+        expect(tab.get_by_test_id("stop-explanation")).to_have_text(
+            f"Emergency stop pressed; the robot braked the hand to {figure} "
+            "and removed motor power."
+        )
+        label, meaning = glossary.METRICS["safety_stops"]
+        metric = tab.get_by_test_id("metrics").locator(".metric", has_text=label)
+        expect(metric.locator(".meaning")).to_have_text(meaning)
+        tab.get_by_test_id("stop-records").scroll_into_view_if_needed()
+        tab.screenshot(path=str(SHOTS / f"glossary-review-{width}.png"), full_page=True)

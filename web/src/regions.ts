@@ -1,5 +1,7 @@
 // The region palette and names: the ONE place the dashboard (and, by docs/architecture.md,
 // the 3D view) takes its region colours from.
+import { GLOSSARY } from "./api/glossary";
+
 export const REGION_NAMES = ["H-DR", "R-DR", "TS-SR", "SS-SR"] as const;
 export type RegionName = (typeof REGION_NAMES)[number];
 
@@ -8,12 +10,7 @@ export const REGION_COLOURS: readonly string[] = ["#2e9d5b", "#e0a100", "#d1343b
 export const REGION_BANDS = { hdr: "rgba(46,157,91,0.16)", rdr: "rgba(224,161,0,0.18)", ssr: "rgba(209,52,59,0.14)" };
 
 /** What each region means, for a therapist. */
-export const REGION_MEANING: readonly string[] = [
-  "free band: the patient moves on their own",
-  "restoring band: the robot brings the hand back",
-  "safety stop: the exercise slows and pauses",
-  "safety stop: the robot holds still",
-];
+export const REGION_MEANING: readonly string[] = REGION_NAMES.map((n) => GLOSSARY.regions[n]);
 
 export function regionName(code: number | null | undefined): string {
   return code == null || code < 0 || code > 3 ? "idle" : REGION_NAMES[code];

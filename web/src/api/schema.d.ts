@@ -1355,7 +1355,7 @@ export interface components {
             duration_s: number;
             /**
              * Radii
-             * @description a_h, a_i, a_r, a_t of the session's end, m
+             * @description the radii at the session's end, m: a_h: edge of the free band (H-DR); a_i: where the robot pulls back hardest (the restoring stiffness k_p peaks); a_r: edge of the restoring band (R-DR); a_t: beyond it the robot holds still (safety stop)
              */
             radii: {
                 [key: string]: number;
@@ -1695,22 +1695,22 @@ export interface components {
         RadiiOut: {
             /**
              * A H
-             * @description radius of the human-dominant region H-DR, m
+             * @description a_h: edge of the free band (H-DR), m
              */
             a_h: number;
             /**
              * A I
-             * @description where the restoring stiffness peaks, m
+             * @description a_i: where the robot pulls back hardest (the restoring stiffness k_p peaks), m
              */
             a_i: number;
             /**
              * A R
-             * @description edge of the robot-dominant region R-DR, m
+             * @description a_r: edge of the restoring band (R-DR), m
              */
             a_r: number;
             /**
              * A T
-             * @description edge of the transitional safety-stop subregion TS-SR, m
+             * @description a_t: beyond it the robot holds still (safety stop), m
              */
             a_t: number;
         };
@@ -1762,22 +1762,22 @@ export interface components {
         RegionsOut: {
             /**
              * A H
-             * @description radius of the human-dominant region H-DR, m
+             * @description a_h: edge of the free band (H-DR), m
              */
             a_h: number;
             /**
              * A I
-             * @description where the restoring stiffness peaks, m
+             * @description a_i: where the robot pulls back hardest (the restoring stiffness k_p peaks), m
              */
             a_i: number;
             /**
              * A R
-             * @description edge of the robot-dominant region R-DR, m
+             * @description a_r: edge of the restoring band (R-DR), m
              */
             a_r: number;
             /**
              * A T
-             * @description edge of the transitional safety-stop subregion TS-SR, m
+             * @description a_t: beyond it the robot holds still (safety stop), m
              */
             a_t: number;
             /**

@@ -3,6 +3,7 @@
 // The server's answers are described at the top of docs/insight.md.
 import { useState } from "preact/hooks";
 import { api, data } from "../api";
+import { GLOSSARY } from "../api/glossary";
 import { Chart } from "../chart";
 import { cm, parseAhCm } from "../regions";
 import { ErrorBox, Loading, useLoad } from "../ui";
@@ -43,15 +44,8 @@ type Stop = {
 
 const pct = (v: number | undefined) => (v == null ? "—" : `${(v * 100).toFixed(0)}%`);
 
-/** A stop's cause in words (the server's `cause`). */
-const CAUSE_WORDS: Record<string, string> = {
-  region: "the hand left the safe zone",
-  speed: "the hand moved too fast",
-  force: "the patient pushed too hard",
-  watchdog: "a controller safeguard",
-  "emergency stop": "emergency stop",
-  other: "stop",
-};
+/** A stop's cause in words (the server's `cause`), the glossary's. */
+const CAUSE_WORDS: Record<string, string> = GLOSSARY.stop_causes;
 
 /** A value of a stop in its unit (metres shown in cm). */
 const measure = (v: number, unit: string) => (unit === "m" ? cm(v) : `${v.toFixed(unit === "N" ? 0 : 2)} ${unit}`);

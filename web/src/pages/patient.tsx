@@ -8,6 +8,7 @@ import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, cm, cmAh, parseAhCm, stiffnes
 import { navigate } from "../router";
 import { Confirm, ErrorBox, Loading, fmtDate, useLoad } from "../ui";
 import { PatientForm } from "./patients";
+import { GLOSSARY } from "../api/glossary";
 
 type Recommendation = { recommended_a_h: number; change: string; reason: string; based_on: unknown[] };
 const BEYOND_A_T = "rgba(143,29,34,0.22)";
@@ -75,10 +76,10 @@ function StiffnessChart({ regions }: { regions: Regions }) {
 
 function Radii({ regions }: { regions: Regions }) {
   const rows: [string, number, string, string][] = [
-    ["a_h", regions.a_h, "edge of the free band (H-DR)", REGION_COLOURS[0]],
-    ["a_i", regions.a_i, "where the robot pulls back hardest", REGION_COLOURS[1]],
-    ["a_r", regions.a_r, "edge of the restoring band (R-DR)", REGION_COLOURS[1]],
-    ["a_t", regions.a_t, "beyond it the robot holds still (safety stop)", REGION_COLOURS[2]],
+    ["a_h", regions.a_h, GLOSSARY.radii.a_h, REGION_COLOURS[0]],
+    ["a_i", regions.a_i, GLOSSARY.radii.a_i, REGION_COLOURS[1]],
+    ["a_r", regions.a_r, GLOSSARY.radii.a_r, REGION_COLOURS[1]],
+    ["a_t", regions.a_t, GLOSSARY.radii.a_t, REGION_COLOURS[2]],
   ];
   return (
     <dl class="radii" data-testid="radii">

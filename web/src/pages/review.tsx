@@ -4,6 +4,7 @@
 import { useMemo, useState } from "preact/hooks";
 import type { AlignedData } from "uplot";
 import { ApiError, api, data, type Schemas, type SessionDetail } from "../api";
+import { GLOSSARY } from "../api/glossary";
 import { Chart, type Band, type Mark } from "../chart";
 import { REGION_BANDS, REGION_COLOURS, REGION_NAMES, cm, regionColour } from "../regions";
 import { ErrorBox, Loading, fmtDate, fmtDuration, useLoad } from "../ui";
@@ -23,19 +24,21 @@ function chartWidth(): number {
 
 type Note = { id?: number; at?: string; created_at?: string; username?: string; author?: string; text: string };
 
-/** Each metric: label, how to show it, what it means in one line. */
-const METRICS: [string, string, (v: unknown) => string, string][] = [
-  ["duration_s", "Duration", (v) => fmtDuration(Number(v)), "how long the session ran"],
-  ["rms_error_m", "Typical distance from the path", (v) => cm(Number(v), 2), "root-mean-square distance of the hand from the path: lower is more accurate"],
-  ["max_error_m", "Largest distance from the path", (v) => cm(Number(v), 2), "the farthest the hand went from the path"],
-  ["work_patient_J", "Patient's work", (v) => `${Number(v).toFixed(1)} J`, "energy the patient put into the movement: higher means more own effort"],
-  ["work_robot_positive_J", "Robot's help", (v) => `${Number(v).toFixed(1)} J`, "energy the robot added to bring the hand back"],
-  ["smoothness_sparc", "Smoothness (SPARC)", (v) => (v == null ? "—" : Number(v).toFixed(2)), "closer to 0 is smoother movement (about −1.5 is smooth, −3 jerky)"],
-  ["repetitions_completed", "Repetitions", (v) => (v == null ? "—" : String(v)), "laps of the exercise path completed"],
-  ["speed_tracking_rms_m_s", "Speed error", (v) => (v == null ? "—" : `${(Number(v) * 100).toFixed(1)} cm/s`), "how far the hand's speed was from the exercise's speed"],
-  ["safety_stops", "Safety stops", (v) => String(v), "times the robot stopped for safety (listed below)"],
-  ["missing_samples", "Missing samples", (v) => String(v ?? 0), "recorded data lost between rig and server: should be 0"],
+/** Each metric shown: key and how to show it; its label and meaning are the glossary's
+ * (server/glossary.py, the PDF's words too). */
+const METRIC_FORMATS: [keyof typeof GLOSSARY.metrics, (v: unknown) => string][] = [
+  ["duration_s", (v) => fmtDuration(Number(v))],
+  ["rms_error_m", (v) => cm(Number(v), 2)],
+  ["max_error_m", (v) => cm(Number(v), 2)],
+  ["work_patient_J", (v) => `${Number(v).toFixed(1)} J`],
+  ["work_robot_positive_J", (v) => `${Number(v).toFixed(1)} J`],
+  ["smoothness_sparc", (v) => (v == null ? "—" : Number(v).toFixed(2))],
+  ["repetitions_completed", (v) => (v == null ? "—" : String(v))],
+  ["speed_tracking_rms_m_s", (v) => (v == null ? "—" : `${(Number(v) * 100).toFixed(1)} cm/s`)],
+  ["safety_stops", (v) => String(v)],
+  ["missing_samples", (v) => String(v ?? 0)],
 ];
+const METRICS: [string, string, (v: unknown) => string, string][] = METRIC_FORMATS.map(([k, fmt]) => [k, GLOSSARY.metrics[k].label, fmt, GLOSSARY.metrics[k].meaning]);
 
 function Metrics({ m, changed }: { m: Record<string, unknown>; changed: boolean }) {
   const tf = (m.time_fraction ?? {}) as Record<string, number>;
