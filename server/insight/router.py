@@ -7,6 +7,7 @@ cannot be replayed or a parameter out of bounds); a replay that overruns its bud
 
 from __future__ import annotations
 
+import re
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -256,4 +257,10 @@ def patient_fhir(patient_id: PathId, user: Therapist, db: DB) -> Response:
     if patient is None:
         raise not_found(f"patient {patient_id}")
     bundle = patient_bundle(db, patient)
-    return Response(bundle.model_dump_json(exclude_none=True), media_type="application/fhir+json")
+    name = re.sub(r"[^A-Za-z0-9_-]+", "_", patient.code).strip("_") or str(patient.id)
+    headers = {"Content-Disposition": f'attachment; filename="patient-{name}-fhir.json"'}
+    return Response(
+        bundle.model_dump_json(exclude_none=True),
+        media_type="application/fhir+json",
+        headers=headers,
+    )

@@ -79,3 +79,15 @@ def test_the_fhir_export_is_for_therapists(
     kinds = [e["resource"]["resourceType"] for e in r.json()["entry"]]
     assert kinds == ["Patient", "CodeSystem"]
     assert therapist.get("/api/patients/999999/fhir").status_code == 404
+
+
+def test_the_fhir_export_downloads_as_a_named_json_file(
+    app: FastAPI, therapist: TestClient
+) -> None:
+    """The dashboard's FHIR button downloads a file named after the patient's code (not
+    "fhir" with no extension)."""
+    pid = add_patient(app.state.db, code="P 7/x")
+    r = therapist.get(f"/api/patients/{pid}/fhir")
+    assert r.status_code == 200
+    assert r.headers["content-type"] == "application/fhir+json"
+    assert r.headers["content-disposition"] == 'attachment; filename="patient-P_7_x-fhir.json"'

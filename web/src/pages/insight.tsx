@@ -2,7 +2,7 @@
 // audited change), each safety stop as a small multiple with its sentence, and the PDF report.
 // The server's answers are described at the top of docs/insight.md.
 import { useState } from "preact/hooks";
-import { api, data } from "../api";
+import { api, data, type Session, type SessionDetail } from "../api";
 import { GLOSSARY } from "../api/glossary";
 import { Chart } from "../chart";
 import { cm, parseAhCm } from "../regions";
@@ -223,11 +223,47 @@ export function StopRecords({ sessionId, t0 }: { sessionId: string; t0: number }
   );
 }
 
-export function ReportLink({ sessionId }: { sessionId: string }) {
+/** The CSV export's size for ``samples`` rows (about 170 bytes each, see the API), in words. */
+function csvSize(samples: number): string {
+  const mb = (samples * 170) / 1e6;
+  return mb < 1 ? `${Math.max(1, Math.round(mb * 1000))} kB` : `${mb < 10 ? mb.toFixed(1) : Math.round(mb)} MB`;
+}
+
+/** States of a session that has something to report. */
+export const ENDED = ["completed", "stopped", "aborted"];
+
+/** Every download of a session and its patient, together (review and patient pages): the
+ * session's PDF report, its 50 Hz spreadsheet CSV, every sample as CSV or Parquet, and the
+ * patient's FHIR record. Without ``session`` (a patient with no ended session yet), the
+ * FHIR record alone. */
+export function Exports({ patientId, session: s, label }: { patientId: number; session?: SessionDetail | Session | null; label?: string }) {
+  const n = (s as SessionDetail | undefined)?.samples_stored ?? 0;
+  const ended = s != null && ENDED.includes(s.state);
   return (
-    <a class="button secondary" href={`/api/sessions/${sessionId}/report.pdf`} download data-testid="report-pdf">
-      Report (PDF)
-    </a>
+    <div class="row exports" data-testid="exports">
+      <span class="muted">{label ?? "Download:"}</span>
+      {ended && (
+        <a class="button secondary" href={`/api/sessions/${s.id}/report.pdf`} download data-testid="report-pdf">
+          Report (PDF)
+        </a>
+      )}
+      {s && (
+        <>
+          <a class="button secondary" href={`/api/sessions/${s.id}/export-50hz.csv`} download data-testid="csv-50hz">
+            Spreadsheet (CSV, 50 rows a second{n ? `, about ${csvSize(n / 20)}` : ""})
+          </a>
+          <a class="button secondary" href={`/api/sessions/${s.id}/export.csv`} download data-testid="csv">
+            Export CSV (every sample{n ? `, about ${csvSize(n)}` : ""})
+          </a>
+          <a class="button secondary" href={`/api/sessions/${s.id}/export.parquet`} download data-testid="parquet">
+            Parquet for analysis (every sample)
+          </a>
+        </>
+      )}
+      <a class="button secondary" href={`/api/patients/${patientId}/fhir`} download data-testid="fhir">
+        The patient's FHIR record
+      </a>
+    </div>
   );
 }
 

@@ -7,6 +7,7 @@ import { Chart } from "../chart";
 import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, cm, cmAh, parseAhCm, stiffness } from "../regions";
 import { navigate } from "../router";
 import { Confirm, ErrorBox, Loading, fmtDate, useLoad } from "../ui";
+import { ENDED, Exports } from "./insight";
 import { PatientForm } from "./patients";
 import { GLOSSARY } from "../api/glossary";
 
@@ -407,10 +408,12 @@ function RecommendationCard({ patient, version, onApplied }: { patient: Patient;
 
 function Sessions({ patientId }: { patientId: number }) {
   const sessions = useLoad(async () => data(await api.GET("/api/sessions", { params: { query: { patient_id: patientId, limit: 50 } } })), [patientId]);
+  const latest = (sessions.value ?? []).find((s) => ENDED.includes(s.state));
   return (
     <section class="card" aria-labelledby="sess-title">
       <h2 id="sess-title">Sessions</h2>
       <ErrorBox error={sessions.error} />
+      {sessions.value && <Exports patientId={patientId} session={latest} label={latest ? `Download (latest session, ${fmtDate(latest.started_at ?? latest.created_at)}):` : "Download:"} />}
       <ul class="plain" data-testid="session-list">
         {(sessions.value ?? []).map((s) => (
           <li key={s.id}>

@@ -9,7 +9,7 @@ import { Chart, type Band, type Mark } from "../chart";
 import { REGION_BANDS, REGION_COLOURS, REGION_NAMES, cm, regionColour } from "../regions";
 import { ErrorBox, Loading, fmtDate, fmtDuration, useLoad } from "../ui";
 import { Workspace, type ExerciseForm } from "../workspace";
-import { ReportLink, StopRecords, WhatIfCard } from "./insight";
+import { Exports, StopRecords, WhatIfCard } from "./insight";
 import { ViewerFrame } from "./live";
 
 export type Overview = Schemas["OverviewOut"];
@@ -120,35 +120,6 @@ function Notes({ sessionId }: { sessionId: string }) {
         </button>
       </form>
       <ErrorBox error={error} />
-    </div>
-  );
-}
-
-/** The CSV export's size for ``samples`` rows (about 170 bytes each, see the API), in words. */
-function csvSize(samples: number): string {
-  const mb = (samples * 170) / 1e6;
-  return mb < 1 ? `${Math.max(1, Math.round(mb * 1000))} kB` : `${mb < 10 ? mb.toFixed(1) : Math.round(mb)} MB`;
-}
-
-/** The session's data, together: a spreadsheet's 50 Hz CSV, every sample as CSV or
- * Parquet, and the patient's FHIR record (the PDF report sits beside the title). */
-function Exports({ session: s }: { session: SessionDetail }) {
-  const n = s.samples_stored ?? 0;
-  return (
-    <div class="row exports" data-testid="exports">
-      <span class="muted">Download:</span>
-      <a class="button secondary" href={`/api/sessions/${s.id}/export-50hz.csv`} download data-testid="csv-50hz">
-        Spreadsheet (CSV, 50 rows a second{n ? `, about ${csvSize(n / 20)}` : ""})
-      </a>
-      <a class="button secondary" href={`/api/sessions/${s.id}/export.csv`} download data-testid="csv">
-        Export CSV (every sample{n ? `, about ${csvSize(n)}` : ""})
-      </a>
-      <a class="button secondary" href={`/api/sessions/${s.id}/export.parquet`} download data-testid="parquet">
-        Parquet for analysis (every sample)
-      </a>
-      <a class="button secondary" href={`/api/patients/${s.patient_id}/fhir`} download data-testid="fhir">
-        The patient's FHIR record
-      </a>
     </div>
   );
 }
@@ -294,7 +265,6 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
           Session of {s.patient_name ?? "—"} <span class="muted">{s.patient_code} · {fmtDate(s.started_at ?? s.created_at)}</span>
         </h1>
         <div class="row">
-          {["completed", "stopped", "aborted"].includes(s.state) && <ReportLink sessionId={s.id} />}
           <a class="button secondary" href={`/patients/${s.patient_id}`}>
             The patient
           </a>
@@ -304,7 +274,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
         State <strong>{s.state}</strong>
         {s.reason && s.reason !== s.state ? ` (${s.reason})` : ""} on {s.rig_id}; {ahSummary(s)}; {s.samples_stored} samples stored.
       </p>
-      <Exports session={s} />
+      <Exports patientId={s.patient_id} session={s} />
       <ErrorBox error={series.error} />
       <div class="two-col">
         <section class="card">
