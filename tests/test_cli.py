@@ -343,9 +343,9 @@ def test_controller_watchdog_parses_and_defaults_to_the_runtime_limit() -> None:
 
     args = build_parser().parse_args(["controller", "--rig", "rig-1", "--sim", "--watchdog", "2"])
     assert args.watchdog == 2.0
-    assert RuntimeLimits(watchdog_s=args.watchdog).watchdog_s == 2.0
     default = build_parser().parse_args(["controller", "--rig", "rig-1", "--sim"])
-    assert default.watchdog == RuntimeLimits().watchdog_s
+    assert default.watchdog == 0.25  # the runtime's own limit (docs/control-law.md)
+    assert RuntimeLimits().watchdog_s == 0.25
 
 
 def test_the_router_logs_through_zenoh_as_rust_log_asks(tmp_path: Path) -> None:

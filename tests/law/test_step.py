@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from controller.arm import JointFriction, TwoLinkArm
@@ -132,8 +132,7 @@ def test_passivity_identity(
     params = CLINICAL.replace(target=target)
     q, qd, d = hand_state(params, *state)
     ref = reference(params, ARM, q, qd, d)
-    if ref.guard:
-        return
+    assume(not ref.guard)
     lhs = ref.J @ ref.M_mod @ ref.s
     rhs = ref.delta_xd + params.alpha * ref.kappa * ref.delta_x
     assert np.allclose(lhs, rhs, atol=1e-10)
@@ -261,8 +260,7 @@ def test_friction_feed_forward_is_the_model_at_the_reference_velocity(
     comp = control_step(
         params, ARM, q, qd, np.zeros(2), d, LawState(theta), 1e-3, friction=friction
     )
-    if base.torque_saturated or comp.torque_saturated:
-        return
+    assume(not (base.torque_saturated or comp.torque_saturated))
     np.testing.assert_allclose(comp.tau - base.tau, friction.torque(base.ref.qd_r), atol=1e-12)
     inp = np.concatenate([q, qd, [0.0, 0.0], d.x, d.xd, d.xdd])
     zeros = JointFriction((0.0, 0.0), (0.0, 0.0))

@@ -231,33 +231,60 @@ def test_a_non_finite_torque_is_written_as_zero_never_as_the_limit(
     assert np.all(np.isfinite(rig._y))
 
 
-@settings(max_examples=100, deadline=None)
-@given(lates=st.lists(st.integers(0, 2_000_000), min_size=256, max_size=256))
-def test_the_spin_follows_the_wake_up_latency_within_its_bounds(lates: list[int]) -> None:
-    """The adaptive wait: spin = 1.5 × p99 of the last 256 sleep overshoots, clamped."""
+@pytest.mark.parametrize(
+    ("lates", "want"),
+    [
+        ([40_000] * 256, 60_000),  # 1.5 × 40 µs
+        ([0] * 256, 20_000),  # never below the least spin
+        ([2_000_000] * 256, 250_000),  # never above the cautious start
+        # p99 of 253 × 10 µs and 3 × 100 µs, by hand: the 99th percentile lies 0.45 of
+        # the way from the 253rd to the 254th sorted value (0.99 × 255 = 252.45), so
+        # 10 + 0.45 × 90 = 50.5 µs; spin 1.5 × 50.5 = 75.75 µs
+        ([10_000] * 253 + [100_000] * 3, 75_750),
+        ([100_000] * 3 + [10_000] * 253, 75_750),  # the order does not matter
+    ],
+)
+def test_the_spin_follows_the_wake_up_latency_within_its_bounds(
+    lates: list[int], want: int
+) -> None:
+    """The adaptive wait: spin = 1.5 × p99 of the last 256 sleep overshoots, clamped to
+    [20 µs, 250 µs] here."""
     core, _ = make_core()
     loop = FixedRateLoop(core, 1000.0, spin_us=250.0, min_spin_us=20.0, manage_gc=False)
     assert loop.spin_ns == 250_000  # starts cautious
-    for late in lates:
+    for late in lates[:-1]:
         loop._adapt(late)
-    want = min(250_000, max(20_000, round(1.5 * float(np.percentile(lates, 99)))))
+    assert loop.spin_ns == 250_000  # learnt only every 256 sleeps
+    loop._adapt(lates[-1])
     assert loop.spin_ns == want
 
 
 def test_realtime_setup_reports_what_it_got() -> None:
     """Refused settings are skipped, never raised; a CPU outside the set is refused."""
+    import ctypes
+    import os
     import threading
 
     got: dict[str, object] = {}
+    seen: dict[str, object] = {}
+    libc = ctypes.CDLL(None, use_errno=True)
+    PR_GET_TIMERSLACK = 30
 
     def probe() -> None:
+        before = os.sched_getaffinity(0)
         got.update(realtime_setup(cpu=10_000))
+        seen["affinity_kept"] = os.sched_getaffinity(0) == before
+        seen["slack_ns"] = libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+        seen["policy"] = os.sched_getscheduler(0)
 
     t = threading.Thread(target=probe)
     t.start()
     t.join()
-    assert got["cpu"] is None
-    assert isinstance(got["sched_fifo"], bool) and isinstance(got["timer_slack_1us"], bool)
+    assert got["cpu"] is None and seen["affinity_kept"]  # refused, and nothing changed
+    # what it reports is what the thread has (this machine may refuse either)
+    # (a SCHED_FIFO thread has no timer slack at all: the kernel reports 0 for it)
+    assert got["timer_slack_1us"] is (0 <= int(str(seen["slack_ns"])) <= 1000)
+    assert got["sched_fifo"] is (seen["policy"] == os.SCHED_FIFO)
 
 
 def test_the_servers_geometry_does_not_import_the_runtime() -> None:

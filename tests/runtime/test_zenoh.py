@@ -33,6 +33,7 @@ from controller.runtime.core import RuntimeLimits
 from controller.runtime.link import zenoh_config
 from controller.runtime.node import RigNode, simulated_rig
 from tests.runtime.conftest import FaultyRig
+from tests.waiting import wait_for
 
 KEYS = RigKeys("rig-z")
 
@@ -143,8 +144,8 @@ def test_session_configuration_and_acknowledgements(listener: Listener) -> None:
     listener.put(KEYS.config_request, b'{"request_id": "bad", "params": {"a_h": 0.9}}')
     good = listener.wait_for(lambda: [a for a in listener.of(ConfigAck) if a.request_id == "ok"])[0]
     assert good.accepted and good.params["a_h"] == 0.04
-    time.sleep(0.3)
-    assert not [a for a in listener.of(ConfigAck) if a.request_id == "bad"]  # malformed: dropped
+    # a canary after the malformed one, on the same key: once its answer is in, the
+    # malformed request has been handled too, and it got none
     listener.put(
         KEYS.config_request,
         encode(ConfigRequest(request_id="far", params=RegionParams(a=5000.0, a_h=0.0, k1=20000.0))),
@@ -152,7 +153,8 @@ def test_session_configuration_and_acknowledgements(listener: Listener) -> None:
     ack_far = listener.wait_for(
         lambda: [a for a in listener.of(ConfigAck) if a.request_id == "far"]
     )[0]
-    assert isinstance(ack_far.accepted, bool)
+    assert not [a for a in listener.of(ConfigAck) if a.request_id == "bad"]  # malformed: dropped
+    assert ack_far.accepted and (ack_far.params["a"], ack_far.params["k1"]) == (5000.0, 20000.0)
     stop = command(listener, "stop")
     assert stop.accepted
     frames = [f for f in listener.of(TelemetryFrame) if f.session == "sess-1"]
@@ -199,24 +201,31 @@ def test_malformed_messages_are_counted_and_dropped(node: RigNode, listener: Lis
     assert status
 
 
-def test_nothing_is_lost_without_a_subscriber(endpoint: str, node: RigNode) -> None:
-    node.core.submit_command(Command(command_id="s", kind="start", session_id="alone"))
-    time.sleep(1.5)
-    node.core.submit_command(Command(command_id="t", kind="stop"))
-    time.sleep(0.2)
-    first = node.core.journals["alone"]._index[0][0] if node.core.journals else None
-    lis = Listener(endpoint)
-    try:
-        ack_first = first if first is not None else 0
-        ring = node.core.ring.collect(0, node.core.seq)
-        session_seq = np.concatenate([f.samples["seq"] for f in ring if f.session == "alone"])
-        lo, hi = int(session_seq[0]), int(session_seq[-1])
-        assert ack_first in (lo, 0)
-        got = lis.replay(lo, hi, "alone")
-        assert np.array_equal(got["seq"], np.arange(lo, hi + 1))
-        assert hi - lo + 1 > 1000
-    finally:
-        lis.close()
+def test_nothing_is_lost_without_a_subscriber(endpoint: str, tmp_path: Any) -> None:
+    """A whole session with nobody listening: every sample is journalled, from the
+    session's first, and a late subscriber replays all of them."""
+    limits = RuntimeLimits(overrun_streak=100_000, watchdog_s=5.0)
+    with RigNode("rig-z", simulated_rig("passive"), listen=[endpoint], limits=limits,
+                 journal_dir=tmp_path / "journal") as node:  # fmt: skip
+        core = node.core
+        core.submit_command(Command(command_id="s", kind="start", session_id="alone"))
+        wait_for(lambda: core.session_id == "alone" and core.session_first_seq is not None)
+        first = core.session_first_seq
+        assert first is not None
+        wait_for(lambda: core.seq - first > 1500)
+        core.submit_command(Command(command_id="t", kind="stop"))
+        wait_for(lambda: "alone" in core.session_last)
+        last = core.session_last["alone"]
+        journal = core.journals["alone"]
+        wait_for(lambda: journal.last_seq == last)  # the sender journalled every frame
+        assert journal.first_seq == first
+        lis = Listener(endpoint)
+        try:
+            got = lis.replay(first, last, "alone")
+            assert np.array_equal(got["seq"], np.arange(first, last + 1))
+            assert last - first + 1 > 1500
+        finally:
+            lis.close()
 
 
 def test_a_stalled_subscriber_does_not_slow_the_loop_or_lose_samples(

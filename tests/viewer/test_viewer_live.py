@@ -247,7 +247,7 @@ def test_anonymous_and_unknown_are_refused(live: Stack) -> None:
     with pytest.raises(websockets.exceptions.InvalidStatus) as foreign:
         asyncio.run(_watch(_ws_url(live, "/viewer/rig-v"), tina, 0.5, "http://evil.example"))
     assert foreign.value.response.status_code == 403
-    assert asyncio.run(_watch(_ws_url(live, "/viewer/rig-v"), tina, 1.0, live.url)) >= 0
+    assert asyncio.run(_watch(_ws_url(live, "/viewer/rig-v"), tina, 2.0, live.url)) > 0
     assert live_view(live.app, "no-such-rig") is None
 
 
