@@ -87,7 +87,7 @@ def recommendation(
     counted = [h if _started_after(h, approval.at) else {**h, "state": _BEFORE} for h in history]
     rec = progress.recommend_a_h(counted, current, zone=zone)
     new = [h for h in counted if h.get("state") != _BEFORE]
-    finished = sum(1 for h in new if progress._finished(progress._flat(h)))
+    finished = sum(1 for h in new if progress.counts(h))
     needed = progress._WIDEN_WINDOW
     if finished < needed:
         before = (approval.new or {}).get("a_h_before")

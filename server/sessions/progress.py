@@ -47,6 +47,7 @@ __all__ = [
     "HDR_WIDEN_AT",
     "MIN_SESSION_S",
     "RMS_WIDEN_FACTOR",
+    "counts",
     "progress_series",
     "recommend_a_h",
 ]
@@ -116,6 +117,13 @@ def _name(entry: Mapping[str, Any], index: int, zone: tzinfo) -> str:
         day = (day if day.tzinfo else day.replace(tzinfo=UTC)).astimezone(zone)
     when = f" ({day.day} {_MONTHS[day.month - 1]})" if day is not None else ""
     return f"{index + 1}{when}"
+
+
+def counts(entry: Mapping[str, Any]) -> bool:
+    """Whether a session (its record, or its metrics with extra keys: the module docstring)
+    is a *finished* session that the rule weighs: the one test of what counts, for the
+    recommendation and for the trend of the patients list alike."""
+    return _finished(_flat(entry))
 
 
 def _finished(entry: Mapping[str, Any]) -> bool:

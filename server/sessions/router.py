@@ -33,6 +33,7 @@ from server.errors import DomainError, not_found
 from server.patients.models import Patient
 from server.sessions import export, service
 from server.sessions.models import SessionNote, SessionState, TherapySession
+from server.sessions.progress import counts as counts_in_progress
 from server.sessions.schemas import (
     CommandResult,
     NoteIn,
@@ -64,6 +65,10 @@ def _sees_patients(user: User) -> bool:
 def _out(row: TherapySession, user: User, detail: bool = False, db: Any = None) -> SessionOut:
     model = SessionDetail if detail else SessionOut
     data = model.model_validate(row, from_attributes=True)
+    if row.metrics is not None:
+        data.counts_in_progress = counts_in_progress(
+            {"state": row.state, "metrics": row.metrics, "params": row.params}
+        )
     if _sees_patients(user):
         data.patient_code = row.patient.code
         data.patient_name = row.patient.name

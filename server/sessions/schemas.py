@@ -40,6 +40,12 @@ class SessionOut(BaseModel):
     gaps_filled: int
     metrics: dict[str, Any] | None
     created_by: str
+    counts_in_progress: bool = Field(
+        default=False,
+        description="whether the session counts for the patient's progress: the rule of the "
+        "a_h recommendation (completed or stopped, with metrics, at least a minute long), "
+        "which the patients list's trend follows too",
+    )
 
 
 class EventOut(BaseModel):

@@ -256,3 +256,20 @@ def test_a_rig_that_reports_its_links_is_drawn_with_them() -> None:
     assert g.source == "rig" and g.reach_max_m == pytest.approx(0.65)
     assert g.reach_min_m == pytest.approx(0.05)
     assert geometry_of(SimpleNamespace(arm=(0.0, 0.4))).source == "nominal"
+
+
+def test_each_listed_session_says_whether_it_counts_for_progress(
+    app: FastAPI, therapist: TestClient
+) -> None:
+    """One rule for what counts (the recommendation's): a minute's session recorded at 1 kHz
+    (59.999 s from first to last sample) counts; 30 s does not; the list says which, so
+    that the patients list's trend needs no rule of its own."""
+    pid = _patient(therapist)
+    minute = {**GOOD, "duration_s": 59.999}
+    short = {**GOOD, "duration_s": 30.0}
+    ids = add_finished_sessions(app, pid, [minute, short, minute, minute])
+    listed = {s["id"]: s for s in therapist.get(f"/api/sessions?patient_id={pid}").json()}
+    assert [listed[i]["counts_in_progress"] for i in ids] == [True, False, True, True]
+    # The recommendation counted the same three (3 finished: it may widen, not "not enough").
+    rec = therapist.get(f"/api/patients/{pid}/progress").json()["recommendation"]
+    assert "not enough sessions" not in rec["reason"], rec["reason"]

@@ -1882,6 +1882,12 @@ export interface components {
         /** SessionDetail */
         SessionDetail: {
             /**
+             * Counts In Progress
+             * @description whether the session counts for the patient's progress: the rule of the a_h recommendation (completed or stopped, with metrics, at least a minute long), which the patients list's trend follows too
+             * @default false
+             */
+            counts_in_progress: boolean;
+            /**
              * Created At
              * Format: date-time
              */
@@ -2141,6 +2147,12 @@ export interface components {
         };
         /** SessionOut */
         server__sessions__schemas__SessionOut: {
+            /**
+             * Counts In Progress
+             * @description whether the session counts for the patient's progress: the rule of the a_h recommendation (completed or stopped, with metrics, at least a minute long), which the patients list's trend follows too
+             * @default false
+             */
+            counts_in_progress: boolean;
             /**
              * Created At
              * Format: date-time

@@ -10,16 +10,12 @@ import { ErrorBox, Loading, PATIENT_ROLES, fmtDate, roleHint, useLoad } from "..
 type Key = "code" | "name" | "stage" | "a_h" | "last" | "trend";
 type Row = { p: Patient; last: Session | undefined; trend: number | null; recent: number[] };
 
-/** Share of time in H-DR of a session, 0..1, or null. */
-/** Sessions shorter than this (s) say nothing of the band: left out of the trend, as the
- * server's recommendation leaves them out (`MIN_SESSION_S`). */
-const MIN_SESSION_S = 60;
-
+/** Share of time in H-DR of a session, 0..1, or null when the session does not count: the
+ * server says which count (`counts_in_progress`, the a_h recommendation's own rule). */
 export function freeShare(s: Session): number | null {
+  if (!s.counts_in_progress) return null;
   const m = s.metrics as Record<string, unknown> | null;
   const tf = m?.time_fraction as Record<string, number> | undefined;
-  const duration = m?.duration_s;
-  if (typeof duration === "number" && duration < MIN_SESSION_S) return null;
   return tf && typeof tf["H-DR"] === "number" ? tf["H-DR"] : null;
 }
 
