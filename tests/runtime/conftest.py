@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 from collections.abc import Iterator
 from typing import Any
 
@@ -10,12 +9,7 @@ import numpy as np
 import pytest
 
 from controller.runtime.rig import RigReading, SimulatedRig
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from tests.ports import free_port as free_port  # re-exported: the tests import it from here
 
 
 @pytest.fixture
