@@ -44,6 +44,7 @@ def _out(patient: Patient) -> PatientOut:
         stage_id=patient.stage_id,
         stage_code=patient.stage.code,
         stage_name=patient.stage.name,
+        stage_description=patient.stage.description,
         a_h=patient.a_h,
         overrides=dict(patient.overrides or {}),
         archived=patient.archived,

@@ -128,6 +128,9 @@ class PatientOut(BaseModel):
     stage_id: int
     stage_code: str
     stage_name: str
+    stage_description: str = Field(
+        default="", description="what the stage means for the patient, as the stage stores it"
+    )
     a_h: float | None
     overrides: dict[str, Any]
     archived: bool

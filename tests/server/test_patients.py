@@ -748,3 +748,12 @@ def test_any_name_holding_a_hidden_mark_is_refused_and_names_without_are_kept(
     with pytest.raises(ValidationError) as refused:
         PatientCreate(code="P", name=before + chr(mark) + "x" + after, stage_id=1)
     assert f"U+{mark:04X}" in str(refused.value)
+
+
+def test_a_patient_carries_the_stored_meaning_of_their_stage(therapist: TestClient) -> None:
+    """The patient page shows what the stage means beside it: the stage's stored words."""
+    stage = _stages(therapist)["S3"]
+    created = _create(therapist, stage_id=stage["id"])
+    got = therapist.get(f"/api/patients/{created['id']}").json()
+    meaning = "2 cm of free motion around the path."
+    assert got["stage_description"] == stage["description"] == meaning

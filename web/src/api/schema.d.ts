@@ -1564,6 +1564,12 @@ export interface components {
             };
             /** Stage Code */
             stage_code: string;
+            /**
+             * Stage Description
+             * @description what the stage means for the patient, as the stage stores it
+             * @default
+             */
+            stage_description: string;
             /** Stage Id */
             stage_id: number;
             /** Stage Name */
@@ -1646,6 +1652,12 @@ export interface components {
             };
             /** Stage Code */
             stage_code: string;
+            /**
+             * Stage Description
+             * @description what the stage means for the patient, as the stage stores it
+             * @default
+             */
+            stage_description: string;
             /** Stage Id */
             stage_id: number;
             /** Stage Name */

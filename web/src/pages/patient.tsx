@@ -478,7 +478,18 @@ export function PatientPage({ patientId }: { patientId: number }) {
       <section class="card profile" aria-labelledby="profile-title">
         <h2 id="profile-title">Profile</h2>
         <dl class="facts">
-          <div><dt>Recovery stage</dt><dd data-testid="stage">{p.stage_code} — {p.stage_name}</dd></div>
+          <div class="wide">
+            <dt>Recovery stage</dt>
+            <dd data-testid="stage">
+              {p.stage_code} — {p.stage_name}
+              {p.stage_description && (
+                <span class="stage-meaning" data-testid="stage-meaning">
+                  : {p.stage_description}
+                  {p.a_h != null && <span class="muted"> (this patient's own a_h, {cm(p.a_h)}, replaces the stage's)</span>}
+                </span>
+              )}
+            </dd>
+          </div>
           <div><dt>Affected side</dt><dd>{p.affected_side}</dd></div>
           <div><dt>Date of birth</dt><dd>{p.date_of_birth ?? "—"}</dd></div>
           <div><dt>Diagnosis</dt><dd>{p.diagnosis || "—"}</dd></div>
