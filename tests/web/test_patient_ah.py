@@ -51,7 +51,9 @@ def test_after_a_save_the_control_shows_the_value_in_force(stack: Stack, tab: Pa
         # The control now holds the new value in force, not the old one.
         expect(tab.get_by_test_id("ah-in-force")).to_have_text("3.0 cm")
         expect(number).to_have_value("3.0")
-        expect(tab.get_by_test_id("ah-slider")).to_have_value("3")
+        expect(tab.get_by_test_id("ah-slider")).to_have_attribute(
+            "aria-valuetext", "3.0 centimetres"
+        )
         expect(tab.get_by_test_id("radius-a_h")).to_have_text("3.00 cm")
         expect(save).to_be_disabled()
         expect(save).to_have_text("Save (a_h is already 3.0 cm)")

@@ -112,7 +112,9 @@ def test_the_live_a_h_form_previews_and_sends_the_same_tenth_of_a_cm(
     expect(tab.get_by_test_id("live-ah-rounded")).to_contain_text("2.55 cm is sent as 2.6 cm")
     send = tab.get_by_test_id("live-ah-send")
     expect(send).to_have_text("Send a_h = 2.6 cm to the rig")
-    expect(tab.get_by_test_id("live-ah-slider")).to_have_value("2.6")
+    expect(tab.get_by_test_id("live-ah-slider")).to_have_attribute(
+        "aria-valuetext", "2.6 centimetres"
+    )
     _shots(tab, "live-a_h-rounded", typed)
     send.click()
     expect(tab.get_by_test_id("live-ah-status")).to_contain_text("took a_h = 2.6 cm")

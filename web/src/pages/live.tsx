@@ -4,6 +4,7 @@ import { useEffect, useMemo, useRef, useState } from "preact/hooks";
 import uPlotLib from "uplot";
 import type uPlot from "uplot";
 import { ApiError, api, data, type Regions, type SessionDetail } from "../api";
+import { AhSlider } from "../ahslider";
 import { Chart } from "../chart";
 import { Ring, type LivePayload } from "../live";
 import { bindEstopKey, stopCause, useRigs } from "../main";
@@ -328,7 +329,7 @@ function Live({ session }: { session: SessionDetail }) {
           <div class="ah-inputs">
             <label class="grow">
               a_h (cm)
-              <input type="range" min={0} max={A_H_MAX_CM} step={0.1} value={target.tenths ?? Math.round(aH * 1000) / 10} onInput={(e) => editTarget(e.currentTarget.value)} aria-valuetext={`${targetCm.toFixed(1)} centimetres`} data-testid="live-ah-slider" />
+              <AhSlider valueCm={target.tenths ?? Math.round(aH * 1000) / 10} onCm={editTarget} testId="live-ah-slider" />
             </label>
             <label>
               value (cm)
@@ -339,7 +340,7 @@ function Live({ session }: { session: SessionDetail }) {
               <input value={reason} onInput={(e) => setReason(e.currentTarget.value)} data-testid="live-ah-reason" />
             </label>
           </div>
-          <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm, in steps of 0.1 cm.</p>
+          <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm, in steps of 0.1 cm (the slider gives 0 to 5 cm three quarters of its track; type any value).</p>
           {rounded && (
             <p class="muted" data-testid="live-ah-rounded">
               a_h is set to the nearest 0.1 cm: {targetText.trim()} cm is sent as {targetCm.toFixed(1)} cm.

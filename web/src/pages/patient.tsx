@@ -3,6 +3,7 @@
 // next a_h (approve = one audited change; dismiss), their sessions.
 import { useEffect, useMemo, useRef, useState } from "preact/hooks";
 import { api, data, getJson, type Patient, type Regions } from "../api";
+import { AhSlider } from "../ahslider";
 import { Chart } from "../chart";
 import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, cm, cmAh, parseAhCm, stiffness } from "../regions";
 import { navigate } from "../router";
@@ -167,16 +168,7 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
         <div class="ah-inputs">
           <label class="grow">
             a_h (cm)
-            <input
-              type="range"
-              min={0}
-              max={A_H_MAX_CM}
-              step={0.1}
-              value={valueCm}
-              onInput={(e) => setText(e.currentTarget.value)}
-              aria-valuetext={`${valueCm.toFixed(1)} centimetres`}
-              data-testid="ah-slider"
-            />
+            <AhSlider valueCm={valueCm} onCm={setText} testId="ah-slider" />
           </label>
           <label>
             value (cm)
@@ -191,7 +183,7 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
             />
           </label>
         </div>
-        <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm, in steps of 0.1 cm.</p>
+        <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm, in steps of 0.1 cm (the slider gives 0 to 5 cm three quarters of its track; type any value).</p>
         {rounded && (
           <p class="muted" data-testid="ah-rounded">
             a_h is set to the nearest 0.1 cm: {text.trim()} cm is previewed and saved as {valueCm.toFixed(1)} cm.
