@@ -3,11 +3,17 @@ import type { ComponentChildren } from "preact";
 import { useCallback, useEffect, useState } from "preact/hooks";
 import { ApiError } from "./api";
 
+/** A ref for a message that must be seen: when it appears, the page scrolls it into view
+ * (only as far as needed: "nearest"). */
+export function inView(el: HTMLElement | null): void {
+  if (el) requestAnimationFrame(() => el.scrollIntoView({ block: "nearest" }));
+}
+
 export function ErrorBox({ error }: { error: unknown }) {
   if (!error) return null;
   const text = error instanceof Error ? error.message : String(error);
   return (
-    <p class="error" role="alert">
+    <p class="error" role="alert" ref={inView}>
       {text}
     </p>
   );

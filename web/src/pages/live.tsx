@@ -9,7 +9,7 @@ import { Chart } from "../chart";
 import { Ring, type LivePayload } from "../live";
 import { bindEstopKey, stopCause, useRigs } from "../main";
 import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, REGION_MEANING, REGION_NAMES, cm, parseAhCm, regionColour, regionName } from "../regions";
-import { ErrorBox, Loading, useLoad } from "../ui";
+import { ErrorBox, Loading, inView, useLoad } from "../ui";
 import { PatientScreen } from "../display/pairing";
 
 const WINDOW = 1500; // samples kept for the charts (30 s at the stream's 50 Hz)
@@ -347,7 +347,7 @@ function Live({ session }: { session: SessionDetail }) {
             </p>
           )}
           {target.value === null && (
-            <p class="error" role="alert" data-testid="live-ah-error">
+            <p class="error" role="alert" data-testid="live-ah-error" ref={inView}>
               {target.error} Nothing is sent.
             </p>
           )}

@@ -4,7 +4,7 @@ import { useState } from "preact/hooks";
 import { api, data, type Session } from "../api";
 import { useRigs } from "../main";
 import { navigate } from "../router";
-import { ErrorBox, Loading, useLoad } from "../ui";
+import { ErrorBox, Loading, inView, useLoad } from "../ui";
 import { Workspace, pathPoints, type ExerciseForm } from "../workspace";
 import { cm } from "../regions";
 
@@ -296,45 +296,49 @@ export function NewSession({ patientId }: { patientId: number }) {
           </p>
         </section>
       </div>
-      {refusal && (
-        <p class="error" role="alert" data-testid="start-error">
-          {refusal}
-        </p>
-      )}
-      {created ? (
-        <div class="card" data-testid="created-session">
-          <p>
-            Session {created.id.slice(0, 8)} is prepared on {created.rig_id} but not started.
+      {/* The actions stay at the bottom of the window while the form scrolls (Start is in
+          reach at 1280x800 without scrolling), with why Start is off and the rig's refusal. */}
+      <div class="start-bar" data-testid="start-bar">
+        {refusal && (
+          <p class="error" role="alert" data-testid="start-error" ref={inView}>
+            {refusal}
           </p>
-          <div class="row">
-            <button onClick={startCreated}>Start it now</button>
-            <button class="secondary" onClick={cancel} data-testid="cancel-session">
-              Cancel the session
-            </button>
-          </div>
-        </div>
-      ) : (
-        <>
-          {blocked && (
-            <div class="note" id="start-blocked" data-testid="start-blocked">
-              <p>Start is off until:</p>
-              <ul>
-                {reasons.map((text) => (
-                  <li key={text}>{text}</li>
-                ))}
-              </ul>
+        )}
+        {created ? (
+          <div class="card" data-testid="created-session">
+            <p>
+              The session is prepared on {created.rig_id} but not started.
+            </p>
+            <div class="row">
+              <button onClick={startCreated}>Start it now</button>
+              <button class="secondary" onClick={cancel} data-testid="cancel-session">
+                Cancel the session
+              </button>
             </div>
-          )}
-          <div class="row">
-            <button disabled={busy || blocked} onClick={() => create(true)} aria-describedby={blocked ? "start-blocked" : undefined} data-testid="start">
-              {busy ? "Starting…" : chosen ? `Start on ${chosen}` : "Pick a rig to start"}
-            </button>
-            <button class="secondary" disabled={busy || blocked} onClick={() => create(false)} aria-describedby={blocked ? "start-blocked" : undefined} data-testid="prepare">
-              Prepare without starting
-            </button>
           </div>
-        </>
-      )}
+        ) : (
+          <>
+            {blocked && (
+              <div class="note" id="start-blocked" data-testid="start-blocked">
+                <p>Start is off until:</p>
+                <ul>
+                  {reasons.map((text) => (
+                    <li key={text}>{text}</li>
+                  ))}
+                </ul>
+              </div>
+            )}
+            <div class="row">
+              <button disabled={busy || blocked} onClick={() => create(true)} aria-describedby={blocked ? "start-blocked" : undefined} data-testid="start">
+                {busy ? "Starting…" : chosen ? `Start on ${chosen}` : "Pick a rig to start"}
+              </button>
+              <button class="secondary" disabled={busy || blocked} onClick={() => create(false)} aria-describedby={blocked ? "start-blocked" : undefined} data-testid="prepare">
+                Prepare without starting
+              </button>
+            </div>
+          </>
+        )}
+      </div>
     </main>
   );
 }

@@ -7,7 +7,7 @@ import { AhSlider } from "../ahslider";
 import { Chart } from "../chart";
 import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, cm, cmAh, parseAhCm, stiffness } from "../regions";
 import { navigate } from "../router";
-import { Confirm, ErrorBox, Loading, fmtDate, useLoad } from "../ui";
+import { Confirm, ErrorBox, Loading, fmtDate, inView, useLoad } from "../ui";
 import { ENDED, Exports } from "./insight";
 import { PatientForm } from "./patients";
 import { GLOSSARY } from "../api/glossary";
@@ -183,6 +183,11 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
             />
           </label>
         </div>
+        {!valid && (
+          <p class="error" id="ah-error" role="alert" data-testid="ah-error" ref={inView}>
+            {parsed.error} Nothing is saved.
+          </p>
+        )}
         <p class="muted">Allowed: 0 to {A_H_MAX_CM} cm, in steps of 0.1 cm (the slider gives 0 to 5 cm three quarters of its track; type any value).</p>
         {rounded && (
           <p class="muted" data-testid="ah-rounded">
@@ -190,11 +195,6 @@ function AhControl({ patient, onSaved }: { patient: Patient; onSaved: (p: Patien
           </p>
         )}
         {valid && valueCm === 0 && <p class="muted">0 cm: no free band, the robot pulls back at the smallest deviation from the path.</p>}
-        {!valid && (
-          <p class="error" id="ah-error" role="alert" data-testid="ah-error">
-            {parsed.error} Nothing is saved.
-          </p>
-        )}
         <ErrorBox error={regionError} />
         {regions && valid && (
           <div class="ah-preview">
