@@ -70,12 +70,14 @@ def test_the_a_h_error_is_under_its_field_and_in_view(stack: Stack, tab: Page) -
         error = tab.get_by_test_id("ah-error")
         expect(error).to_contain_text("a_h must be from 0 to 30 cm; 45 cm is out of range.")
         tab.wait_for_function(
-            "(e) => { const r = e.getBoundingClientRect(); return r.top >= 0 && r.bottom <= innerHeight; }",
+            "(e) => { const r = e.getBoundingClientRect();"
+            " return r.top >= 0 && r.bottom <= innerHeight; }",
             arg=error.element_handle(),
         )
         # Right under the field: nothing between them but the gap.
         gap = tab.evaluate(
-            """([f, e]) => e.getBoundingClientRect().top - f.closest('.ah-inputs').getBoundingClientRect().bottom""",
+            """([f, e]) => e.getBoundingClientRect().top
+                 - f.closest('.ah-inputs').getBoundingClientRect().bottom""",
             [number.element_handle(), error.element_handle()],
         )
         assert 0 <= gap <= 24, gap
