@@ -94,7 +94,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
         )
         return 2
     key = args.scenario.removeprefix("paper-")
-    fig, runs = run_paper_test(key, seed=args.seed)
+    fig, runs = run_paper_test(key, seed=args.seed, kinematics=args.kinematics)
     if args.plot:
         fig["plot"] = str(plot_paper_test(key, runs, args.plot))
     if args.json:
@@ -120,6 +120,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         )
         return 2
     overrides = _law_overrides(args)
+    if args.kinematics == "xy":
+        return _cmd_sim_gantry(args, overrides)
     result = run_scenario(args.scenario, duration=args.duration, seed=args.seed, **overrides)
     summary = metrics(result)
     if args.plot:
@@ -130,6 +132,41 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         _print_summary(summary)
+    return 0
+
+
+def _cmd_sim_gantry(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
+    """``rehab sim --kinematics xy``: the scenario on the simulated XY gantry."""
+    from controller.sim.gantry import gantry_metrics, run_gantry_scenario
+
+    if args.plot:
+        print(
+            "rehab sim: --plot draws 2-link runs only (the gantry's paper tests plot)",
+            file=sys.stderr,
+        )
+        return 2
+    m = gantry_metrics(
+        run_gantry_scenario(args.scenario, duration=args.duration, seed=args.seed, **overrides)
+    )
+    if args.json:
+        print(json.dumps(m))
+        return 0
+    r, tf = m["radii_m"], m["time_fraction"]
+    print(f"scenario {m['scenario']} on the XY gantry: {m['duration_s']:.1f} s simulated")
+    print(f"  radii: a_h {r['a_h']:.3f}  a_r {r['a_r']:.3f}  a_t {r['a_t']:.3f} m")
+    print("  time per region: " + "  ".join(f"{k} {v * 100:.1f}%" for k, v in tf.items()))
+    print(
+        f"  error to the desired point: RMS {m['rms_error_m'] * 100:.2f} cm, "
+        f"max {m['max_error_m'] * 100:.2f} cm; motor force max {m['max_force_N']:.1f} N"
+    )
+    print(
+        f"  final region {m['final_region']}, final speed {m['final_speed_m_s']:.4f} m/s; "
+        "θ̂ (m_x m_y b_x b_y) "
+        + " ".join(f"{v:.3g}" for v in m["theta_hat_final"])
+        + " (true "
+        + " ".join(f"{v:.3g}" for v in m["theta_true"])
+        + ")"
+    )
     return 0
 
 
@@ -398,7 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_regions)
 
-    p = sub.add_parser("sim", help="simulate a scenario on the 2-link rig")
+    p = sub.add_parser("sim", help="simulate a scenario on the 2-link rig or the XY gantry")
     p.add_argument(
         "--scenario",
         required=True,
@@ -409,6 +446,12 @@ def build_parser() -> argparse.ArgumentParser:
     _law_arguments(p, a_h_default=None)
     p.add_argument("--duration", type=float, default=None, help="seconds (default per scenario)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--kinematics",
+        choices=("two-link", "xy"),
+        default="two-link",
+        help="the simulated rig: the 2-link arm (default) or the XY gantry (general law)",
+    )
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument("--plot", type=str, default=None, help="write a PNG of the run here")
     p.set_defaults(func=_cmd_sim)

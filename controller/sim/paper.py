@@ -28,6 +28,7 @@ import numpy as np
 from controller.law import Region, radii
 from controller.sim import loop as L
 from controller.sim import patients as pt
+from controller.sim.gantry import GantryPlant, GantryResult, gantry_metrics, run_gantry_scenario
 from controller.sim.metrics import metrics
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import SCENARIOS, TRUE_ARM, SimResult, scenario_params, simulate
@@ -62,15 +63,37 @@ class PaperRun:
 
     plant: str
     patient: str
-    result: SimResult
+    result: SimResult | GantryResult
 
 
 def _plant(name: str) -> PlantParams:
     return PlantParams.ideal(TRUE_ARM) if name == "ideal" else PlantParams(arm=TRUE_ARM)
 
 
-def _run(scenario: str, plant: str, patient: pt.PatientModel | None, seed: int) -> SimResult:
+#: Test (iii) on the gantry: its motors (150 / 100 N) cancel the 2-link's 250 N spike
+#: within R-DR, so the spike is 4× the x motor's peak, as 250 N is several times what the
+#: arm's 40 / 25 N·m motors can oppose.
+GANTRY_SPIKE_N = 600.0
+
+
+def _run(
+    scenario: str,
+    plant: str,
+    patient: pt.PatientModel | None,
+    seed: int,
+    kinematics: str = "two-link",
+) -> SimResult | GantryResult:
     sc = SCENARIOS[scenario]
+    if kinematics == "xy":
+        if scenario == "spike" and patient is None:
+            patient = pt.Spike(time=4.0, duration=0.3, magnitude=GANTRY_SPIKE_N)
+        return run_gantry_scenario(
+            scenario,
+            plant=GantryPlant.ideal() if plant == "ideal" else GantryPlant(),
+            feed_friction=plant == "compensated",
+            patient=patient,
+            seed=seed,
+        )
     return simulate(
         scenario_params(sc),
         sc.trajectory(),
@@ -83,24 +106,29 @@ def _run(scenario: str, plant: str, patient: pt.PatientModel | None, seed: int) 
     )
 
 
-def runs(key: str, seed: int = 0) -> list[PaperRun]:
-    """Every run test ``key`` (``"i"``, ``"ii"``, ``"iii"``) needs, in both plants."""
+def runs(key: str, seed: int = 0, kinematics: str = "two-link") -> list[PaperRun]:
+    """Every run test ``key`` (``"i"``, ``"ii"``, ``"iii"``) needs, in each plant, on the
+    2-link arm or (``kinematics="xy"``) the XY gantry (``controller.sim.gantry``)."""
+    if key not in TITLES:
+        raise KeyError(f"unknown paper test {key!r}; valid: i, ii, iii")
     out: list[PaperRun] = []
+    k = kinematics
     for plant in PLANTS:
         if key == "i":
-            out.append(PaperRun(plant, "passive", _run("assistive", plant, None, seed)))
+            out.append(PaperRun(plant, "passive", _run("assistive", plant, None, seed, k)))
         elif key == "ii":
-            out.append(PaperRun(plant, "passive", _run("perpendicular", plant, pt.Passive(), seed)))
-            out.append(PaperRun(plant, "perpendicular", _run("perpendicular", plant, None, seed)))
-            out.append(PaperRun(plant, "parallel", _run("parallel", plant, None, seed)))
-        elif key == "iii":
-            out.append(PaperRun(plant, "spike", _run("spike", plant, None, seed)))
+            passive = _run("perpendicular", plant, pt.Passive(), seed, k)
+            out.append(PaperRun(plant, "passive", passive))
+            out.append(
+                PaperRun(plant, "perpendicular", _run("perpendicular", plant, None, seed, k))
+            )
+            out.append(PaperRun(plant, "parallel", _run("parallel", plant, None, seed, k)))
         else:
-            raise KeyError(f"unknown paper test {key!r}; valid: i, ii, iii")
+            out.append(PaperRun(plant, "spike", _run("spike", plant, None, seed, k)))
     return out
 
 
-def _band_figures(result: SimResult) -> dict[str, float]:
+def band_figures(result: SimResult | GantryResult) -> dict[str, float]:
     log = result.log
     a_h = result.params.a_h
     window = log[:, L.C_T] >= PUSH_WINDOW_START
@@ -118,16 +146,28 @@ def figures(key: str, paper_runs: list[PaperRun]) -> dict[str, Any]:
     """JSON-ready figures of test ``key`` from its runs: per plant (and per patient)."""
     table: dict[str, Any] = {}
     for run in paper_runs:
-        m = metrics(run.result)
+        result = run.result
+        if isinstance(result, GantryResult):
+            m = gantry_metrics(result)
+            m |= {
+                "stop_reason": "none",  # the law alone: the runtime's monitor is not simulated
+                "stop_time_s": None,
+                "actuator_saturated_samples": int(np.sum(result.log[:, L.C_ASAT] != 0)),
+            }
+            effort, unit = m["max_force_N"], "N"
+        else:
+            m = metrics(result)
+            effort, unit = m["max_torque_Nm"], "N·m"
         if key == "i":
             row = {
                 "rms_error_cm": m["rms_error_m"] * 100.0,
                 "max_error_cm": m["max_error_m"] * 100.0,
-                "max_torque_Nm": m["max_torque_Nm"],
+                "max_effort": effort,
+                "effort_unit": unit,
             }
             table[run.plant] = row
         elif key == "ii":
-            table.setdefault(run.plant, {})[run.patient] = _band_figures(run.result)
+            table.setdefault(run.plant, {})[run.patient] = band_figures(run.result)
         else:
             r = radii(run.result.params)
             table[run.plant] = {
@@ -149,21 +189,28 @@ def figures(key: str, paper_runs: list[PaperRun]) -> dict[str, Any]:
     }
 
 
-def run_paper_test(key: str, seed: int = 0) -> tuple[dict[str, Any], list[PaperRun]]:
-    """Figures and runs of paper test ``key``."""
-    paper_runs = runs(key, seed)
-    return figures(key, paper_runs), paper_runs
+def run_paper_test(
+    key: str, seed: int = 0, kinematics: str = "two-link"
+) -> tuple[dict[str, Any], list[PaperRun]]:
+    """Figures and runs of paper test ``key`` on the 2-link arm or the XY gantry."""
+    paper_runs = runs(key, seed, kinematics)
+    fig = figures(key, paper_runs)
+    fig["kinematics"] = kinematics
+    return fig, paper_runs
 
 
 def format_figures(fig: dict[str, Any]) -> str:
     """A plain-text table of :func:`figures`."""
     key, table = fig["test"], fig["figures"]
-    lines = [fig["title"], f"  paper: {fig['paper']}"]
+    on = " (XY gantry)" if fig.get("kinematics") == "xy" else ""
+    lines = [fig["title"] + on, f"  paper: {fig['paper']}"]
     if key == "i":
         for plant, row in table.items():
             lines.append(
                 f"  {plant:11s}  RMS error {row['rms_error_cm']:.2f} cm, max "
-                f"{row['max_error_cm']:.2f} cm, max torque {row['max_torque_Nm']:.1f} N·m"
+                f"{row['max_error_cm']:.2f} cm, max "
+                f"{'force' if row['effort_unit'] == 'N' else 'torque'} {row['max_effort']:.1f} "
+                f"{row['effort_unit']}"
             )
     elif key == "ii":
         a_h = fig["radii_m"]["a_h"] * 100.0
