@@ -49,8 +49,9 @@ TRUE_GANTRY = XYParams(
     mass_x=7.8, mass_y=3.25, viscous_x=10.0, viscous_y=6.25, origin=GANTRY_ORIGIN
 )
 #: The law on the gantry: the clinical preset, with sliding gains in N·s/m for its masses
-#: (the 2-link's are N·m·s/rad for inertias of 0.2–0.8 kg·m²) and its motors' peak force.
-GANTRY_LAW = SIM_DEFAULT.replace(K_s=(80.0, 35.0), torque_limit=(150.0, 100.0))
+#: (K_s / m ≈ 38 s⁻¹ per axis; the 2-link's are N·m·s/rad for inertias of 0.2–0.8 kg·m²;
+#: at 10 s⁻¹ the hand lagged the circle by twice as much) and its motors' peak force.
+GANTRY_LAW = SIM_DEFAULT.replace(K_s=(300.0, 125.0), torque_limit=(150.0, 100.0))
 
 
 @dataclass(frozen=True)
