@@ -95,7 +95,7 @@ def test_an_admin_reads_a_parameter_change_filters_and_pages(stack: Stack, tab: 
     row = rows.nth(1)
     expect(row.get_by_test_id("audit-who")).to_have_text("tina (therapist)")
     expect(row).to_contain_text("changed a therapy parameter")
-    expect(row.get_by_test_id("change-a_h")).to_have_text("a_h: 3.00 cm → 4.50 cm")
+    expect(row.get_by_test_id("change-a_h")).to_have_text("a_h: 3.0 cm → 4.5 cm")
     expect(row.get_by_test_id("audit-reason")).to_have_text("tremor calmer: more free room")
     at = next(c["at"] for c in changes if c["entity_id"] == str(first))
     expect(row.locator("td").first).to_have_attribute("title", at)
@@ -194,7 +194,7 @@ def test_an_admin_lists_and_creates_users(stack: Stack, tab: Page) -> None:
     expect(rows.filter(has_text="created a user")).to_contain_text("nina")
     changed = rows.filter(has_text="changed a user")
     expect(changed.get_by_test_id("audit-who")).to_have_text("ada (admin)")
-    expect(changed.get_by_test_id("change-active")).to_have_text("active: true → false")
+    expect(changed.get_by_test_id("change-active")).to_have_text("active: yes → no")
 
 
 def test_a_therapist_reads_the_audit_trail_but_not_the_users(stack: Stack, tab: Page) -> None:

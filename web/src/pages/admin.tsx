@@ -3,7 +3,7 @@
 // therapists); the users by admins only (GET/POST/PATCH /api/users).
 import { useMemo, useState } from "preact/hooks";
 import { api, data, type Audit, type Patient, type Schemas, type Stage, type User } from "../api";
-import { cm } from "../regions";
+import { fieldName, valueText } from "../auditwords";
 import { ErrorBox, Loading, Note, fmtDate, forbidden, useLoad } from "../ui";
 
 type Role = Schemas["Role"];
@@ -82,22 +82,6 @@ type Lookups = {
   usersById: Map<string, User>;
 };
 
-/** One value of an audit row in words, with units (a_h is stored in m, shown in cm). */
-export function valueText(key: string, v: unknown, stages: Map<number, Stage>): string {
-  if (v === null || v === undefined) return "—";
-  if (key === "a_h" && typeof v === "number") return cm(v, 2);
-  if (key === "stage_id" && typeof v === "number") {
-    const s = stages.get(v);
-    return s ? `${s.name} (#${v})` : `#${v}`;
-  }
-  if (typeof v === "object") {
-    const entries = Object.entries(v as Record<string, unknown>);
-    if (!entries.length) return "none";
-    return entries.map(([k, x]) => `${k} = ${valueText(k, x, stages)}`).join(", ");
-  }
-  return String(v);
-}
-
 function Changes({ row, stages }: { row: Audit; stages: Map<number, Stage> }) {
   const old = row.old ?? {};
   const neu = row.new ?? {};
@@ -107,7 +91,7 @@ function Changes({ row, stages }: { row: Audit; stages: Map<number, Stage> }) {
     <ul class="plain changes">
       {keys.map((k) => (
         <li key={k} data-testid={`change-${k}`}>
-          <strong>{k}</strong>:{" "}
+          <strong>{fieldName(k)}</strong>:{" "}
           {k in old ? (
             <>
               <span class="old">{valueText(k, old[k], stages)}</span> → <span class="new">{valueText(k, neu[k], stages)}</span>
@@ -132,7 +116,12 @@ function What({ row, look }: { row: Audit; look: Lookups }) {
       <span>patient #{row.entity_id}</span>
     );
   }
-  if (row.entity === "session") return <a href={`/sessions/${row.entity_id}`}>session #{row.entity_id}</a>;
+  if (row.entity === "session")
+    return (
+      <a href={`/sessions/${row.entity_id}`} title={`session ${row.entity_id}`}>
+        session {row.entity_id.slice(0, 8)}
+      </a>
+    );
   if (row.entity === "user") {
     const u = look.usersById.get(row.entity_id);
     return <span>user {u ? u.username : `#${row.entity_id}`}</span>;
