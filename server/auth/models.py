@@ -20,6 +20,11 @@ class Role(StrEnum):
     ENGINEER = "engineer"
 
 
+def sees_patients(user: User) -> bool:
+    """Whether ``user``'s role may read patient names (admins and therapists)."""
+    return user.role in (Role.ADMIN.value, Role.THERAPIST.value)
+
+
 class User(Base):
     __tablename__ = "users"
 

@@ -8,10 +8,13 @@ from typing import Any, Literal
 from fastapi import APIRouter, Request
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
+from server.auth.models import User, sees_patients
 from server.deps import DB, RigIdPath, Staff
 from server.errors import not_found
 from server.rigs.models import Rig
+from server.sessions.models import TherapySession
 
 router = APIRouter(prefix="/api", tags=["rigs"])
 
@@ -65,10 +68,30 @@ class RigOut(BaseModel):
     last_seen: datetime | None
     health: dict[str, Any]
     session_id: str = ""
+    session_patient: str = Field(
+        default="",
+        description="the patient of the rig's session, 'name (code)', for users who may read "
+        "patient names (empty for engineers and when the rig has no session)",
+    )
+    session_started_at: datetime | None = Field(
+        default=None, description="when the rig's session started (null without one)"
+    )
     geometry: RigGeometry
 
 
 _ROW_FIELDS = ("id", "name", "online", "state", "first_seen", "last_seen", "health")
+
+
+def _with_session(out: RigOut, user: User, db: Session) -> RigOut:
+    """``out`` with its session's start and, for ``user`` if allowed, its patient."""
+    if not out.session_id:
+        return out
+    session = db.get(TherapySession, out.session_id)
+    if session is not None:
+        out.session_started_at = session.started_at or session.created_at
+        if sees_patients(user):
+            out.session_patient = f"{session.patient.name} ({session.patient.code})"
+    return out
 
 
 def _with_live(request: Request, row: Rig) -> RigOut:
@@ -91,13 +114,14 @@ def _with_live(request: Request, row: Rig) -> RigOut:
 
 
 @router.get("/rigs", response_model=list[RigOut])
-def list_rigs(request: Request, _: Staff, db: DB) -> list[RigOut]:
-    return [_with_live(request, row) for row in db.scalars(select(Rig).order_by(Rig.id))]
+def list_rigs(request: Request, user: Staff, db: DB) -> list[RigOut]:
+    rows = db.scalars(select(Rig).order_by(Rig.id))
+    return [_with_session(_with_live(request, row), user, db) for row in rows]
 
 
 @router.get("/rigs/{rig_id}", response_model=RigOut)
-def get_rig(rig_id: RigIdPath, request: Request, _: Staff, db: DB) -> RigOut:
+def get_rig(rig_id: RigIdPath, request: Request, user: Staff, db: DB) -> RigOut:
     row = db.get(Rig, rig_id)
     if row is None:
         raise not_found("rig")
-    return _with_live(request, row)
+    return _with_session(_with_live(request, row), user, db)

@@ -16,7 +16,7 @@ from sqlalchemy import select
 from controller.law import radii
 from controller.protocol import RegionParams
 from server.audit.service import record
-from server.auth.models import Role, User
+from server.auth.models import Role, User, sees_patients
 from server.auth.service import require_role
 from server.auth.stopcap import EstopActor
 from server.deps import (
@@ -58,10 +58,6 @@ def _bridge(request: Request) -> Any:
     return bridge
 
 
-def _sees_patients(user: User) -> bool:
-    return user.role in (Role.ADMIN.value, Role.THERAPIST.value)
-
-
 def _out(row: TherapySession, user: User, detail: bool = False, db: Any = None) -> SessionOut:
     model = SessionDetail if detail else SessionOut
     data = model.model_validate(row, from_attributes=True)
@@ -69,7 +65,7 @@ def _out(row: TherapySession, user: User, detail: bool = False, db: Any = None) 
         data.counts_in_progress = counts_in_progress(
             {"state": row.state, "metrics": row.metrics, "params": row.params}
         )
-    if _sees_patients(user):
+    if sees_patients(user):
         data.patient_code = row.patient.code
         data.patient_name = row.patient.name
     if detail and db is not None:
@@ -82,7 +78,7 @@ def _out(row: TherapySession, user: User, detail: bool = False, db: Any = None) 
         around = service.params_around(row.params or {}, changes)
         for out, (before, after) in zip(data.param_changes, around, strict=True):
             out.radii_before, out.radii_after = _radii_of(before), _radii_of(after)
-        if _sees_patients(user):
+        if sees_patients(user):
             notes = service.notes_of(db, row.id)
             data.notes = [NoteOut.model_validate(n, from_attributes=True) for n in notes]
         else:  # free text and names may identify the patient

@@ -4,21 +4,14 @@ column squeezed to break "username" as "userna me" no more)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from playwright.sync_api import Page, ViewportSize, expect
+from playwright.sync_api import Page, expect
 
 from server.audit.service import record
 from server.auth.models import User
 from tests.server.insight_sessions import add_rig
 from tests.web.conftest import Stack, sign_in
 from tests.web.test_admin import _patient, _therapist_api
-
-WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
-    ("1280", {"width": 1280, "height": 800}),
-    ("768", {"width": 768, "height": 1024}),
-)
-SHOTS = Path("/work/scratch/shots")
+from tests.web.widths import each_width, screenshot
 
 #: Words of the audit table drawn on more than one line (a word broken inside; a hyphen or a
 #: dash is a place to wrap).
@@ -52,9 +45,7 @@ def test_the_audit_trail_reads_in_words_and_wraps_whole_words(stack: Stack, tab:
                reason="renamed after the department's reorganisation")  # fmt: skip
         db.commit()
     sign_in(tab, stack.base, path="/audit")
-    for width, size in WIDTHS:
-        tab.set_viewport_size(size)
-        tab.reload()
+    for width in each_width(tab):
         row = tab.locator("[data-testid=audit-row][data-action=session_created]")
         expect(row.get_by_test_id("change-exercise")).to_have_text(
             "exercise: circle, radius 10.0 cm, centre (0.0, 45.0) cm, 8 s per repetition"
@@ -66,4 +57,4 @@ def test_the_audit_trail_reads_in_words_and_wraps_whole_words(stack: Stack, tab:
         expect(created.get_by_test_id("change-affected_side")).to_contain_text("affected side:")
         assert "= 0 =" not in tab.get_by_test_id("audit-table").inner_text()
         assert tab.evaluate(_BROKEN) == [], width
-        tab.screenshot(path=str(SHOTS / f"audit-words-{width}.png"), full_page=True)
+        screenshot(tab, f"audit-words-{width}")

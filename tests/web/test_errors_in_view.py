@@ -5,19 +5,12 @@ message sits right under its field and is scrolled into view."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from playwright.sync_api import Locator, Page, ViewportSize, expect
+from playwright.sync_api import Locator, Page, expect
 
 from tests.server.insight_sessions import add_patient
 from tests.web.conftest import Stack, sign_in, wait_until
 from tests.web.test_dashboard import _api, _new_patient
-
-WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
-    ("1280", {"width": 1280, "height": 800}),
-    ("768", {"width": 768, "height": 1024}),
-)
-SHOTS = Path("/work/scratch/shots")
+from tests.web.widths import each_width, screenshot
 
 
 def _on_screen(locator: Locator) -> bool:
@@ -38,15 +31,13 @@ def test_start_is_within_reach_without_scrolling(rig_stack: Stack, tab: Page) ->
         pid = _new_patient(client, "EV-1")
         wait_until(lambda: [r for r in client.get("/api/rigs").json() if r["online"]])
     sign_in(tab, rig_stack.base, path=f"/sessions/new?patient={pid}")
-    for width, size in WIDTHS:
-        tab.set_viewport_size(size)
-        tab.reload()
+    for width in each_width(tab):
         start = tab.get_by_test_id("start")
         expect(start).to_be_enabled(timeout=30_000)
         assert tab.evaluate("window.scrollY") == 0
         assert _on_screen(start), width
         assert _on_screen(tab.get_by_test_id("prepare")), width
-        tab.screenshot(path=str(SHOTS / f"new-session-start-{width}.png"))
+        screenshot(tab, f"new-session-start-{width}", full=False)
         # Scrolled to the end of the form, Start is still there (and not covering the fields).
         tab.evaluate("window.scrollTo(0, document.body.scrollHeight)")
         assert _on_screen(start), width
@@ -62,9 +53,7 @@ def test_start_is_within_reach_without_scrolling(rig_stack: Stack, tab: Page) ->
 def test_the_a_h_error_is_under_its_field_and_in_view(stack: Stack, tab: Page) -> None:
     pid = add_patient(stack.app.state.db, code="EV-2")
     sign_in(tab, stack.base, path=f"/patients/{pid}")
-    for width, size in WIDTHS:
-        tab.set_viewport_size(size)
-        tab.reload()
+    for width in each_width(tab):
         number = tab.get_by_test_id("ah-number")
         number.fill("45")
         error = tab.get_by_test_id("ah-error")
@@ -81,5 +70,5 @@ def test_the_a_h_error_is_under_its_field_and_in_view(stack: Stack, tab: Page) -
             [number.element_handle(), error.element_handle()],
         )
         assert 0 <= gap <= 24, gap
-        tab.screenshot(path=str(SHOTS / f"patient-ah-error-{width}.png"))
+        screenshot(tab, f"patient-ah-error-{width}", full=False)
         number.fill("2")

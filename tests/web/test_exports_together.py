@@ -8,16 +8,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from playwright.sync_api import Page, ViewportSize, expect
+from playwright.sync_api import Page, expect
 
 from tests.server.insight_sessions import EDGE_RIDER, add_patient, store_session
 from tests.web.conftest import Stack, sign_in
+from tests.web.widths import each_width, screenshot
 
-WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
-    ("1280", {"width": 1280, "height": 800}),
-    ("768", {"width": 768, "height": 1024}),
-)
-SHOTS = Path("/work/scratch/shots")
 ALL = ("report-pdf", "csv-50hz", "csv", "parquet", "fhir")
 
 
@@ -38,12 +34,11 @@ def test_the_pdf_data_and_fhir_exports_sit_together(stack: Stack, tab: Page) -> 
     pid = add_patient(stack.app.state.db, code="X-1")
     sid = store_session(stack.app.state.db, pid, EDGE_RIDER, duration=4.0)
     sign_in(tab, stack.base)
-    for width, size in WIDTHS:
-        tab.set_viewport_size(size)
+    for width in each_width(tab, reload=False):
         tab.goto(stack.url(f"/sessions/{sid}"))
         expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
         _row_fits(tab)
-        tab.screenshot(path=str(SHOTS / f"exports-review-{width}.png"))
+        screenshot(tab, f"exports-review-{width}", full=False)
         tab.goto(stack.url(f"/patients/{pid}"))
         exports = tab.get_by_test_id("exports")
         expect(exports).to_contain_text("latest session")
@@ -51,7 +46,7 @@ def test_the_pdf_data_and_fhir_exports_sit_together(stack: Stack, tab: Page) -> 
         assert href == f"/api/sessions/{sid}/report.pdf", href
         _row_fits(tab)
         exports.scroll_into_view_if_needed()
-        tab.screenshot(path=str(SHOTS / f"exports-patient-{width}.png"), full_page=True)
+        screenshot(tab, f"exports-patient-{width}")
     with tab.expect_download() as download:
         tab.get_by_test_id("exports").get_by_test_id("fhir").click()
     assert download.value.suggested_filename == "patient-X-1-fhir.json"

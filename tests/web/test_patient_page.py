@@ -3,31 +3,22 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from playwright.sync_api import Page, ViewportSize, expect
+from playwright.sync_api import Page, expect
 
 from tests.server.insight_sessions import add_patient
 from tests.web.conftest import Stack, sign_in
-
-WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
-    ("1280", {"width": 1280, "height": 800}),
-    ("768", {"width": 768, "height": 1024}),
-)
-SHOTS = Path("/work/scratch/shots")
+from tests.web.widths import each_width, screenshot
 
 
 def test_the_stage_is_shown_with_its_meaning(stack: Stack, tab: Page) -> None:
     pid = add_patient(stack.app.state.db, code="S-1")  # stage S3
     sign_in(tab, stack.base, path=f"/patients/{pid}")
-    for width, size in WIDTHS:
-        tab.set_viewport_size(size)
-        tab.reload()
+    for width in each_width(tab):
         stage = tab.get_by_test_id("stage")
         expect(stage).to_have_text("S3 — Guided: 2 cm of free motion around the path.")
         fits = stage.evaluate("(e) => e.scrollWidth <= e.clientWidth")
         assert fits
-        tab.screenshot(path=str(SHOTS / f"patient-stage-{width}.png"))
+        screenshot(tab, f"patient-stage-{width}", full=False)
 
 
 #: Where each a_h (cm) sits on the slider's track, as a share of the track's width: the
@@ -39,9 +30,7 @@ def test_the_a_h_slider_gives_the_common_range_most_of_its_track(stack: Stack, t
     pid = add_patient(stack.app.state.db, code="S-2")
     sign_in(tab, stack.base, path=f"/patients/{pid}")
     slider, number = tab.get_by_test_id("ah-slider"), tab.get_by_test_id("ah-number")
-    for width, size in WIDTHS:
-        tab.set_viewport_size(size)
-        tab.reload()
+    for width in each_width(tab):
         number.fill("5")
         expect(slider).to_have_attribute("aria-valuetext", "5.0 centimetres")
         assert slider.evaluate(_AT) >= 0.7
@@ -70,4 +59,4 @@ def test_the_a_h_slider_gives_the_common_range_most_of_its_track(stack: Stack, t
         assert five is not None
         assert (five["x"] + five["width"] / 2 - box["x"]) / box["width"] > 0.7
         tab.get_by_test_id("ah-slider").scroll_into_view_if_needed()
-        tab.screenshot(path=str(SHOTS / f"patient-ah-slider-{width}.png"))
+        screenshot(tab, f"patient-ah-slider-{width}", full=False)

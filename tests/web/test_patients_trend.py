@@ -4,20 +4,13 @@ them out and read "—" for a patient with five of them); a 30 s one counts in n
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from fastapi import FastAPI
-from playwright.sync_api import Page, ViewportSize, expect
+from playwright.sync_api import Page, expect
 
 from tests.server.insight_sessions import add_patient
 from tests.server.test_dashboard_api import GOOD, add_finished_sessions
 from tests.web.conftest import Stack, sign_in
-
-WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
-    ("1280", {"width": 1280, "height": 800}),
-    ("768", {"width": 768, "height": 1024}),
-)
-SHOTS = Path("/work/scratch/shots")
+from tests.web.widths import each_width, screenshot
 
 
 def _minute(hdr: float, duration: float = 59.999) -> dict[str, object]:
@@ -34,13 +27,11 @@ def test_the_trend_counts_what_the_recommendation_counts(stack: Stack, tab: Page
     )
     add_finished_sessions(app, pid, [_minute(0.3, duration=30.0)])
     sign_in(tab, stack.base, path="/patients")
-    for width, size in WIDTHS:
-        tab.set_viewport_size(size)
-        tab.reload()
+    for width in each_width(tab):
         row = tab.get_by_test_id("patient-table").locator("tr", has_text="T-1")
         expect(row).to_contain_text("▲ +30 pts")
         expect(row).to_contain_text("more time free")
-        tab.screenshot(path=str(SHOTS / f"patients-trend-{width}.png"), full_page=True)
+        screenshot(tab, f"patients-trend-{width}")
     # The recommendation panel counts the same five.
     tab.goto(stack.url(f"/patients/{pid}"))
     expect(tab.get_by_test_id("recommendation")).not_to_contain_text("not enough sessions")

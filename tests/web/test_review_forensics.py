@@ -4,18 +4,11 @@ and the legends are not cut; at 1280 and 768 px."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from playwright.sync_api import Page, ViewportSize, expect
+from playwright.sync_api import Page, expect
 
 from tests.server.insight_sessions import EDGE_RIDER, SPIKER, add_patient, store_session
 from tests.web.conftest import Stack, shot, sign_in
-
-WIDTHS: tuple[tuple[str, ViewportSize], ...] = (
-    ("1280", {"width": 1280, "height": 800}),
-    ("768", {"width": 768, "height": 1024}),
-)
-SHOTS = Path("/work/scratch/shots")
+from tests.web.widths import each_width, screenshot
 
 #: For each stop chart: its figure's and canvas's boxes, each legend entry's overflow, and
 #: how many pixels of the first series' colour the canvas holds.
@@ -39,9 +32,8 @@ _LAYOUT = """(rgb) => [...document.querySelectorAll('[data-testid=stop-records] 
   })"""
 
 
-def _review(tab: Page, stack: Stack, sid: str, size: ViewportSize) -> None:
-    """The review page of session ``sid`` at ``size``, loaded."""
-    tab.set_viewport_size(size)
+def _review(tab: Page, stack: Stack, sid: str) -> None:
+    """The review page of session ``sid``, loaded."""
     tab.goto(stack.url(f"/sessions/{sid}"))
     expect(tab.locator("[data-testid=review][data-ready=yes]")).to_be_visible()
 
@@ -50,13 +42,13 @@ def test_the_stop_charts_are_drawn_whole_and_readable(stack: Stack, tab: Page) -
     pid = add_patient(stack.app.state.db, code="F-1")
     sid = store_session(stack.app.state.db, pid, SPIKER, duration=8.0, t0=100.0)
     sign_in(tab, stack.base)
-    for width, size in WIDTHS:
-        _review(tab, stack, sid, size)
+    for width in each_width(tab, reload=False):
+        _review(tab, stack, sid)
         records = tab.get_by_test_id("stop-records")
         expect(records.locator("canvas")).to_have_count(3)
         records.scroll_into_view_if_needed()
         shot(tab, f"23-stop-forensics-{width}")
-        tab.screenshot(path=str(SHOTS / f"stop-forensics-{width}.png"), full_page=True)
+        screenshot(tab, f"stop-forensics-{width}")
         # The patient's force (navy), in the force chart; speed (amber), distance (grey).
         colours = {"distance": (31, 41, 55), "speed": (224, 161, 0), "force": (31, 58, 147)}
         for kind, rgb in colours.items():
@@ -79,8 +71,8 @@ def test_the_what_if_tells_an_emergency_stop_from_a_safety_stop(stack: Stack, ta
     pid = add_patient(stack.app.state.db, code="F-2")
     sid = store_session(stack.app.state.db, pid, EDGE_RIDER, a_h=0.02, duration=10.0, estop_at=6.0)
     sign_in(tab, stack.base)
-    for width, size in WIDTHS:
-        _review(tab, stack, sid, size)
+    for width in each_width(tab, reload=False):
+        _review(tab, stack, sid)
         tab.get_by_test_id("what-if-a-h").fill("3")
         tab.get_by_test_id("what-if-run").click()
         table = tab.get_by_test_id("what-if-table")
@@ -101,7 +93,7 @@ def test_the_what_if_tells_an_emergency_stop_from_a_safety_stop(stack: Stack, ta
         assert style[0] not in ("rgba(0, 0, 0, 0)", "transparent"), style
         assert float(style[1].removesuffix("px")) >= 6 and style[2] == "solid", style
         tab.get_by_test_id("what-if").scroll_into_view_if_needed()
-        tab.screenshot(path=str(SHOTS / f"what-if-estop-{width}.png"), full_page=True)
+        screenshot(tab, f"what-if-estop-{width}")
 
 
 def test_the_dashboard_speaks_the_glossary(stack: Stack, tab: Page) -> None:
@@ -115,13 +107,12 @@ def test_the_dashboard_speaks_the_glossary(stack: Stack, tab: Page) -> None:
     pid = add_patient(stack.app.state.db, code="F-3")
     sid = store_session(stack.app.state.db, pid, EDGE_RIDER, duration=8.0, estop_at=5.0)
     sign_in(tab, stack.base)
-    for width, size in WIDTHS:
-        tab.set_viewport_size(size)
+    for width in each_width(tab, reload=False):
         tab.goto(stack.url(f"/patients/{pid}"))
         radius = tab.get_by_test_id("radii").locator("div", has=tab.get_by_test_id("radius-a_i"))
         expect(radius.locator("dd.muted")).to_have_text(glossary.RADII["a_i"])
-        tab.screenshot(path=str(SHOTS / f"glossary-patient-{width}.png"), full_page=True)
-        _review(tab, stack, sid, size)
+        screenshot(tab, f"glossary-patient-{width}")
+        _review(tab, stack, sid)
         figure = f"{ESTOP_BRAKED_M_S:.3f} m/s"
         expect(tab.get_by_test_id("stops")).to_contain_text(f"braked to {figure}")
         expect(tab.get_by_test_id("stop-explanation")).to_have_text(
@@ -132,4 +123,4 @@ def test_the_dashboard_speaks_the_glossary(stack: Stack, tab: Page) -> None:
         metric = tab.get_by_test_id("metrics").locator(".metric", has_text=label)
         expect(metric.locator(".meaning")).to_have_text(meaning)
         tab.get_by_test_id("stop-records").scroll_into_view_if_needed()
-        tab.screenshot(path=str(SHOTS / f"glossary-review-{width}.png"), full_page=True)
+        screenshot(tab, f"glossary-review-{width}")

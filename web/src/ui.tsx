@@ -82,6 +82,19 @@ export function forbidden(e: unknown): boolean {
 export const fmtDate = (s: string | null | undefined): string =>
   s ? new Date(s).toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" }) : "—";
 
+/** A time of today as "09:12", of another day as "22 Dec, 09:12". */
+export const fmtWhen = (s: string | null | undefined): string => {
+  if (!s) return "—";
+  const d = new Date(s);
+  const time = d.toLocaleTimeString("en-GB", { hour: "2-digit", minute: "2-digit" });
+  return d.toDateString() === new Date().toDateString() ? time : `${d.toLocaleDateString("en-GB", { day: "numeric", month: "short" })}, ${time}`;
+};
+
+/** A busy rig's session in words: whose (for those who may read patient names) and since
+ * when, e.g. "Ada Lovelace (P-1)'s session, started 09:12". */
+export const busyWords = (r: { session_patient?: string; session_started_at?: string | null }): string =>
+  `${r.session_patient ? `${r.session_patient}'s session` : "a session"}${r.session_started_at ? `, started ${fmtWhen(r.session_started_at)}` : ""}`;
+
 export const fmtDuration = (seconds: number): string => {
   const m = Math.floor(seconds / 60);
   const s = Math.round(seconds % 60);

@@ -1868,6 +1868,17 @@ export interface components {
              * @default
              */
             session_id: string;
+            /**
+             * Session Patient
+             * @description the patient of the rig's session, 'name (code)', for users who may read patient names (empty for engineers and when the rig has no session)
+             * @default
+             */
+            session_patient: string;
+            /**
+             * Session Started At
+             * @description when the rig's session started (null without one)
+             */
+            session_started_at?: string | null;
             /** State */
             state: string;
         };

@@ -3,7 +3,7 @@
 import { useEffect, useRef, useState } from "preact/hooks";
 import { api, data, type Rig } from "../api";
 import { emergencyStop, useRigs } from "../main";
-import { ErrorBox, fmtDate, useLoad } from "../ui";
+import { ErrorBox, busyWords, fmtDate, useLoad } from "../ui";
 import type { LivePayload } from "../live";
 
 function health(r: Rig): [string, string][] {
@@ -50,7 +50,7 @@ export function Engineering() {
                   <td>
                     {["overruns" in h ? `${h.overruns} overruns` : "", "jitter_p99_us" in h ? `p99 jitter ${Math.round(Number(h.jitter_p99_us))} µs` : ""].filter(Boolean).join(", ")}
                   </td>
-                  <td>{r.session_id ? r.session_id.slice(0, 8) : "—"}</td>
+                  <td data-testid={`rig-session-${r.id}`}>{r.session_id ? <span title={`session ${r.session_id}`}>{busyWords(r)}</span> : "—"}</td>
                 </tr>
               );
             })}

@@ -4,7 +4,7 @@ import { useState } from "preact/hooks";
 import { api, data, type Session } from "../api";
 import { useRigs } from "../main";
 import { navigate } from "../router";
-import { ErrorBox, Loading, inView, useLoad } from "../ui";
+import { ErrorBox, Loading, busyWords, inView, useLoad } from "../ui";
 import { Workspace, pathPoints, type ExerciseForm } from "../workspace";
 import { cm } from "../regions";
 
@@ -234,7 +234,9 @@ export function NewSession({ patientId }: { patientId: number }) {
               return (
                 <label key={r.id} class={busyRig ? "busy" : ""}>
                   <input type="radio" name="rig" value={r.id} checked={chosen === r.id} disabled={busyRig} onChange={() => setRigId(r.id)} />
-                  {r.id} — {busyRig ? <>busy with session <a href={`/sessions/${r.session_id}/live`}>{r.session_id.slice(0, 8)}</a></> : r.state}
+                  <span>
+                    {r.id} — {busyRig ? <>busy with <a href={`/sessions/${r.session_id}/live`} data-testid={`busy-${r.id}`}>{busyWords(r)}</a></> : r.state}
+                  </span>
                 </label>
               );
             })}
