@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import queue
 import threading
-from collections import deque
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
@@ -65,7 +64,8 @@ from controller.protocol.messages import (
     Exercise,
 )
 from controller.runtime.exercise import ExercisePlan, check_exercise
-from controller.runtime.frames import FrameBuilder, FrameRing, SessionJournal
+from controller.runtime.frames import FrameRing, SessionJournal
+from controller.runtime.recorder import Recorder
 from controller.runtime.rig import Rig, RigReading
 from controller.runtime.session_step import session_step
 from controller.sim.trajectories import Trajectory, TrajectoryError
@@ -283,19 +283,23 @@ class ControlCore:
         self.tau_e = 0.0
         self.seq = 0
         self.ticks = 0
-        self.journal_dir = journal_dir
-        self.journal: SessionJournal | None = None
-        self.journals: dict[str, SessionJournal] = {}
-        #: The last sample number of each ended session whose journal is still held: the
-        #: journal's own index lags it by the frames still waiting for the sender.
-        self.session_last: dict[str, int] = {}
         self.counters = Counters()
-        self.builder = FrameBuilder(rig_id, frame_size)
-        self.ring = FrameRing(ring_capacity)
-        self.handoff: deque[tuple[Any, ...]] = deque()
-        self.handoff_capacity = handoff_capacity
         self.outbox: _Outbox = _Outbox()
-        self.wake = self.outbox.wake  # set when a frame or a message is ready to send
+        self.recorder = Recorder(
+            rig_id,
+            wake=self.outbox.wake,
+            on_drop=self._dropped,
+            journal_dir=journal_dir,
+            frame_size=frame_size,
+            handoff_capacity=handoff_capacity,
+            ring_capacity=ring_capacity,
+        )
+        # the record's parts, as the sender, the link and the tests reach them
+        self.builder = self.recorder.builder
+        self.handoff = self.recorder.handoff
+        self.journals = self.recorder.journals
+        self.session_last = self.recorder.session_last
+        self.journal_dir = journal_dir
         self._inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._estop = threading.Event()
         self._lock = threading.Lock()
@@ -331,6 +335,32 @@ class ControlCore:
         self._links = (float(rig.arm.l1), float(rig.arm.l2))  # m
         self._theta_nominal = tuple(self.arm.theta()[0:3].tolist())  # the mass terms, kg·m²
         check_loop(params, dt, self._theta_nominal)  # stable at this rate, on this arm
+
+    @property
+    def wake(self) -> threading.Event:
+        """Set when a frame or a message is ready to send (the sender waits on it)."""
+        return self.recorder.wake
+
+    @wake.setter
+    def wake(self, event: threading.Event) -> None:
+        self.recorder.wake = event
+
+    @property
+    def ring(self) -> FrameRing:
+        """The newest frames, what a replay serves first."""
+        return self.recorder.ring
+
+    @ring.setter
+    def ring(self, ring: FrameRing) -> None:
+        self.recorder.ring = ring
+
+    @property
+    def journal(self) -> SessionJournal | None:
+        """The running session's journal."""
+        return self.recorder.journal
+
+    def _dropped(self, samples: int) -> None:
+        self.counters.dropped_samples += samples
 
     @property
     def running(self) -> bool:
@@ -738,7 +768,7 @@ class ControlCore:
         self._event("reset", "latched stop cleared")
 
     def _start_session(self, session_id: str) -> None:
-        self._flush()
+        self.recorder.flush()
         hand = self._hand()
         self.plan = ExercisePlan(self.exercise, self.trajectory, hand)
         self.tau_e = 0.0
@@ -746,9 +776,7 @@ class ControlCore:
         self.session_first_seq = self.seq
         self.state = State.RUNNING
         self._pending = _Pending("transition")
-        if self.journal_dir is not None:
-            self.journal = SessionJournal(self.journal_dir, self.rig_id, session_id)
-            self.journals[session_id] = self.journal
+        self.recorder.open_session(session_id)
         self._event(
             "session_started",
             f"exercise {self.exercise.kind}",
@@ -760,15 +788,12 @@ class ControlCore:
         )
 
     def _end_session(self, reason: str) -> None:
-        self._flush()
-        if self.session_id in self.journals:
-            self.session_last[self.session_id] = self.seq - 1
+        self.recorder.close_session(self.session_id, self.seq - 1)
         self._event(
             "session_ended", reason, {"first_seq": self.session_first_seq, "last_seq": self.seq - 1}
         )
         self.session_id = ""
         self.session_first_seq = None
-        self.journal = None
         self.plan = None
         if self.state is State.RUNNING:
             self.state = State.IDLE
@@ -1131,16 +1156,14 @@ class ControlCore:
             o[OUT_W],
             self._flags(o[OUT_TSAT], o[OUT_FSAT]),
         )
-        if not self.builder.put(values):
+        if not self.recorder.put(values):
             self._record_fields(reading, tau)
-        frame = self.builder.commit(self.session_id)
-        if frame is not None:
-            self._hand_off(frame)
+        self.recorder.commit(self.session_id)
 
     def _record_fields(self, reading: RigReading, tau: Vec) -> None:
         """The sample field by field through numpy (values beyond a column's range)."""
         out, inp = self._out, self._inp
-        slot = self.builder.slot()
+        slot = self.recorder.slot()
         slot["seq"] = self.seq
         slot["t"] = reading.stamp
         slot["q"] = reading.q
@@ -1157,17 +1180,7 @@ class ControlCore:
         slot["flags"] = self._flags(out[OUT_TSAT], out[OUT_FSAT])
 
     def _flush(self) -> None:
-        frame = self.builder.flush()
-        if frame is not None:
-            self._hand_off(frame)
-
-    def _hand_off(self, frame: tm.TelemetryFrame) -> None:
-        self.ring.append(frame)
-        if len(self.handoff) >= self.handoff_capacity:
-            dropped = self.handoff.popleft()
-            self.counters.dropped_samples += len(dropped[0])
-        self.handoff.append((frame, self.journal))
-        self.wake.set()
+        self.recorder.flush()
 
     def _event(self, kind: Any, detail: str, extra: dict[str, Any] | None = None) -> None:
         reading = self._last_reading
@@ -1199,39 +1212,12 @@ class ControlCore:
     # ------------------------------------------------------------------ replay
 
     def replay(self, first: int, last: int, session: str = "") -> list[tm.TelemetryFrame]:
-        """Frames still held for ``[first, last]`` (of ``session`` only, when given): the ring
-        first, then the journals."""
-        frames = [f for f in self.ring.collect(first, last) if not session or f.session == session]
-        have = {int(s) for f in frames for s in f.samples["seq"]}
-        if len(have) < last - first + 1:
-            journals = (
-                [self.journals[session]]
-                if session in self.journals
-                else list(self.journals.values())
-            )
-            for journal in journals:
-                for frame in journal.collect(first, last):
-                    keep = ~np.isin(frame.samples["seq"], list(have))
-                    if keep.any():
-                        frames.append(
-                            tm.TelemetryFrame(frame.rig, frame.session, frame.samples[keep])
-                        )
-                        have.update(int(s) for s in frame.samples["seq"][keep])
-        frames.sort(key=lambda f: f.first_seq)
-        return frames
+        """Frames still held for ``[first, last]`` (:meth:`Recorder.replay`)."""
+        return self.recorder.replay(first, last, session)
 
     def stored(self, session: str, up_to_seq: int) -> None:
-        """The server stored ``session`` up to ``up_to_seq``: drop its journal once complete."""
-        journal = self.journals.get(session)
-        if journal is None or session == self.session_id:
-            return
-        # The session's own last sample when it ended here (frames of it may still wait
-        # for the sender, not yet in the journal); the journal's last for a reloaded one.
-        last = self.session_last.get(session, journal.last_seq)
-        if last is None or up_to_seq >= last:
-            journal.delete()
-            self.journals.pop(session, None)
-            self.session_last.pop(session, None)
+        """The server stored ``session`` up to ``up_to_seq`` (:meth:`Recorder.stored`)."""
+        self.recorder.stored(session, up_to_seq, self.session_id)
 
 
 def _largest_generalized_eigenvalue(
