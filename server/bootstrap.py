@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 
 from controller.law.presets import STAGE_PRESETS
 from server.db import Database
@@ -13,8 +14,18 @@ STAGE_FIELDS = ("a_h", "a", "k1", "p", "h_t", "beta", "w_s", "a_r_reading")
 
 
 def ensure_reference_data(db: Database) -> None:
-    """Insert the stage presets that are missing (idempotent)."""
-    with db.sessions() as session:
+    """Insert the stage presets that are missing (idempotent). In a writer transaction (on
+    SQLite it takes the write lock before it reads, so an ingest process writing at the same
+    time makes it wait, not fail); a replica starting at the same moment that inserted them
+    first is no error."""
+    try:
+        _insert_missing_stages(db)
+    except IntegrityError:  # another API replica inserted them in between
+        _insert_missing_stages(db)
+
+
+def _insert_missing_stages(db: Database) -> None:
+    with db.writer() as session:
         have = set(session.scalars(select(Stage.code)))
         for position, preset in enumerate(STAGE_PRESETS):
             if preset.code in have:

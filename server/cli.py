@@ -7,6 +7,13 @@ run by ``controller.cli.main``) plus:
     run the API with uvicorn; settings from ``REHAB_*`` environment variables. Refuses to start
     (exit 2) without a real ``REHAB_SECRET_KEY`` unless ``REHAB_DEMO=1``, and on a database that
     is not at the newest migration (in demo mode it is upgraded instead).
+``rehab server --no-ingest``
+    the API without the ingest: it still starts and stops sessions, commands rigs and
+    serves the live views over the bus; ``rehab ingest`` workers store (``REHAB_INGEST=0``).
+``rehab ingest [--shard I/N | --rigs a,b] [--stats S]``
+    the ingest as its own process: the rigs of its shard (their id's CRC-32 modulo N) or
+    those named, subscribed to one by one, stored in ``REHAB_DATABASE_URL``; with
+    ``--stats`` a JSON line of its figures every S seconds on stdout (docs/scaling.md).
 ``rehab db upgrade [REV] | downgrade [REV] | current``
     Alembic migrations of ``REHAB_DATABASE_URL`` (or ``--url``). ``downgrade`` goes one step
     back by default; ``downgrade base`` empties the database.
@@ -40,7 +47,7 @@ from typing import Any
 from controller.cli import build_parser as controller_parser
 from controller.cli import main as controller_main
 
-SERVER_COMMANDS = ("server", "db", "user", "demo", "web", "pki", "faults")
+SERVER_COMMANDS = ("server", "ingest", "db", "user", "demo", "web", "pki", "faults")
 ROLES = ("admin", "therapist", "engineer")
 
 
@@ -92,6 +99,8 @@ def _cmd_server(args: argparse.Namespace) -> int:
         overrides["host"] = args.host
     if args.port is not None:
         overrides["port"] = args.port
+    if args.no_ingest:
+        overrides["ingest"] = False
     settings = Settings(**overrides).checked()
     if settings.zenoh_enabled:  # no bus without the server's certificate, outside demo mode
         from controller.protocol.transport import require_identity
@@ -125,6 +134,71 @@ def _cmd_server(args: argparse.Namespace) -> int:
 
         worker.shutdown()  # no child process outlives the server
     return 0
+
+
+# --- rehab ingest -------------------------------------------------------------------------
+
+
+def _cmd_ingest(args: argparse.Namespace) -> int:
+    """The ingest worker: until SIGTERM or SIGINT, then what is pending is stored."""
+    import json
+    import signal
+    import threading
+
+    from server.bridge.service import Bridge
+    from server.bridge.shard import Shard
+    from server.db import Database
+    from server.settings import Settings
+
+    settings = Settings()  # no secret: the worker serves nothing
+    rigs = [r for r in (args.rigs or "").split(",") if r.strip()]
+    try:
+        shard = Shard.parse(args.shard or settings.ingest_shard, rigs or settings.ingest_rigs)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from exc
+    settings = settings.model_copy(update={"ingest": True})
+    if settings.zenoh_enabled is False:
+        raise CommandError("the ingest needs the bus: REHAB_ZENOH_ENABLED is off")
+    from controller.protocol.transport import require_identity
+
+    try:
+        require_identity(settings.pki_dir or None, "server", demo=settings.demo)
+    except ValueError as exc:
+        raise CommandError(f"{exc} (REHAB_PKI_DIR)") from exc
+    _require_head(settings.database_url)
+    db = Database(settings.database_url)
+    halt = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: halt.set())
+    bridge = Bridge(settings, db, shard=shard, peers=True).start()
+    print(f"rehab ingest: shard {shard}, storing in {db.engine.url.drivername}", flush=True)
+    try:
+        while not halt.wait(args.stats or 1.0):
+            if args.stats:
+                print(json.dumps(_ingest_figures(bridge, str(shard))), flush=True)
+    finally:
+        bridge.stop()
+        db.engine.dispose()
+    return 0
+
+
+def _ingest_figures(bridge: Any, shard: str) -> dict[str, Any]:
+    """One line of a worker's figures: its rigs, samples received and stored, lag."""
+    c = bridge.counters
+    import time
+
+    return {
+        "t": round(time.time(), 3),
+        "shard": shard,
+        "rigs": len(bridge.live),
+        "sessions": len(bridge.tracks),
+        "samples": c.samples,
+        "samples_stored": c.samples_stored,
+        "gap_samples_filled": c.gap_samples_filled,
+        "lag_s": round(bridge.ingest_lag(), 3),
+        "db_write_s": round(c.db_write_seconds, 3),
+        "storage_error": bridge.storage_error,
+    }
 
 
 # --- rehab db -----------------------------------------------------------------------------
@@ -363,7 +437,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--host", default=None, help="address to bind (default REHAB_HOST, 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="port (default REHAB_PORT, 8000)")
+    p.add_argument(
+        "--no-ingest",
+        action="store_true",
+        help="store nothing: `rehab ingest` workers do (REHAB_INGEST=0)",
+    )
     p.set_defaults(func=_cmd_server)
+
+    p = sub.add_parser(
+        "ingest",
+        help="the ingest as its own process: one shard of the rigs into the database",
+        description="Stores the telemetry, events and sessions' ends of the rigs of one shard "
+        "(the rig id's CRC-32 modulo N) or of the rigs named, in REHAB_DATABASE_URL; the API "
+        "runs beside it with REHAB_INGEST=0 (docs/scaling.md).",
+    )
+    p.add_argument("--shard", default=None, metavar="I/N", help="this worker's shard, e.g. 0/2")
+    p.add_argument("--rigs", default=None, metavar="A,B", help="these rig ids instead of a shard")
+    p.add_argument(
+        "--stats", type=float, default=0.0, metavar="S", help="print figures every S seconds"
+    )
+    p.set_defaults(func=_cmd_ingest)
 
     db = sub.add_parser("db", help="database migrations (Alembic)")
     db_sub = db.add_subparsers(dest="db_command", required=True)

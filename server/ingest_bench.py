@@ -108,29 +108,64 @@ def codec_table(
     return rows
 
 
-def publish(endpoint: str, sessions: list[tuple[str, str]], seconds: float, ready: Any) -> None:
+def publish(
+    endpoint: str,
+    sessions: list[tuple[str, str]],
+    seconds: float,
+    ready: Any,
+    serve: bool = False,
+    linger: float = 0.0,
+) -> None:
     """The rigs: one 50-sample frame per session every 50 ms for ``seconds`` (run it in a
-    process of its own; it may be terminated)."""
+    process of its own; it may be terminated). With ``serve`` each rig also declares its
+    liveliness token and answers replays of anything it published, as a controller's journal
+    does (frame ``k`` is the same samples each time it is made), for ``linger`` s more after
+    the last frame (a rig's journal outlives its stream until the server has stored it)."""
     import zenoh
 
     from controller.protocol.transport import zenoh_config
 
     base = _recorded()
+    published = [0]  # frames sent per rig so far
+
+    def frame(k: int, rig: str, session: str, lo: int = 0, hi: int = 1 << 62) -> bytes:
+        at = (k * 50) % (base.size - 50)
+        chunk = base[at : at + 50].copy()
+        chunk["seq"] = np.arange(k * 50, k * 50 + 50)
+        chunk["t"] = chunk["seq"] * 1e-3
+        chunk = chunk[(chunk["seq"] >= lo) & (chunk["seq"] <= hi)]
+        return encode(TelemetryFrame(rig, session, chunk))
+
+    def replayer(rig: str, session: str) -> Any:
+        def on_query(query: Any) -> None:
+            from controller.protocol import ReplayRequest, decode
+
+            request = decode(RigKeys(rig).replay, query.payload.to_bytes())
+            assert isinstance(request, ReplayRequest)
+            held = published[0] * 50 - 1
+            first, last = request.from_seq // 50, min(request.to_seq, held) // 50
+            for k in range(first, last + 1):
+                lo, hi = request.from_seq, min(request.to_seq, held)
+                query.reply(RigKeys(rig).replay, frame(k, rig, session, lo, hi))
+
+        return on_query
+
     with zenoh.open(zenoh_config(connect=[endpoint])) as z:
         pubs = [z.declare_publisher(RigKeys(rig).telemetry) for rig, _ in sessions]
+        if serve:
+            kept: list[Any] = [z.liveliness().declare_token(RigKeys(r).alive) for r, _ in sessions]
+            kept += [z.declare_queryable(RigKeys(r).replay, replayer(r, s)) for r, s in sessions]
         ready.set()
         frames = int(seconds / 0.05)
         start = time.perf_counter()
         for k in range(frames):
-            lo = (k * 50) % (base.size - 50)
             for (rig, session), pub in zip(sessions, pubs, strict=True):
-                chunk = base[lo : lo + 50].copy()
-                chunk["seq"] = np.arange(k * 50, k * 50 + 50)
-                chunk["t"] = chunk["seq"] * 1e-3
-                pub.put(encode(TelemetryFrame(rig, session, chunk)))
+                pub.put(frame(k, rig, session))
+            published[0] = k + 1
             wait = start + (k + 1) * 0.05 - time.perf_counter()
             if wait > 0:
                 time.sleep(wait)
+        time.sleep(linger)
 
 
 _publisher = publish
@@ -165,6 +200,24 @@ def seed_sessions(db: Any, rigs: int, stage_id: int | None = None) -> list[tuple
         )
         session.commit()
     return sessions
+
+
+def stored_ranges(db: Any) -> dict[str, tuple[int, int, int, int]]:
+    """Per session: the chunks stored, their samples, the lowest and the highest seq (a
+    session stored exactly once from 0 has ``samples == highest + 1``)."""
+    from server.sessions.models import TelemetryChunk
+
+    with db.sessions() as s:
+        rows = s.execute(
+            select(
+                TelemetryChunk.session_id,
+                func.count(),
+                func.sum(TelemetryChunk.n),
+                func.min(TelemetryChunk.first_seq),
+                func.max(TelemetryChunk.last_seq),
+            ).group_by(TelemetryChunk.session_id)
+        ).all()
+    return {r[0]: (int(r[1]), int(r[2]), int(r[3]), int(r[4])) for r in rows}
 
 
 def _write_codec_1() -> None:

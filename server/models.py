@@ -2,6 +2,7 @@
 
 from server.audit.models import AuditEntry
 from server.auth.models import ApiToken, LoginSession, User
+from server.bridge.requests import BusRequest
 from server.db import Base
 from server.patients.models import Patient
 from server.rigs.models import Rig
@@ -18,6 +19,7 @@ __all__ = [
     "ApiToken",
     "AuditEntry",
     "Base",
+    "BusRequest",
     "LoginSession",
     "Patient",
     "Rig",

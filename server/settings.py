@@ -39,6 +39,16 @@ class Settings(BaseSettings):
     zenoh_listen: list[str] = Field(default_factory=list)
     ingest_chunk_samples: int = Field(default=1000, ge=50, le=20000)
     rig_offline_s: float = Field(default=3.0, gt=0.0)
+    #: This server stores the telemetry itself (the bridge's whole ingest, one process).
+    #: ``False`` (``REHAB_INGEST=0``, ``rehab server --no-ingest``): the API still starts and
+    #: stops sessions and commands rigs over the bus and serves the live views, and
+    #: ``rehab ingest`` workers store (docs/scaling.md).
+    ingest: bool = True
+    #: An ingest worker's share of the rigs: ``I/N`` takes the rigs whose id's CRC-32 is
+    #: ``I`` modulo ``N`` (``rehab ingest --shard``); empty: every rig.
+    ingest_shard: str = Field(default="", pattern=r"^(|\d{1,4}/\d{1,4})$")
+    #: An ingest worker's explicit rig ids instead of a shard (``rehab ingest --rigs``).
+    ingest_rigs: list[str] = Field(default_factory=list)
     #: The server's bus certificates (``rehab pki``): mutual TLS and access control on
     #: Zenoh; ``rehab server`` refuses to start on the bus without them unless in demo mode.
     pki_dir: str = ""

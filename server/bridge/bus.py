@@ -16,6 +16,7 @@ from typing import Any
 import zenoh
 
 from controller.protocol import (
+    ALL_RIGS_ALIVE,
     SERVER_ALIVE,
     Command,
     CommandAck,
@@ -29,6 +30,7 @@ from controller.protocol import (
     parse_key,
 )
 from controller.protocol.transport import require_identity, zenoh_config
+from server.bridge.shard import Shard
 from server.settings import Settings
 
 log = logging.getLogger("rehab.bridge")
@@ -60,6 +62,8 @@ class BusAdapter:
         self._declared: list[Any] = []
         self._waiters: dict[str, Waiter] = {}
         self._queriers: dict[str, Any] = {}  # rig → its replay querier (matching status)
+        self.shard: Shard | None = None  # the rigs heard (server.bridge.shard); None: all
+        self._followed: set[str] = set()  # rigs subscribed to one by one
         self._lock = threading.Lock()
 
     def open(self) -> None:
@@ -73,14 +77,58 @@ class BusAdapter:
             )
         )
 
-    def subscribe(self) -> None:
-        """Start hearing rigs and declare the server's liveliness token."""
+    def subscribe(self, shard: Shard | None = None) -> None:
+        """Start hearing rigs and declare the server's liveliness token: every rig, or only
+        the rigs of ``shard`` (server.bridge.shard): those named, or those whose liveliness
+        token appears and hashes to it (each seen one is handed to the sink as
+        ``("rig", rig, None)``; the worker calls :meth:`follow`)."""
         z = self.session
         assert z is not None
-        self._declared = [
-            z.declare_subscriber(f"rehab/rig/*/{k}", self._on_sample) for k in RIG_KEYS
-        ]
+        self.shard = shard
+        if shard is None or shard.everything:
+            self._declared = [
+                z.declare_subscriber(f"rehab/rig/*/{k}", self._on_sample) for k in RIG_KEYS
+            ]
+        else:
+            for rig in sorted(shard.rigs):
+                self.follow(rig)
+            if not shard.rigs:
+                self._declared.append(
+                    z.liveliness().declare_subscriber(ALL_RIGS_ALIVE, self._on_alive, history=True)
+                )
         self._declared.append(z.liveliness().declare_token(SERVER_ALIVE))
+
+    def follow(self, rig: str) -> bool:
+        """Subscribe to what ``rig`` publishes (once; a rig of another shard is refused):
+        whether it is followed now."""
+        z = self.session
+        if z is None or (self.shard is not None and not self.shard.owns(rig)):
+            return False
+        with self._lock:
+            if rig in self._followed:
+                return True
+            self._followed.add(rig)
+        subs = [z.declare_subscriber(f"rehab/rig/{rig}/{k}", self._on_sample) for k in RIG_KEYS]
+        self._declared.extend(subs)
+        return True
+
+    @property
+    def followed(self) -> set[str]:
+        """The rigs subscribed to one by one (a shard's)."""
+        with self._lock:
+            return set(self._followed)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        """A rig's liveliness token: a rig of this shard is followed from now on."""
+        if sample.kind != zenoh.SampleKind.PUT:
+            return  # a rig that left stays followed: its journal is replayed when it is back
+        try:
+            rig, _ = parse_key(str(sample.key_expr))
+        except ValueError:
+            self.refuse("invalid", "bad-key")
+            return
+        if self.shard is not None and self.shard.owns(rig) and rig not in self._followed:
+            self.sink("rig", rig, None)
 
     def close(self) -> None:
         for item in self._declared:

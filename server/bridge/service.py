@@ -44,7 +44,7 @@ import zenoh
 from numpy.typing import NDArray
 from sqlalchemy import delete, select
 from sqlalchemy.exc import SQLAlchemyError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, object_session
 
 from controller.protocol import (
     Command,
@@ -67,6 +67,8 @@ from server.bridge.gaps import GapFiller
 from server.bridge.guard import SequenceClock
 from server.bridge.ingest import SessionTrack
 from server.bridge.presence import RigPresence
+from server.bridge.requests import RequestLog
+from server.bridge.shard import Shard
 from server.bridge.tracker import (
     SETTLE_S,
     Action,
@@ -89,6 +91,9 @@ LIVE_SECONDS = 30.0  # of live history per rig, rig time
 LIVE_FRAMES = 2400  # frames of live history per rig at most (30 s at 4 kHz)
 LOST_GRACE_S = 15.0  # s without a rig's status or telemetry before its session is aborted
 MAX_DEFERRED = 200_000  # messages waiting for the database
+#: s an ingest worker looks for the record of a configuration request another process sent
+#: (server.bridge.requests) before it refuses the rig's answer as unknown.
+REQUEST_WAIT_S = 5.0
 #: Stop reasons of the rig's safety stops (the patient's movement): the session is
 #: ``stopped`` and counts for progress; any other stop (fault, emergency) is ``aborted``.
 SAFETY_STOPS = ("entered SS-SR", "force limit", "speed limit")
@@ -140,11 +145,27 @@ class ConfigRecord:
 
 
 class Bridge:
-    """Start with :meth:`start`, stop with :meth:`stop`."""
+    """Start with :meth:`start`, stop with :meth:`stop`.
 
-    def __init__(self, settings: Settings, db: Database) -> None:
+    Three ways to run it (docs/scaling.md): the whole bridge in the server (the default);
+    the API's part only (``Settings.ingest`` false: commands, configuration requests and
+    live views, nothing stored, each request recorded in the database for the ingest,
+    :mod:`server.bridge.requests`); the ingest's part (``rehab ingest``: ``peers`` true,
+    the rigs of ``shard`` only, requests sent by other processes read from the database)."""
+
+    def __init__(
+        self, settings: Settings, db: Database, *, shard: Shard | None = None, peers: bool = False
+    ) -> None:
         self.settings = settings
         self.db = db
+        #: This process stores telemetry, events and sessions' ends (``Settings.ingest``).
+        self.stores = settings.ingest
+        #: The rigs this bridge stores (server.bridge.shard); every rig by default.
+        self.shard = shard or Shard.parse(settings.ingest_shard, settings.ingest_rigs)
+        #: Other server processes send the rigs' commands and configuration requests.
+        self.peers = peers
+        self.requests = RequestLog(db)
+        self._awaiting: list[tuple[float, str, Event]] = []  # (until, rig, config_applied)
         self.counters = Counters()
         self.tracks: dict[str, SessionTrack] = {}
         self.live: dict[str, LiveRig] = {}
@@ -197,12 +218,20 @@ class Bridge:
 
     def start(self) -> Bridge:
         self.bus.open()
-        self._load_open_sessions()
-        with self.db.writer() as db:  # online again once their status or telemetry comes
-            for row in db.scalars(select(Rig).where(Rig.online.is_(True))):
-                row.online = False
-            db.commit()
-        self.bus.subscribe()
+        if self.stores:
+            self._load_open_sessions()
+            with self.db.writer() as db:  # online again once their status or telemetry comes
+                for row in db.scalars(select(Rig).where(Rig.online.is_(True))):
+                    if self.shard.owns(row.id):
+                        row.online = False
+                db.commit()
+        self.bus.subscribe(None if self.shard.everything else self.shard)
+        if self.stores and not self.shard.everything:
+            # Rigs known from before (and those with sessions to finish) before they speak.
+            with self.db.sessions() as db:
+                known = set(db.scalars(select(Rig.id)))
+            for rig in sorted(known | {t.rig_id for t in self.tracks.values()}):
+                self.bus.follow(rig)
         self._worker = threading.Thread(target=self._run, name="bridge-worker", daemon=True)
         self._worker.start()
         self.running = True
@@ -232,6 +261,8 @@ class Bridge:
                 )
             )
             for row in rows:
+                if not self.shard.owns(row.rig_id):
+                    continue  # another worker's (server.bridge.shard)
                 self.tracks[row.id] = _stored_track(db, row)
                 running = row.state == SessionState.RUNNING.value
                 self.tracker.follow(
@@ -257,6 +288,8 @@ class Bridge:
     ) -> CommandAck:
         """Send a command and wait for its acknowledgement (``TimeoutError`` if none)."""
         cid = uuid.uuid4().hex[:16]
+        if not self.stores:  # the ingest, in another process, hears the acknowledgement
+            self.requests.remember(cid, rig_id, kind)
         with self._lock:  # only the acknowledgements of commands sent are taken
             self._issued[cid] = rig_id
             while len(self._issued) > 1000:
@@ -276,11 +309,19 @@ class Bridge:
         user: str = "",
         ramp_s: float = 2.0,
         timeout: float = 3.0,
+        within: Session | None = None,
     ) -> ConfigAck:
         """Send a configuration request and wait for the rig's acknowledgement. ``reason``
-        is for the caller's audit trail only: the bus carries ids and parameters, never it."""
+        is for the caller's audit trail only: the bus carries ids and parameters, never it.
+        Without the ingest, the request is recorded for it in ``within`` (the caller's unit
+        of work, committed with it: it may hold SQLite's write lock) or a transaction of
+        its own."""
         rid = uuid.uuid4().hex[:16]
         changes = params.changes() if params is not None else {}
+        if not self.stores:  # the ingest, in another process, hears the config_applied
+            self.requests.remember(
+                rid, rig_id, "config", user=user, reason=reason, changes=changes, within=within
+            )
         with self._lock:  # what was asked, by whom and why: the only source of a change
             self._requests[rid] = ConfigRecord(rig_id, user[:100], reason[:500], changes)
             while len(self._requests) > 1000:
@@ -302,7 +343,11 @@ class Bridge:
         """Ask the rig of a running session to take new region parameters (``LawParams``)."""
         values = {k: v for k, v in params.to_dict().items() if k in RegionParams.model_fields}
         return self.configure(
-            session.rig_id, params=RegionParams(**values), reason=reason, user=user
+            session.rig_id,
+            params=RegionParams(**values),
+            reason=reason,
+            user=user,
+            within=object_session(session),
         )
 
     def track_session(self, session_id: str, rig_id: str, first_seq: int | None) -> None:
@@ -370,6 +415,11 @@ class Bridge:
             log.exception("bridge failed on %s from %s", item[0], item[1])
 
     def _handle(self, kind: str, rig: str, message: Any) -> None:
+        if kind == "rig":  # a rig of this shard appeared (server.bridge.bus)
+            self.bus.follow(rig)
+            return
+        if not self.stores and kind not in ("telemetry", "status"):
+            return  # the ingest, in its own process, records it
         if kind == "telemetry":
             self._on_frame(rig, message)
         elif kind == "status":
@@ -433,7 +483,7 @@ class Bridge:
             while float(history[0][1]["t"][-1]) < newest - LIVE_SECONDS:
                 history.popleft()
         live.session_id = frame.session
-        if not frame.session:
+        if not frame.session or not self.stores:
             return
         track = self.tracks.get(frame.session)
         if track is None:
@@ -442,6 +492,8 @@ class Bridge:
             with self.db.sessions() as db:
                 row = db.get(TherapySession, frame.session)
                 usable = row is not None and row.rig_id == rig and row.metrics is None
+                if self.peers and usable and row is not None and row.state == "created":
+                    return  # started by an API process that has not yet recorded it: later
                 if row is None or not usable or row.state != SessionState.RUNNING.value:
                     # Not one of ours, of another rig, or finished already: counted, dropped.
                     self.counters.unknown_session += 1
@@ -487,6 +539,8 @@ class Bridge:
         live.status = status
         live.last_status = now
         self._heard(rig, now)
+        if not self.stores:
+            return  # the live views' status; the ingest follows sessions and rigs' rows
         if status.state == "running" and status.session_id:
             self._ran[status.session_id] = now
             self._ran.move_to_end(status.session_id)
@@ -680,6 +734,8 @@ class Bridge:
     def _on_command_ack(self, rig: str, ack: CommandAck) -> None:
         with self._lock:
             issued = self._issued.get(ack.command_id)
+        if issued is None and self.peers:  # sent by an API process (server.bridge.requests)
+            issued = self.requests.command_rig(ack.command_id)
         if issued != rig:  # not an answer to a command this server sent this rig
             self._refused(rig, "unknown-ack", f"{ack.kind} ack {ack.command_id[:16]!r}")
             return
@@ -728,6 +784,10 @@ class Bridge:
         rid = words[1].rstrip(":") if len(words) > 1 and words[0] == "request" else ""
         with self._lock:
             asked = self._requests.pop(rid, None)
+        if asked is None and self.peers and rid:  # sent by an API process
+            row = self.requests.take_config(rid)
+            if row is not None:
+                asked = ConfigRecord(row.rig_id, row.user, row.reason, row.changes)
         if asked is None or asked.rig_id != rig:
             return "config-unknown-request", None
         params = event.snapshot.get("params")
@@ -744,10 +804,18 @@ class Bridge:
                 return "config-mismatch", asked
         return "", asked
 
-    def _apply_event(self, rig: str, event: Event) -> None:
+    def _apply_event(self, rig: str, event: Event, held_until: float | None = None) -> None:
         asked: ConfigRecord | None = None
         if event.kind == "config_applied":
             violation, asked = self._config_violation(rig, event)
+            now = time.monotonic()
+            if violation == "config-unknown-request" and self.peers:
+                # Sent by an API process whose record may not be committed yet (it commits
+                # with the request that sent it): looked up again for a few seconds.
+                until = now + REQUEST_WAIT_S if held_until is None else held_until
+                if now < until:
+                    self._awaiting.append((until, rig, event))
+                    return
             if violation:
                 self._refused(rig, violation, f"{event.detail[:40]!r} at seq {event.seq}")
                 return
@@ -905,6 +973,7 @@ class Bridge:
     # ------------------------------------------------------------------ persistence
 
     def _housekeeping(self, now: float) -> None:
+        self._recall_requests()
         self._settle_claims()
         self._mark_silent_rigs(now)
         self._expire_lost_rigs(now)
@@ -952,6 +1021,12 @@ class Bridge:
                     self.writer.failed("session", exc)
                     return
         _metric_backlog(sum(t.pending_count() for t in self.tracks.values()))
+
+    def _recall_requests(self) -> None:
+        """``config_applied`` events held for the record of their request (peers only)."""
+        waiting, self._awaiting = self._awaiting, []
+        for until, rig, event in waiting:
+            self._apply_event(rig, event, held_until=until)
 
     def _settle_claims(self) -> None:
         """A claim held while a status that ran the session was too recent is decided by
@@ -1036,6 +1111,10 @@ class Bridge:
             if live.online and not self.presence.online(rig, now)
         ]
         if not silent:
+            return
+        if not self.stores:  # the ingest writes the rigs' rows
+            for rig in silent:
+                self.live[rig].online = False
             return
         with self.db.writer() as db:
             for rig in silent:

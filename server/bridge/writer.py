@@ -13,7 +13,8 @@ from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
-from sqlalchemy import Table, bindparam, func, insert, update
+from sqlalchemy import Insert, Table, bindparam, func, insert, update
+from sqlalchemy.dialects import postgresql, sqlite
 
 from server.bridge.bus import BusAdapter
 from server.bridge.ingest import SessionTrack
@@ -51,6 +52,7 @@ class ChunkWriter:
         self.storage_error = ""  # why database writes fail now; "" when they succeed
         self.backoff = 0.0
         self.retry_at = 0.0
+        self._insert = _idempotent_insert(db)
 
     def failed(self, what: str, exc: BaseException) -> None:
         """A write of ``what`` (telemetry, message, session) failed: retry with backoff."""
@@ -142,7 +144,7 @@ class ChunkWriter:
                 }
             )
         with self.db.writer() as db:
-            db.execute(insert(_CHUNKS), rows)
+            db.execute(self._insert, rows)
             db.execute(
                 update(_SESSIONS)
                 .where(_SESSIONS.c.id == bindparam("sid"))
@@ -164,3 +166,16 @@ class ChunkWriter:
             upto = track.contiguous_upto()
             if upto is not None:
                 self.bus.stored(track.rig_id, track.session_id, upto)
+
+
+def _idempotent_insert(db: Database) -> Insert:
+    """The chunks' insert that skips a chunk stored already (the same session and first
+    sample: the unique index ``uq_telemetry_chunks_session_seq``), so writing a chunk twice
+    stores it once; plain on other databases."""
+    name = db.engine.dialect.name
+    keys = ["session_id", "first_seq"]
+    if name == "sqlite":
+        return sqlite.insert(_CHUNKS).on_conflict_do_nothing(index_elements=keys)
+    if name == "postgresql":
+        return postgresql.insert(_CHUNKS).on_conflict_do_nothing(index_elements=keys)
+    return insert(_CHUNKS)

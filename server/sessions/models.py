@@ -49,7 +49,11 @@ class TelemetryChunk(Base):
     """Consecutive samples ``first_seq..last_seq`` of one session, compressed columns."""
 
     __tablename__ = "telemetry_chunks"
-    __table_args__ = (Index("ix_telemetry_chunks_session_seq", "session_id", "first_seq"),)
+    #: One chunk per first sample of a session: a chunk written twice (two writers, a
+    #: replay of what was stored) is the same chunk; the writer inserts it once.
+    __table_args__ = (
+        Index("uq_telemetry_chunks_session_seq", "session_id", "first_seq", unique=True),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id", ondelete="CASCADE"))
