@@ -33,6 +33,7 @@ from server.errors import (
     problem,
     problem_of,
     validation_detail,
+    validation_message,
 )
 from server.ops.guard import RequestGuard
 from server.settings import Settings, get_settings
@@ -170,7 +171,7 @@ def _database_problem(
 
 def _field(error: Any) -> dict[str, Any]:
     loc = [p for p in error.get("loc", ()) if isinstance(p, str | int)]
-    return field_error(loc, str(error.get("msg", "")), str(error.get("type", "")))
+    return field_error(loc, validation_message(error), str(error.get("type", "")))
 
 
 def _swagger(app: FastAPI, web_dir: str = "") -> None:

@@ -10,12 +10,15 @@ field. The page recognises a sign-in that ended by ``type`` == :data:`SESSION_EX
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from http import HTTPStatus
 from typing import Any
 
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
+
+from server.inputs import PATTERN_WORDS
 
 PROBLEM_JSON = "application/problem+json"
 _URN = "urn:rehab:problem:"
@@ -162,6 +165,64 @@ def problem_of(error: DomainError, instance: str | None = None) -> JSONResponse:
         headers=error.headers,
         **error.extra,
     )
+
+
+#: pydantic's error types whose message is a fixed sentence here (``{…}`` from its ``ctx``).
+_WORDS = {
+    "missing": "is required",
+    "extra_forbidden": "is not a field of this request",
+    "string_too_long": "must have at most {max_length} characters",
+    "too_short": "must have at least {min_length} items",
+    "too_long": "must have at most {max_length} items",
+    "greater_than_equal": "must be at least {ge}",
+    "greater_than": "must be more than {gt}",
+    "less_than_equal": "must be at most {le}",
+    "less_than": "must be less than {lt}",
+    "int_type": "must be a whole number",
+    "int_parsing": "must be a whole number",
+    "int_from_float": "must be a whole number",
+    "float_type": "must be a number",
+    "float_parsing": "must be a number",
+    "finite_number": "must be a finite number",
+    "bool_type": "must be true or false",
+    "bool_parsing": "must be true or false",
+    "string_type": "must be text",
+    "date_type": "must be a date (YYYY-MM-DD)",
+    "date_parsing": "must be a date (YYYY-MM-DD)",
+    "date_from_datetime_parsing": "must be a date (YYYY-MM-DD)",
+    "datetime_parsing": "must be a date and time (ISO 8601)",
+    "literal_error": "must be one of {expected}",
+    "enum": "must be one of {expected}",
+    "json_invalid": "is not valid JSON",
+    "dict_type": "must be an object",
+    "list_type": "must be a list",
+}
+
+
+def validation_message(error: Mapping[str, Any]) -> str:
+    """One of pydantic's errors (``type``, ``msg``, ``ctx``) as words a page can show: no
+    "Value error, " prefix, no regular expression, no "Input should be"."""
+    kind = str(error.get("type", ""))
+    ctx = error.get("ctx") or {}
+    msg = str(error.get("msg", ""))
+    if kind in ("value_error", "assertion_error"):
+        cause = ctx.get("error")
+        return (
+            str(cause) if cause is not None else re.sub(r"^[A-Z][a-z]+ (error|failed), ", "", msg)
+        )
+    if kind == "string_pattern_mismatch":
+        return PATTERN_WORDS.get(
+            str(ctx.get("pattern", "")), "holds characters that are not allowed"
+        )
+    if kind == "string_too_short":
+        n = int(ctx.get("min_length", 1))
+        return "must not be empty" if n <= 1 else f"must have at least {n} characters"
+    if kind in _WORDS:
+        try:
+            return _WORDS[kind].format(**ctx)
+        except (KeyError, IndexError, ValueError):
+            pass
+    return re.sub(r"^(Input|Value|String|List) should ", "must ", msg)
 
 
 def validation_detail(errors: Sequence[Mapping[str, Any]]) -> str:

@@ -36,10 +36,25 @@ _NEVER = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\ud800-\udfff]")
 #: What a single line may not contain besides: tab, line feed, carriage return.
 _NOT_IN_LINE = re.compile(r"[\t\n\r]")
 
+#: What each pattern a request type uses allows, in words: a refusal says this, never the
+#: regular expression (:func:`worded` adds one).
+PATTERN_WORDS: dict[str, str] = {}
+
+
+def worded(pattern: str, words: str) -> str:
+    """``pattern``, with ``words`` (what it allows) recorded for the refusals' messages."""
+    PATTERN_WORDS[pattern] = words
+    return pattern
+
+
 #: Rig ids, as the wire protocol allows them (``controller.protocol.keys``).
-RIG_ID_PATTERN = r"^[A-Za-z0-9_.-]{1,64}$"
+RIG_ID_PATTERN = worded(
+    r"^[A-Za-z0-9_.-]{1,64}$", "may hold only letters, digits, '.', '-' and '_' (no spaces)"
+)
 #: Session ids are UUIDs (36 characters, lower-case hex and dashes).
-SESSION_ID_PATTERN = r"^[0-9a-fA-F]{8}(-[0-9a-fA-F]{4}){3}-[0-9a-fA-F]{12}$"
+SESSION_ID_PATTERN = worded(
+    r"^[0-9a-fA-F]{8}(-[0-9a-fA-F]{4}){3}-[0-9a-fA-F]{12}$", "must be a session id (a UUID)"
+)
 
 
 def bad_character(value: str, *, multiline: bool = True) -> str | None:

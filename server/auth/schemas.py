@@ -8,10 +8,12 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field
 
 from server.auth.models import Role
-from server.inputs import RIG_ID_PATTERN, VISIBLE, Line, Name, StrictBool
+from server.inputs import RIG_ID_PATTERN, VISIBLE, Line, Name, StrictBool, worded
 
 #: Usernames: letters, digits and ``_ . @ -``.
-USERNAME_PATTERN = r"^[A-Za-z0-9_.@-]+$"
+USERNAME_PATTERN = worded(
+    r"^[A-Za-z0-9_.@-]+$", "may hold only letters, digits, '.', '@', '-' and '_' (no spaces)"
+)
 
 
 class Login(BaseModel):

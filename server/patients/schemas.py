@@ -8,13 +8,13 @@ from typing import Annotated, Any, Literal, Self
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from controller.law import BOUNDS
-from server.inputs import VISIBLE, Id, Line, Name, Number, Text
+from server.inputs import VISIBLE, Id, Line, Name, Number, Text, worded
 from server.stages.schemas import RadiiOut
 
 Side = Literal["left", "right", "both"]
 Source = Literal["stage", "patient"]
 
-CODE_PATTERN = r"^[A-Za-z0-9_-]+$"
+CODE_PATTERN = worded(r"^[A-Za-z0-9_-]+$", "may hold only letters, digits, '-' and '_' (no spaces)")
 EARLIEST_BIRTH = date(1900, 1, 1)
 
 _A_H = BOUNDS["a_h"]
@@ -31,11 +31,9 @@ def _check_birth(value: date | None) -> date | None:
     if value is None:
         return None
     if value > date.today():
-        raise ValueError(f"date_of_birth {value.isoformat()} is in the future")
+        raise ValueError(f"{value.isoformat()} is in the future")
     if value < EARLIEST_BIRTH:
-        raise ValueError(
-            f"date_of_birth {value.isoformat()} is before {EARLIEST_BIRTH.isoformat()}"
-        )
+        raise ValueError(f"{value.isoformat()} is before {EARLIEST_BIRTH.isoformat()}")
     return value
 
 

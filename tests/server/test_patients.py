@@ -757,3 +757,25 @@ def test_a_patient_carries_the_stored_meaning_of_their_stage(therapist: TestClie
     got = therapist.get(f"/api/patients/{created['id']}").json()
     meaning = "2 cm of free motion around the path."
     assert got["stage_description"] == stage["description"] == meaning
+
+
+@pytest.mark.parametrize(
+    ("fields", "field", "words"),
+    [
+        ({"date_of_birth": "2999-01-01"}, "date_of_birth", "2999-01-01 is in the future"),
+        ({"code": "P 7"}, "code", "may hold only letters, digits, '-' and '_' (no spaces)"),
+        ({"name": "   "}, "name", "must not be empty"),
+        ({"affected_side": "up"}, "affected_side", "must be one of 'left', 'right' or 'both'"),
+        ({"date_of_birth": "yesterday"}, "date_of_birth", "must be a date (YYYY-MM-DD)"),
+    ],
+)
+def test_refusals_are_in_words(
+    therapist: TestClient, fields: dict[str, Any], field: str, words: str
+) -> None:
+    """pydantic's raw messages ("Value error, …", "String should match pattern '^[A-Z…'")
+    never reach the page: each field's message is a sentence the form shows under it."""
+    body = {"code": "P-1", "name": "Ada", "stage_id": _stages(therapist)["S1"]["id"], **fields}
+    problem = therapist.post("/api/patients", json=body).json()
+    [error] = [e for e in problem["errors"] if e["field"] == field]
+    assert error["msg"] == words, error
+    assert problem["detail"] == f"invalid request: {field}: {words}"

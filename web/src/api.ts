@@ -22,9 +22,20 @@ export class ApiError extends Error {
   constructor(
     message: string,
     readonly status: number,
+    /** A refusal's message per invalid field (the 422's ``errors``: field → words). */
+    readonly fields: Record<string, string> = {},
   ) {
     super(message);
   }
+}
+
+/** The 422's ``errors`` of a body as field → message (the server's words). */
+export function fieldsOf(body: unknown): Record<string, string> {
+  const errors = body && typeof body === "object" ? (body as Record<string, unknown>).errors : undefined;
+  const out: Record<string, string> = {};
+  if (Array.isArray(errors))
+    for (const e of errors as Record<string, unknown>[]) if (typeof e.field === "string" && typeof e.msg === "string" && !(e.field in out)) out[e.field] = e.msg;
+  return out;
 }
 
 export function csrfToken(): string {
@@ -45,7 +56,7 @@ export function messageOf(body: unknown, status: number): string {
       return errors
         .map((e) => {
           const o = e as Record<string, unknown>;
-          const loc = Array.isArray(o.loc) ? o.loc.filter((x) => x !== "body").join(".") : (o.pointer ?? o.field ?? "");
+          const loc = String(Array.isArray(o.loc) ? o.loc.filter((x) => x !== "body").join(".") : (o.pointer ?? o.field ?? "")).replace(/_/g, " ");
           return `${loc ? loc + ": " : ""}${String(o.msg ?? o.detail ?? o.message ?? JSON.stringify(e))}`;
         })
         .join("; ");
@@ -73,7 +84,7 @@ const conventions: Middleware = {
     }
     const message = messageOf(body, response.status);
     if (response.status === 401 && !request.url.endsWith("/api/auth/login")) auth.onExpired(message);
-    throw new ApiError(message, response.status);
+    throw new ApiError(message, response.status, fieldsOf(body));
   },
   onError({ error }) {
     if (error instanceof ApiError) return error;

@@ -1,11 +1,11 @@
 // The patient list: search, sort, create. Last session and the trend of the main metric
 // (share of time in the free band, H-DR) come from the sessions list.
 import { useMemo, useState } from "preact/hooks";
-import { api, data, type Patient, type Session, type Stage } from "../api";
+import { ApiError, api, data, type Patient, type Session, type Stage } from "../api";
 import { useRigs } from "../main";
 import { navigate } from "../router";
 import { cm } from "../regions";
-import { ErrorBox, Loading, PATIENT_ROLES, fmtDate, roleHint, useLoad } from "../ui";
+import { ErrorBox, Loading, PATIENT_ROLES, fmtDate, inView, roleHint, useLoad } from "../ui";
 
 type Key = "code" | "name" | "stage" | "a_h" | "last" | "trend";
 type Row = { p: Patient; last: Session | undefined; trend: number | null; recent: number[] };
@@ -181,6 +181,11 @@ export function PatientList() {
   );
 }
 
+/** What a patient code may hold (server/patients/schemas.py ``CODE_PATTERN``). */
+const CODE_RE = /^[A-Za-z0-9_-]+$/;
+/** The fields the patient form shows a problem under. */
+const FORM_FIELDS = ["code", "name", "date_of_birth", "diagnosis", "notes"];
+
 /** Create (no `patient`) or edit a patient's profile. The name must not be blank. */
 export function PatientForm({ stages, patient, onSaved }: { stages: Stage[]; patient?: Patient; onSaved: (p: Patient) => void }) {
   const [code, setCode] = useState(patient?.code ?? "");
@@ -194,10 +199,17 @@ export function PatientForm({ stages, patient, onSaved }: { stages: Stage[]; pat
   const [error, setError] = useState<unknown>(null);
   const [busy, setBusy] = useState(false);
 
+  // Each field's problem, under the field: the page's own checks first, then the server's
+  // words for what it refused (the browser's own messages are off: noValidate).
+  const [problems, setProblems] = useState<Record<string, string>>({});
   const submit = async (e: Event) => {
     e.preventDefault();
-    if (!name.trim()) return setError(new Error("The name is required and cannot be blank."));
-    if (!code.trim()) return setError(new Error("The code is required."));
+    const own: Record<string, string> = {};
+    if (!code.trim()) own.code = "The code is required.";
+    else if (!CODE_RE.test(code.trim())) own.code = "The code may hold only letters, digits, '-' and '_' (no spaces).";
+    if (!name.trim()) own.name = "The name is required and cannot be blank.";
+    setProblems(own);
+    if (Object.keys(own).length) return setError(null);
     setBusy(true);
     setError(null);
     try {
@@ -207,21 +219,34 @@ export function PatientForm({ stages, patient, onSaved }: { stages: Stage[]; pat
         : data(await api.POST("/api/patients", { body }));
       onSaved(saved);
     } catch (err) {
-      setError(err);
+      const fields = err instanceof ApiError ? err.fields : {};
+      setProblems(fields);
+      // A refusal that names a field shown here is said under it; anything else up here.
+      setError(Object.keys(fields).some((f) => FORM_FIELDS.includes(f)) ? null : err);
     } finally {
       setBusy(false);
     }
   };
 
+  const invalid = (field: string) => (problems[field] ? { "aria-invalid": true, "aria-describedby": `patient-problem-${field}` } : {});
+  const problem = (field: string) =>
+    problems[field] ? (
+      <span class="error field-error" role="alert" id={`patient-problem-${field}`} data-testid={`patient-problem-${field}`} ref={inView}>
+        {problems[field]}
+      </span>
+    ) : null;
+
   return (
-    <form class="card form-grid" onSubmit={submit} aria-label={patient ? "Edit the profile" : "New patient"} data-testid="patient-form">
+    <form class="card form-grid" onSubmit={submit} noValidate aria-label={patient ? "Edit the profile" : "New patient"} data-testid="patient-form">
       <label>
         Code
-        <input name="code" required maxLength={32} pattern="[A-Za-z0-9_\-]+" title="letters, digits, - and _" value={code} onInput={(e) => setCode(e.currentTarget.value)} />
+        <input name="code" required maxLength={32} value={code} onInput={(e) => setCode(e.currentTarget.value)} {...invalid("code")} />
+        {problem("code")}
       </label>
       <label>
         Name
-        <input name="name" required maxLength={200} value={name} onInput={(e) => setName(e.currentTarget.value)} />
+        <input name="name" required maxLength={200} value={name} onInput={(e) => setName(e.currentTarget.value)} {...invalid("name")} />
+        {problem("name")}
       </label>
       <label class="wide">
         Recovery stage
@@ -243,15 +268,18 @@ export function PatientForm({ stages, patient, onSaved }: { stages: Stage[]; pat
       </label>
       <label>
         Date of birth
-        <input name="dob" type="date" value={dob ?? ""} onInput={(e) => setDob(e.currentTarget.value)} />
+        <input name="dob" type="date" value={dob ?? ""} onInput={(e) => setDob(e.currentTarget.value)} {...invalid("date_of_birth")} />
+        {problem("date_of_birth")}
       </label>
       <label>
         Diagnosis
-        <input name="diagnosis" maxLength={500} value={diagnosis} onInput={(e) => setDiagnosis(e.currentTarget.value)} />
+        <input name="diagnosis" maxLength={500} value={diagnosis} onInput={(e) => setDiagnosis(e.currentTarget.value)} {...invalid("diagnosis")} />
+        {problem("diagnosis")}
       </label>
       <label class="wide">
         Notes
-        <textarea name="notes" rows={3} value={notes} onInput={(e) => setNotes(e.currentTarget.value)} />
+        <textarea name="notes" rows={3} value={notes} onInput={(e) => setNotes(e.currentTarget.value)} {...invalid("notes")} />
+        {problem("notes")}
       </label>
       {patient && (
         <label class="wide">
