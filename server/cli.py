@@ -502,7 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--work", metavar="DIR", default=None, help="keep the processes' logs here")
     p.set_defaults(func=_cmd_faults)
 
-    from controller.protocol.pki import add_parser as add_pki_parser
+    from controller.protocol.pki_cli import add_parser as add_pki_parser
 
     add_pki_parser(sub)  # rehab pki init | issue | revoke | list (the bus's CA)
 

@@ -85,7 +85,8 @@ def test_the_router_configuration_the_file_expects_is_what_rehab_pki_bundle_writ
 ) -> None:
     import json
 
-    from controller.protocol.pki import Pki, bundle
+    from controller.protocol.pki import Pki
+    from controller.protocol.pki_cli import bundle
 
     pki = Pki(tmp_path / "pki")
     pki.init()

@@ -22,10 +22,28 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
-if TYPE_CHECKING:
-    from controller.law.params import LawParams
+from controller.law.errors import ParameterError
+
+
+class RadiiParams(Protocol):
+    """What :func:`derive` reads of a parameter set (:class:`~controller.law.LawParams`)."""
+
+    @property
+    def a_h(self) -> float: ...
+    @property
+    def a(self) -> float: ...
+    @property
+    def k1(self) -> float: ...
+    @property
+    def p(self) -> float: ...
+    @property
+    def h_t(self) -> float: ...
+    @property
+    def force_limit(self) -> float: ...
+    @property
+    def a_r_reading(self) -> str: ...
 
 
 @dataclass(frozen=True)
@@ -46,8 +64,6 @@ class LawConstants:
 def exact_threshold_root(p: float) -> float:
     """The root ``v ∈ (0, 1/3)`` of ``v (1 − v)² = p`` (needs ``0 < p < 4/27``)."""
     if not (math.isfinite(p) and 0.0 < p < 4.0 / 27.0):
-        from controller.law.params import ParameterError
-
         raise ParameterError("p", p, 0.0, 4.0 / 27.0, "")
     lo, hi = 0.0, 1.0 / 3.0
     for _ in range(200):
@@ -88,8 +104,6 @@ def force_cap_interval(
     The force ``k_p(ρ)ρ`` rises from 0 at ``a_h`` to one maximum and decays; its peak is
     located by a golden-section search on ``[a_h, far]``.
     """
-    from controller.law.params import ParameterError
-
     for name, value in (("a_h", a_h), ("a", a), ("k1", k1), ("force_limit", force_limit)):
         if not math.isfinite(value):
             raise ParameterError.nonfinite(name, value)
@@ -115,7 +129,7 @@ def force_cap_interval(
     return rho1, rho2
 
 
-def derive(params: LawParams) -> LawConstants:
+def derive(params: RadiiParams) -> LawConstants:
     """All derived constants of ``params``."""
     a_h, a = params.a_h, params.a
     a_i = math.sqrt(a_h * a_h + math.log(3.0) / a)

@@ -12,38 +12,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
+from controller.law.constants import derive
+from controller.law.errors import ParameterError as ParameterError  # re-exported
+
 ARReading = Literal["paper", "exact"]
 Target = Literal["clock", "paper"]
-
-
-class ParameterError(ValueError):
-    """A law parameter is out of range: carries ``name``, ``value`` and the allowed range."""
-
-    def __init__(
-        self, name: str, value: object, low: float, high: float, unit: str, message: str = ""
-    ) -> None:
-        self.name, self.value, self.low, self.high, self.unit = name, value, low, high, unit
-        unit_text = f" {unit}" if unit else ""
-        super().__init__(
-            message
-            or f"{name} = {value!r} is outside the allowed range [{low:g}, {high:g}]{unit_text}"
-        )
-
-    @classmethod
-    def nonfinite(
-        cls, name: str, value: object, reason: str = "must be finite (no NaN or infinity)"
-    ) -> ParameterError:
-        """A NaN, an infinity or a non-number where the law needs a finite value."""
-        text = repr(value)
-        if len(text) > 120:
-            text = text[:117] + "..."
-        return cls(name, value, -math.inf, math.inf, "", f"{name} = {text} {reason}")
-
-    @classmethod
-    def choice(cls, name: str, value: object, options: tuple[str, ...]) -> ParameterError:
-        """A value that must be one of ``options``."""
-        allowed = " or ".join(repr(o) for o in options)
-        return cls(name, value, math.nan, math.nan, "", f"{name} = {value!r} must be {allowed}")
 
 
 @dataclass(frozen=True)
@@ -182,8 +155,6 @@ class LawParams:
             raise ParameterError.choice("a_r_reading", self.a_r_reading, ("paper", "exact"))
         if self.target not in ("clock", "paper"):
             raise ParameterError.choice("target", self.target, ("clock", "paper"))
-        from controller.law.constants import derive
-
         object.__setattr__(self, "_derived", derive(self))
 
     def gains_for(self, n: int) -> tuple[tuple[float, ...], tuple[float, ...]]:

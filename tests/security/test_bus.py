@@ -218,7 +218,7 @@ def test_a_certified_but_unenrolled_rig_gets_no_permission(bus: Bus, pki: Pki) -
 def test_the_zenohd_configuration_bundle_runs_a_router_with_tls_and_acl(
     pki: Pki, tmp_path: Path, tls_port: int
 ) -> None:
-    from controller.protocol.pki import bundle
+    from controller.protocol.pki_cli import bundle
     from controller.protocol.transport import require_identity
 
     out = tmp_path / "router"
