@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -14,7 +14,7 @@ from server.auth.models import User, sees_patients
 from server.deps import DB, RigIdPath, Staff
 from server.errors import not_found
 from server.rigs.models import Rig
-from server.sessions.models import TherapySession
+from server.sessions.models import SessionEvent, TherapySession
 
 router = APIRouter(prefix="/api", tags=["rigs"])
 
@@ -111,6 +111,40 @@ def _with_live(request: Request, row: Rig) -> RigOut:
                 "stop_reason": live.status.stop_reason,
             }
     return out
+
+
+#: Event kinds the rigs' stops and faults come as (a fault is what ``/metrics`` counts as
+#: ``rehab_loop_faults``: every one is listed, with a session or without).
+STOP_EVENT_KINDS = ("safety_stop", "emergency_stop", "fault")
+
+
+class RigStopOut(BaseModel):
+    """One stop or fault a rig reported, newest first; no patient data (engineers read it)."""
+
+    kind: str = Field(description="safety_stop, emergency_stop or fault")
+    detail: str = Field(description="the rig's words, e.g. 'loop watchdog expired: torque off'")
+    at: datetime = Field(description="when the server received it")
+    session_id: str | None = Field(description="the session it happened in, if any")
+
+
+@router.get("/rigs/{rig_id}/stops", response_model=list[RigStopOut])
+def rig_stops(
+    rig_id: RigIdPath, _: Staff, db: DB, limit: int = Query(default=20, ge=1, le=200)
+) -> list[RigStopOut]:
+    """The rig's latest stops and faults (its watchdogs' faults included, also outside a
+    session), newest first."""
+    if db.get(Rig, rig_id) is None:
+        raise not_found("rig")
+    rows = db.scalars(
+        select(SessionEvent)
+        .where(SessionEvent.rig_id == rig_id, SessionEvent.kind.in_(STOP_EVENT_KINDS))
+        .order_by(SessionEvent.received_at.desc(), SessionEvent.id.desc())
+        .limit(limit)
+    )
+    return [
+        RigStopOut(kind=e.kind, detail=e.detail, at=e.received_at, session_id=e.session_id)
+        for e in rows
+    ]
 
 
 @router.get("/rigs", response_model=list[RigOut])

@@ -17,6 +17,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from server.db import utcnow
+from server.rigs.models import Rig
+from server.sessions.models import SessionEvent
 from server.sessions.service import envelope
 from tests.server.insight_sessions import add_chunks
 
@@ -273,3 +276,45 @@ def test_each_listed_session_says_whether_it_counts_for_progress(
     # The recommendation counted the same three (3 finished: it may widen, not "not enough").
     rec = therapist.get(f"/api/patients/{pid}/progress").json()["recommendation"]
     assert "not enough sessions" not in rec["reason"], rec["reason"]
+
+
+def _rig_events(app: FastAPI, rig: str, events: list[tuple[str | None, str, str]]) -> None:
+    """Events (session id or None, kind, detail) a rig reported, oldest first."""
+    with app.state.db.writer() as db:
+        if db.get(Rig, rig) is None:
+            db.add(Rig(id=rig))
+        start = utcnow()
+        for i, (sid, kind, detail) in enumerate(events):
+            db.add(
+                SessionEvent(
+                    session_id=sid, rig_id=rig, kind=kind, seq=i, t=float(i), detail=detail,
+                    snapshot={}, received_at=start + timedelta(seconds=i),
+                )
+            )  # fmt: skip
+        db.commit()
+
+
+def test_a_rigs_stops_include_its_watchdog_faults_outside_sessions(
+    app: FastAPI, therapist: TestClient, engineer: TestClient
+) -> None:
+    """The rig page's "Recent stops and faults" lists every fault the rig reported, as
+    /metrics counts them (rehab_loop_faults), also those outside a session, which the list
+    of sessions cannot show; newest first, no patient data; other events left out."""
+    pid = _patient(therapist)
+    [sid] = add_finished_sessions(app, pid, [GOOD])
+    _rig_events(app, "rig-t", [
+        (None, "fault", "stale sensor data"),
+        (sid, "config_applied", "request 1: applied"),
+        (sid, "fault", "loop watchdog expired: torque off"),
+        (sid, "emergency_stop", "emergency stop (category 1)"),
+    ])  # fmt: skip
+    r = engineer.get("/api/rigs/rig-t/stops")
+    assert r.status_code == 200, r.text
+    got = [(e["kind"], e["detail"], e["session_id"]) for e in r.json()]
+    assert got == [
+        ("emergency_stop", "emergency stop (category 1)", sid),
+        ("fault", "loop watchdog expired: torque off", sid),
+        ("fault", "stale sensor data", None),
+    ]
+    assert engineer.get("/api/rigs/rig-t/stops?limit=1").json()[0]["kind"] == "emergency_stop"
+    assert engineer.get("/api/rigs/no-such-rig/stops").status_code == 404

@@ -551,6 +551,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/rigs/{rig_id}/stops": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Rig Stops
+         * @description The rig's latest stops and faults (its watchdogs' faults included, also outside a
+         *     session), newest first.
+         */
+        get: operations["rig_stops_api_rigs__rig_id__stops_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/sessions": {
         parameters: {
             query?: never;
@@ -1881,6 +1902,33 @@ export interface components {
             session_started_at?: string | null;
             /** State */
             state: string;
+        };
+        /**
+         * RigStopOut
+         * @description One stop or fault a rig reported, newest first; no patient data (engineers read it).
+         */
+        RigStopOut: {
+            /**
+             * At
+             * Format: date-time
+             * @description when the server received it
+             */
+            at: string;
+            /**
+             * Detail
+             * @description the rig's words, e.g. 'loop watchdog expired: torque off'
+             */
+            detail: string;
+            /**
+             * Kind
+             * @description safety_stop, emergency_stop or fault
+             */
+            kind: string;
+            /**
+             * Session Id
+             * @description the session it happened in, if any
+             */
+            session_id: string | null;
         };
         /**
          * Role
@@ -3581,6 +3629,51 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["CommandResult"];
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    rig_stops_api_rigs__rig_id__stops_get: {
+        parameters: {
+            query?: {
+                limit?: number;
+            };
+            header?: never;
+            path: {
+                /** @description the rig's id */
+                rig_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RigStopOut"][];
                 };
             };
             /** @description the request was refused (problem details) */

@@ -6,11 +6,32 @@ import { emergencyStop, useRigs } from "../main";
 import { ErrorBox, busyWords, fmtDate, useLoad } from "../ui";
 import type { LivePayload } from "../live";
 
+/** An event kind of a rig's stop in words. */
+const STOP_WORDS: Record<string, string> = { safety_stop: "safety stop", emergency_stop: "emergency stop", fault: "fault" };
+
+/** Whether the rig's loop statistics hold a measurement: a status sent before the loop has
+ * timed two ticks carries zeros, which are no jitter of 0 µs. */
+export function measured(r: Rig): boolean {
+  const h = r.health as Record<string, unknown>;
+  return Number(h.period_mean_us ?? 0) > 0;
+}
+
+/** Timing keys that are no figure until the loop has measured. */
+const TIMING = /^(period_mean|jitter_|work_)/;
+
 function health(r: Rig): [string, string][] {
   const h = r.health as Record<string, unknown>;
+  const known = measured(r);
   return Object.entries(h)
     .filter(([, v]) => typeof v !== "object" || v === null)
-    .map(([k, v]) => [label(k), typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toFixed(1)) : String(v || "—")]);
+    .map(([k, v]) => [label(k), !known && TIMING.test(k) ? "not measured yet" : typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toFixed(1)) : String(v || "—")]);
+}
+
+/** The rigs table's loop cell: overruns and the p99 jitter, or that it is not measured. */
+function loopWords(r: Rig): string {
+  const h = r.health as Record<string, number | string>;
+  const jitter = "jitter_p99_us" in h ? (measured(r) ? `p99 jitter ${Math.round(Number(h.jitter_p99_us))} µs` : "jitter not measured yet") : "";
+  return ["overruns" in h ? `${h.overruns} overruns` : "", jitter].filter(Boolean).join(", ");
 }
 
 /** "period_mean_us" → "period mean (µs)". */
@@ -38,18 +59,15 @@ export function Engineering() {
           </thead>
           <tbody>
             {rigs.map((r) => {
-              const h = r.health as Record<string, number | string>;
               return (
                 <tr key={r.id}>
-                  <td>
+                  <td style={{ whiteSpace: "nowrap" }}>
                     <a href={`/engineering/rigs/${encodeURIComponent(r.id)}`}>{r.id}</a>
                   </td>
                   <td>{r.online ? "online" : "offline"}</td>
                   <td>{r.state}</td>
                   <td>{fmtDate(r.last_seen)}</td>
-                  <td>
-                    {["overruns" in h ? `${h.overruns} overruns` : "", "jitter_p99_us" in h ? `p99 jitter ${Math.round(Number(h.jitter_p99_us))} µs` : ""].filter(Boolean).join(", ")}
-                  </td>
+                  <td data-testid={`rig-loop-${r.id}`}>{loopWords(r)}</td>
                   <td data-testid={`rig-session-${r.id}`}>{r.session_id ? <span title={`session ${r.session_id}`}>{busyWords(r)}</span> : "—"}</td>
                 </tr>
               );
@@ -86,11 +104,17 @@ export function RigPage({ rigId }: { rigId: string }) {
     return () => es.close();
   }, [sessionId]);
 
-  // Stops and faults only: a normal completion is not one.
-  // (A cancelled session never ran: a start the rig refused is not a stop.)
-  const faults = (sessions.value ?? []).filter(
-    (s) => s.rig_id === rigId && s.state !== "completed" && s.state !== "cancelled" && (s.reason || s.state === "aborted"),
-  );
+  // What the rig reported (its stops and every fault, its watchdogs' too, with a session or
+  // not: what /metrics counts), and the sessions the server ended (aborted) with no such
+  // report of theirs; newest first. A normal completion or a cancelled start is not a stop.
+  const stops = useLoad(async () => data(await api.GET("/api/rigs/{rig_id}/stops", { params: { path: { rig_id: rigId }, query: { limit: 20 } } })), [rigId, r?.state]);
+  const reported = new Set((stops.value ?? []).map((e) => e.session_id).filter(Boolean));
+  const faults: { at: string; text: string; key: string }[] = [
+    ...(stops.value ?? []).map((e, i) => ({ at: e.at, key: `e${i}`, text: `${STOP_WORDS[e.kind] ?? e.kind}: ${e.detail || "no detail"}${e.session_id ? ` (session ${e.session_id.slice(0, 8)})` : " (no session running)"}` })),
+    ...(sessions.value ?? [])
+      .filter((s) => s.rig_id === rigId && s.state === "aborted" && !reported.has(s.id))
+      .map((s) => ({ at: s.ended_at ?? s.created_at, key: s.id, text: `session ${s.id.slice(0, 8)} aborted${s.reason && s.reason !== "aborted" ? `: ${s.reason}` : ""}` })),
+  ].sort((a, b) => b.at.localeCompare(a.at));
   if (rig.error && !r)
     return (
       <main>
@@ -144,10 +168,11 @@ export function RigPage({ rigId }: { rigId: string }) {
       )}
       <section class="card">
         <h2>Recent stops and faults</h2>
-        <ul class="plain">
-          {faults.slice(0, 20).map((s) => (
-            <li key={s.id}>
-              {fmtDate(s.ended_at ?? s.created_at)} — session {s.id.slice(0, 8)}: {s.reason ? (s.reason.toLowerCase().startsWith(s.state) ? s.reason : `${s.state}: ${s.reason}`) : s.state}
+        <ErrorBox error={stops.error} />
+        <ul class="plain" data-testid="rig-stops">
+          {faults.slice(0, 20).map((f) => (
+            <li key={f.key}>
+              {fmtDate(f.at)} — {f.text}
             </li>
           ))}
         </ul>
