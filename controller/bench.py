@@ -13,9 +13,9 @@ from controller.arm.planar2 import TwoLinkArm
 from controller.law import Desired, LawParams, LawState, control_step
 from controller.law.fast2dof import N_IN, N_OUT, pack, step2
 from controller.law.presets import SIM_DEFAULT
+from controller.paths.trajectories import Circle
 from controller.sim import patients as pt
 from controller.sim.scenarios import simulate
-from controller.sim.trajectories import Circle
 
 
 def _median_us(fn: Callable[[], None], calls: int, repeats: int) -> float:

@@ -213,11 +213,11 @@ def simulated_samples(
     import numpy as np
 
     from controller.law.presets import SIM_DEFAULT
+    from controller.paths.trajectories import Circle
     from controller.protocol import telemetry as tm
     from controller.sim import loop as L
     from controller.sim.patients import make_patient
     from controller.sim.scenarios import simulate
-    from controller.sim.trajectories import Circle
 
     law = (params if params is not None else SIM_DEFAULT).replace(a_h=a_h)
     path = exercise.path() if exercise is not None else Circle()

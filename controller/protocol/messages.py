@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from controller.arm.planar2 import TwoLinkParams
 from controller.law.params import BOUNDS
-from controller.sim.trajectories import (
+from controller.paths.trajectories import (
     Circle,
     Ellipse,
     FigureEight,

@@ -54,6 +54,7 @@ from controller.law.fast2dof import (
     step2,
 )
 from controller.law.loop import check_loop
+from controller.paths.trajectories import Trajectory, TrajectoryError
 from controller.protocol import telemetry as tm
 from controller.protocol.messages import (
     Command,
@@ -68,7 +69,6 @@ from controller.runtime.frames import FrameRing, SessionJournal
 from controller.runtime.recorder import Recorder
 from controller.runtime.rig import Rig, RigReading
 from controller.runtime.session_step import session_step
-from controller.sim.trajectories import Trajectory, TrajectoryError
 
 Vec = NDArray[np.float64]
 

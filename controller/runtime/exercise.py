@@ -15,14 +15,14 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.protocol.messages import MAX_PATH_SPEED, Exercise, exercise_problem
-from controller.sim.trajectories import (
+from controller.paths.trajectories import (
     Sample6,
     Trajectory,
     TrajectoryError,
     build_trajectory,
     ramped_phase,
 )
+from controller.protocol.messages import MAX_PATH_SPEED, Exercise, exercise_problem
 
 __all__ = [
     "APPROACH_MIN",

@@ -11,6 +11,7 @@ import zenoh
 
 from controller.law import LawParams
 from controller.law.presets import SIM_DEFAULT
+from controller.paths.trajectories import build_trajectory
 from controller.protocol.messages import Exercise
 from controller.protocol.pki import Identity
 from controller.runtime.core import ControlCore, RuntimeLimits
@@ -34,7 +35,6 @@ def simulated_rig(
     plant: PlantParams | None = None,
 ) -> SimulatedRig:
     """A simulated rig with the named patient model (defaults of each model)."""
-    from controller.sim.trajectories import build_trajectory
 
     model = pt.make_patient(patient)
     return SimulatedRig(

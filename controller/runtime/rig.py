@@ -18,9 +18,9 @@ from numpy.typing import NDArray
 
 from controller.arm.friction import JointFriction
 from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
+from controller.paths.trajectories import Trajectory
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams, drive_table, hand, rig_force, rig_step
-from controller.sim.trajectories import Trajectory
 
 Vec = NDArray[np.float64]
 

@@ -30,11 +30,11 @@ from controller.arm.xy import XYGantry, XYParams
 from controller.law import LawParams, Region, radii
 from controller.law.presets import SIM_DEFAULT
 from controller.law.step import Desired, LawState, control_step
+from controller.paths.trajectories import Circle, Trajectory
 from controller.sim import loop as L
 from controller.sim import patients as pt
 from controller.sim.plant import human_force
 from controller.sim.scenarios import SCENARIOS, Scenario
-from controller.sim.trajectories import Circle, Trajectory
 
 #: Where the gantry's hand is at ``q = 0``: the centre of the exercises' circle (m), so
 #: the carriages run ±15 cm about their middle.

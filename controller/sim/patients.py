@@ -38,7 +38,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from controller.sim.trajectories import TrajectorySample
+from controller.paths.trajectories import TrajectorySample
 
 __all__ = [
     "FADE_SPEED",

@@ -23,10 +23,10 @@ from controller.law import LawParams, radii
 from controller.law.fast2dof import pack
 from controller.law.presets import SIM_DEFAULT
 from controller.law.projection import ParameterSet
+from controller.paths.trajectories import Circle, Trajectory, validate
 from controller.sim import patients as pt
 from controller.sim.loop import N_COLS, STOP_REASONS, run_loop
 from controller.sim.plant import PlantParams
-from controller.sim.trajectories import Circle, Trajectory, validate
 
 #: The nominal arm the controller believes in (errata §7).
 NOMINAL_ARM = TwoLinkParams()

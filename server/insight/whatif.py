@@ -38,12 +38,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.law import LawParams
+from controller.paths.trajectories import Trajectory, TrajectorySample
 from controller.protocol.messages import Exercise
 from controller.protocol.telemetry import FLAG_ESTOP, FLAG_SESSION, FLAG_STOPPED
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import TRUE_ARM, simulate
-from controller.sim.trajectories import Trajectory, TrajectorySample
 from server.insight.simdata import samples_from_sim
 from server.sessions.metrics import REGION_NAMES, sparc
 

@@ -290,8 +290,8 @@ def job(database_url: str, session_id: str, params: dict[str, Any]) -> dict[str,
     import time
 
     from controller.law import ParameterError
+    from controller.paths.trajectories import TrajectoryError
     from controller.protocol.messages import Exercise
-    from controller.sim.trajectories import TrajectoryError
     from server.db import Database
     from server.insight.simdata import law_params
     from server.insight.whatif import (

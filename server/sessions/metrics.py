@@ -45,9 +45,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.arm.planar2 import TwoLinkParams
+from controller.paths.trajectories import build_trajectory
 from controller.protocol.messages import Exercise
 from controller.protocol.telemetry import FLAG_ESTOP, FLAG_SESSION, FLAG_STOPPED, SAMPLE_DTYPE
-from controller.sim.trajectories import build_trajectory
 
 __all__ = [
     "GAP_FACTOR",
@@ -264,7 +264,7 @@ def _lap(exercise: Exercise) -> tuple[float, FloatArray]:
     """Length (m) of one lap of the exercise's path and the path's start point (m).
 
     The lap is the path ``p(φ)``, ``0 ≤ φ ≤ 2π``, of the trajectory the rig builds
-    (:func:`controller.sim.trajectories.build_trajectory`), measured as a polyline of
+    (:func:`controller.paths.trajectories.build_trajectory`), measured as a polyline of
     65 536 chords (relative error below 1e-8 for these smooth paths). For a line this is
     out and back, ``4 × half-length``.
     """

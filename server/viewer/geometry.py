@@ -8,6 +8,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.paths.trajectories import build_trajectory
 from controller.protocol.messages import Exercise
 
 F64 = NDArray[np.float64]
@@ -30,7 +31,6 @@ TUBE_SIDES = 8
 
 def path_points(exercise: Exercise, n: int = PATH_POINTS) -> tuple[F64, bool]:
     """``(points (n, 2), closed)``: the exercise's path, once around (a line: end to end)."""
-    from controller.sim.trajectories import build_trajectory
 
     trajectory = build_trajectory(exercise)
     closed = exercise.kind != "line"

@@ -25,13 +25,13 @@ from controller.law.stiffness import (
     cap_smooth,
     stiffness_z,
 )
+from controller.paths.trajectories import Circle, TrajectorySample
 from controller.sim import patients as pt
 from controller.sim import scenarios
 from controller.sim.loop import COL
 from controller.sim.patients import FloatArray, PatientDrive, _no_intent
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import TRUE_ARM, simulate
-from controller.sim.trajectories import Circle, TrajectorySample
 
 STIFF = SIM_DEFAULT.replace(k1=30000.0)
 

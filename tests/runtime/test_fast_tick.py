@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.law.fast2dof import OUT_R, OUT_X, OUT_XD
+from controller.paths.trajectories import Circle, Ellipse, FigureEight, Line, Trajectory
 from controller.protocol import Exercise
 from controller.protocol import telemetry as tm
 from controller.runtime.core import State, _largest_generalized_eigenvalue
@@ -19,7 +20,6 @@ from controller.runtime.exercise import ExercisePlan, _minimum_jerk, desired_pac
 from controller.runtime.frames import FrameBuilder
 from controller.runtime.loop import FixedRateLoop, realtime_setup
 from controller.runtime.rig import RigReading
-from controller.sim.trajectories import Circle, Ellipse, FigureEight, Line, Trajectory
 from tests.runtime.test_bumpless import make_core, start
 
 

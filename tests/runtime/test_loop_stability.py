@@ -18,13 +18,13 @@ from controller.arm.planar2 import TwoLinkParams
 from controller.law import LawParams, ParameterError
 from controller.law.loop import loop_problems
 from controller.law.presets import SIM_DEFAULT
+from controller.paths.trajectories import TrajectorySample
 from controller.protocol import Command, ConfigAck, ConfigRequest, Exercise, RegionParams
 from controller.runtime.core import ControlCore
 from controller.runtime.exercise import build_trajectory
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import TRUE_ARM
-from controller.sim.trajectories import TrajectorySample
 from tests.runtime.test_bumpless import LoggingRig
 from tests.runtime.test_stops import Push
 

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
+from controller.paths.trajectories import TrajectoryError
 from controller.protocol import (
     Command,
     CommandAck,
@@ -26,7 +27,6 @@ from controller.protocol import telemetry as tm
 from controller.runtime.core import ControlCore, RuntimeLimits, State
 from controller.runtime.exercise import PLAN_C, ExercisePlan, check_exercise
 from controller.runtime.loop import FixedRateLoop
-from controller.sim.trajectories import TrajectoryError
 from tests.runtime.test_bumpless import LoggingRig, make_core, start
 
 

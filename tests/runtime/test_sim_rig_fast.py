@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
+from controller.paths.trajectories import Trajectory, build_trajectory
 from controller.protocol.messages import Exercise
 from controller.runtime.rig import RigReading, SimulatedRig
 from controller.sim import patients as pt
@@ -24,7 +25,6 @@ from controller.sim.plant import (
     step_period,
 )
 from controller.sim.scenarios import TRUE_ARM
-from controller.sim.trajectories import Trajectory, build_trajectory
 
 Vec = NDArray[np.float64]
 DT = 1e-3

@@ -11,13 +11,13 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 
+from controller.paths.trajectories import TrajectorySample
 from controller.protocol import Command, Event, Exercise
 from controller.runtime.core import ControlCore, RuntimeLimits, State
 from controller.runtime.exercise import build_trajectory
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams, hand_velocity
 from controller.sim.scenarios import TRUE_ARM
-from controller.sim.trajectories import TrajectorySample
 from tests.runtime.test_bumpless import PARAMS, LoggingRig
 
 DIAGONAL = np.array([math.cos(math.pi / 4), math.sin(math.pi / 4)])

@@ -241,7 +241,7 @@ def test_wrong_codes_are_throttled() -> None:
 def _run(ex: Exercise, laps: float, per_lap: int, approach: int = 30) -> np.ndarray:
     """Samples whose desired point approaches the path's start from 5 cm across it, then goes
     ``laps`` times around it (``per_lap`` samples a lap, 20 ms apart, w = 1)."""
-    from controller.sim.trajectories import build_trajectory
+    from controller.paths.trajectories import build_trajectory
 
     traj = build_trajectory(ex)
     span = 2 * math.pi

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
+from controller.paths.trajectories import Circle
 from controller.sim import loop as L
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams
@@ -33,7 +34,6 @@ from controller.sim.scenarios import (
     scenario_params,
     simulate,
 )
-from controller.sim.trajectories import Circle
 
 EVERY = 100  # one log row per 0.1 s
 MINUTES = 10.0

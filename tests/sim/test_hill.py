@@ -12,11 +12,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from controller.paths.trajectories import Circle, TrajectorySample
 from controller.sim import loop as L
 from controller.sim import patients as pt
 from controller.sim.plant import human_force
 from controller.sim.scenarios import SCENARIOS, scenario_params, simulate
-from controller.sim.trajectories import Circle, TrajectorySample
 
 T = np.arange(200) * 1e-3
 DESIRED = Circle().sample(T)

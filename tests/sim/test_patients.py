@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
+from controller.paths.trajectories import Circle, Line, TrajectorySample
 from controller.sim.patients import (
     FADE_SPEED,
     PATIENT_MODELS,
@@ -30,7 +31,6 @@ from controller.sim.patients import (
     hill_factor,
     make_patient,
 )
-from controller.sim.trajectories import Circle, Line, TrajectorySample
 
 FloatArray = NDArray[np.float64]
 

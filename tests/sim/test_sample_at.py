@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.sim.trajectories import TRAJECTORIES, Circle, Trajectory, TrajectoryError
+from controller.paths.trajectories import TRAJECTORIES, Circle, Trajectory, TrajectoryError
 from tests.sim.test_trajectories import CASES, _ids, _random_trajectory
 
 #: Tolerance: the two paths use the same formulas; numpy's and libm's sin/cos (and the

@@ -11,12 +11,12 @@ import pytest
 from controller.arm import TwoLinkArm
 from controller.law import Desired, LawState, ParameterError, Region, control_step, radii
 from controller.law.presets import SIM_DEFAULT
+from controller.paths.trajectories import Circle, TrajectoryError
 from controller.sim import loop as L
 from controller.sim import patients as pt
 from controller.sim.metrics import lyapunov_series, metrics
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import NOMINAL_ARM, SCENARIOS, TRUE_ARM, run_scenario, simulate
-from controller.sim.trajectories import Circle, TrajectoryError
 
 
 def test_assistive_tracking_error_is_a_few_centimetres() -> None:

@@ -1,4 +1,4 @@
-"""Tests of controller.sim.trajectories: derivatives, phase ramp, geometry, feasibility."""
+"""Tests of controller.paths.trajectories: derivatives, phase ramp, geometry, feasibility."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from controller.sim.trajectories import (
+from controller.paths.trajectories import (
     TRAJECTORIES,
     Circle,
     Ellipse,

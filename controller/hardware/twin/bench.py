@@ -33,6 +33,7 @@ from controller.hardware.rigfile import RigFile
 from controller.hardware.twin.drive import SimDrive
 from controller.hardware.twin.netft import SimNetFT
 from controller.hardware.twin.udpcan import UdpCanBus
+from controller.paths.trajectories import build_trajectory
 from controller.protocol.messages import Exercise
 from controller.runtime.rig import RigReading, SimulatedRig
 from controller.sim import patients as pt
@@ -78,7 +79,6 @@ class HilBench:
         plant: PlantParams | None = None,
         bus: UdpCanBus | None = None,
     ) -> None:
-        from controller.sim.trajectories import build_trajectory
 
         if rig.kinematics != "two-link":
             raise ValueError("the bench simulates two-link rigs (the xy plant is not built yet)")
