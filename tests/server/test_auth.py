@@ -7,7 +7,7 @@ from __future__ import annotations
 import asyncio
 import hashlib
 import io
-from datetime import timedelta
+from datetime import datetime, timedelta
 from http.cookies import SimpleCookie
 from typing import Any
 
@@ -709,9 +709,10 @@ class Clock:
 
 
 def _throttled_app(app: FastAPI, **limits: Any) -> Clock:
-    """Replace the app's sign-in throttle by one with ``limits`` and a hand-moved clock."""
+    """Replace the app's sign-in throttle by one with ``limits`` and a hand-moved clock (its
+    backoff in the app's database, as the app's own: ``server.auth.throttle_store``)."""
     settings: Settings = app.state.settings.model_copy(update=limits)
-    guard = LoginGuard.of(settings)
+    guard = LoginGuard.of(settings, app.state.db)
     clock = Clock()
     guard.accounts.clock = guard.addresses.clock = guard.audit.clock = clock
     guard.audit._overall = (guard.audit.overall_burst, clock.now)
@@ -866,6 +867,28 @@ def test_a_token_can_expire(app: FastAPI) -> None:
         answer = tina.post("/api/auth/tokens", json={"name": "x", "expires_in_days": bad})
         assert answer.status_code == 422, bad
     assert _new_token(tina, "forever")["expires_at"] is None
+
+
+def test_what_the_tokens_page_shows(app: FastAPI) -> None:
+    """The dashboard's API tokens page (web/src/pages/tokens.tsx) relies on: the expiry it
+    sends (90 days unless changed) stored as that many days after creation, the secret only
+    in the creation's answer, each listed token's prefix the start of its secret, and a
+    revoked token still listed as revoked (its secret refused)."""
+    eddie = signed_in(app, "eddie")
+    made = eddie.post("/api/auth/tokens", json={"name": "nightly", "expires_in_days": 90})
+    assert made.status_code == 201, made.text
+    created = made.json()
+    lifetime = datetime.fromisoformat(created["expires_at"]) - datetime.fromisoformat(
+        created["created_at"]
+    )
+    assert abs(lifetime - timedelta(days=90)) < timedelta(seconds=5), lifetime
+    [listed] = eddie.get("/api/auth/tokens").json()
+    assert "token" not in listed and listed["prefix"] == created["token"][:12]
+    assert listed["revoked"] is False and listed["expires_at"] == created["expires_at"]
+    assert eddie.delete(f"/api/auth/tokens/{created['id']}").status_code == 204
+    [revoked] = eddie.get("/api/auth/tokens").json()
+    assert revoked["id"] == created["id"] and revoked["revoked"] is True
+    assert _bearer(app, created["token"]).get("/api/auth/me").status_code == 401
 
 
 def _last_used(app: FastAPI) -> Any:

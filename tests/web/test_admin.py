@@ -80,7 +80,7 @@ def test_an_admin_reads_a_parameter_change_filters_and_pages(stack: Stack, tab: 
 
     tab.set_viewport_size(DESKTOP)
     sign_in(tab, stack.base, "ada", path="/signin?next=%2Fpatients")
-    _expect_nav(tab, ["Patients", "Rigs", "Audit trail", "Users", "API"])
+    _expect_nav(tab, ["Patients", "Rigs", "Audit trail", "Users", "Tokens", "API"])
     tab.get_by_role("navigation", name="Main").get_by_role("link", name="Audit trail").click()
     expect(tab).to_have_url(stack.url("/audit"))
     table = tab.get_by_test_id("audit-table")
@@ -213,7 +213,7 @@ def test_a_therapist_reads_the_audit_trail_but_not_the_users(stack: Stack, tab: 
 
 def test_an_engineer_gets_neither_page(stack: Stack, tab: Page) -> None:
     sign_in(tab, stack.base, "erin", path="/signin?next=%2Fengineering")
-    _expect_nav(tab, ["Rigs", "API"])
+    _expect_nav(tab, ["Rigs", "Tokens", "API"])
     for path in ("/users", "/audit"):
         tab.goto(stack.url(path))
         expect(tab.get_by_test_id("not-allowed")).to_contain_text("(engineer) is not allowed")

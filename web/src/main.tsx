@@ -15,6 +15,7 @@ import { Progress } from "./pages/progress";
 import { Engineering, RigPage } from "./pages/engineering";
 import { AUDIT_ROLES, AuditPage, USER_ROLES, UsersPage } from "./pages/admin";
 import { Display } from "./pages/display";
+import { TOKEN_ROLES, TokensPage } from "./pages/tokens";
 import "./style.css";
 
 /** The rigs, polled while signed in (the emergency-stop bar and rig pickers use it). */
@@ -447,6 +448,7 @@ function App() {
   else if ((m = match("/engineering/rigs/:id", path))) page = <RigPage key={m.id} rigId={m.id} />;
   else if (path === "/audit") page = <AuditPage me={user} />;
   else if (path === "/users") page = <UsersPage me={user} />;
+  else if (path === "/tokens") page = <TokensPage me={user} />;
   else if (path === "/") page = <Loading what="your start page" />;
   else
     page = (
@@ -478,6 +480,11 @@ function App() {
           {USER_ROLES.includes(user.role) && (
             <a href="/users" aria-current={path === "/users" ? "page" : undefined}>
               Users
+            </a>
+          )}
+          {TOKEN_ROLES.includes(user.role) && (
+            <a href="/tokens" aria-current={path === "/tokens" ? "page" : undefined} title="API tokens for scripts">
+              Tokens
             </a>
           )}
           <a href="/docs">API</a>

@@ -61,7 +61,8 @@ const ENTITIES: [string, string][] = [
 
 export const actionWords = (action: string): string => ACTIONS[action] ?? action.replace(/_/g, " ");
 
-function NotAllowed({ what, role }: { what: string; role: string }) {
+/** A page refused to the user's role, in words (no request of the page is made). */
+export function NotAllowed({ what, role }: { what: string; role: string }) {
   return (
     <main>
       <h1>Not allowed</h1>
