@@ -8,7 +8,16 @@ Public API::
 from controller.law.interaction import Sector, interaction, mu_s, mu_x
 from controller.law.lyapunov import dissipation, lyapunov
 from controller.law.params import BOUNDS, LawParams, ParameterError
-from controller.law.regions import Radii, Region, radii, region_of, restoring_part
+from controller.law.regions import (
+    IDLE_COLOUR,
+    REGION_COLOURS,
+    REGION_NAMES,
+    Radii,
+    Region,
+    radii,
+    region_of,
+    restoring_part,
+)
 from controller.law.step import (
     Desired,
     LawState,
@@ -23,6 +32,9 @@ from controller.law.weight import weight, weight_gradient
 
 __all__ = [
     "BOUNDS",
+    "IDLE_COLOUR",
+    "REGION_COLOURS",
+    "REGION_NAMES",
     "Desired",
     "LawParams",
     "LawState",

@@ -29,6 +29,16 @@ class Region(StrEnum):
 
 _REGION_ORDER = (Region.HDR, Region.RDR, Region.TSSR, Region.SSSR)
 
+#: The regions' names by telemetry code 0…3: the one list the simulator's plots, the server's
+#: metrics, the 3D view and (generated, ``web/src/api/limits.ts``) the dashboard read.
+REGION_NAMES: tuple[str, ...] = tuple(str(r) for r in _REGION_ORDER)
+#: How every view draws the regions, by code (sRGB hex): H-DR green, R-DR amber, TS-SR red,
+#: SS-SR dark red (both safety-stop regions red, the holding one darker). Data, not I/O: the
+#: simulator's plots, the 3D view and the dashboard (generated) take them from here.
+REGION_COLOURS: tuple[str, ...] = ("#2e9d5b", "#e0a100", "#d1343b", "#8f1d22")
+#: A hand in no region (idle, no session), sRGB hex.
+IDLE_COLOUR = "#6b7280"
+
 
 @dataclass(frozen=True)
 class Radii:

@@ -74,6 +74,12 @@ MAX_SESSION = 7200.0
 #: Peak speed of the desired point along the path (m/s): a rehabilitation movement, well
 #: below the rigs' 2 m/s safety stop; a rig re-checks against its own speed limit.
 MAX_PATH_SPEED = 1.0
+#: Largest |centre| or size of a path (m), before the workspace check.
+MAX_COORDINATE = 2.0
+#: Time per repetition (s), shortest and longest.
+PERIOD_RANGE = (1.0, 120.0)
+#: Repetitions of a session, fewest and most.
+REPETITIONS_RANGE = (1, 1000)
 #: The geometry the wire schema checks a path against: the product's rig (two 0.40 m
 #: links, base at the origin). A rig checks again against its own links and its ``a_t``.
 WORKSPACE = TwoLinkParams()
@@ -95,8 +101,10 @@ class Exercise(BaseModel):
     center: tuple[float, float] = (0.0, 0.45)
     size: tuple[float, float] = (0.10, 0.10)
     angle: float = Field(default=0.0, ge=-math.pi, le=math.pi, description="rad")
-    period: float = Field(default=8.0, ge=1.0, le=120.0, description="s per repetition")
-    repetitions: int | None = Field(default=None, ge=1, le=1000)
+    period: float = Field(
+        default=8.0, ge=PERIOD_RANGE[0], le=PERIOD_RANGE[1], description="s per repetition"
+    )
+    repetitions: int | None = Field(default=None, ge=REPETITIONS_RANGE[0], le=REPETITIONS_RANGE[1])
     duration: float | None = Field(
         default=None, ge=MIN_DURATION, le=MAX_SESSION, description="s, at least 2 s"
     )
@@ -139,12 +147,12 @@ def exercise_problem(
     values = (*ex.center, *ex.size, ex.angle, ex.period)
     if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
         return "center, size, angle and period must be finite numbers"
-    if any(abs(v) > 2.0 for v in (*ex.center, *ex.size)):
-        return "center and size must lie within ±2 m"
+    if any(abs(v) > MAX_COORDINATE for v in (*ex.center, *ex.size)):
+        return f"center and size must lie within ±{MAX_COORDINATE:g} m"
     if min(ex.size) <= 0.0:
         return "size must be positive"
-    if not 1.0 <= ex.period <= 120.0:
-        return f"period = {ex.period!r} s must lie in [1, 120] s"
+    if not PERIOD_RANGE[0] <= ex.period <= PERIOD_RANGE[1]:
+        return f"period = {ex.period!r} s must lie in [{PERIOD_RANGE[0]:g}, {PERIOD_RANGE[1]:g}] s"
     if ex.duration is not None and not (
         math.isfinite(ex.duration) and MIN_DURATION <= ex.duration <= MAX_SESSION
     ):
@@ -153,8 +161,9 @@ def exercise_problem(
             "(the path needs 1 s to speed up and 1 s to come to rest)"
         )
     if ex.repetitions is not None:
-        if not 1 <= ex.repetitions <= 1000:
-            return f"repetitions = {ex.repetitions!r} must lie in [1, 1000]"
+        low, high = REPETITIONS_RANGE
+        if not low <= ex.repetitions <= high:
+            return f"repetitions = {ex.repetitions!r} must lie in [{low}, {high}]"
         if ex.duration is None and ex.repetitions * ex.period > MAX_SESSION:
             return (
                 f"repetitions × period = {ex.repetitions * ex.period:g} s exceeds the longest "

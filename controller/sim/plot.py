@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.law import radii
+from controller.law import REGION_COLOURS, REGION_NAMES, radii
 from controller.sim import loop as L
 from controller.sim.scenarios import SimResult
 
@@ -58,12 +58,12 @@ def plot_run(result: SimResult, path: str | Path) -> Path:
             ax.fill([], [], color=colour, alpha=0.3, label=f"{label}: ≤ {r[key] * 100:.1f} cm")
     ax.plot(sample.x[:, 0], sample.x[:, 1], "k--", lw=1.0, label="desired path")
     region = log[:, L.C_REGION]
-    colours = np.array(["#2e7d32", "#ef6c00", "#c62828", "#6a1b9a"])
+    colours = np.array(REGION_COLOURS)
     step = max(1, log.shape[0] // 4000)
     ax.scatter(
         log[::step, L.C_X], log[::step, L.C_X + 1], s=2, c=colours[region[::step].astype(int)]
     )
-    for code, name in enumerate(("H-DR", "R-DR", "TS-SR", "SS-SR")):
+    for code, name in enumerate(REGION_NAMES):
         ax.scatter([], [], s=8, color=colours[code], label=f"hand in {name}")
     ax.text(
         0.01,

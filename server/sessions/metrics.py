@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.arm.planar2 import TwoLinkParams
+from controller.law import REGION_NAMES
 from controller.paths.trajectories import build_trajectory
 from controller.protocol.messages import Exercise
 from controller.protocol.telemetry import FLAG_ESTOP, FLAG_SESSION, FLAG_STOPPED, SAMPLE_DTYPE
@@ -66,8 +67,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: Region names by telemetry code (``controller.law.Region``: 0 H-DR … 3 SS-SR).
-REGION_NAMES = ("H-DR", "R-DR", "TS-SR", "SS-SR")
 #: Sector names by telemetry code (0 RR kept, 1 PR projected, 2 CR cancelled).
 SECTOR_NAMES = ("kept", "projected", "cancelled")
 #: ‖f_h‖ (N) above which the patient counts as pushing, for ``sector_fraction``.

@@ -8,17 +8,24 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.law import REGION_COLOURS as LAW_REGION_COLOURS
 from controller.paths.trajectories import build_trajectory
 from controller.protocol.messages import Exercise
 
 F64 = NDArray[np.float64]
 
-#: Region colours (RGB), the dashboard's: H-DR green, R-DR amber, S-SR red.
-H_DR = (0x2E, 0x9D, 0x5B)
-R_DR = (0xE0, 0xA1, 0x00)
-S_SR = (0xD1, 0x34, 0x3B)
-REGION_COLOURS = (H_DR, R_DR, S_SR, S_SR)  # by telemetry region code 0..3
-REGION_NAMES = ("H-DR", "R-DR", "TS-SR", "SS-SR")
+
+def rgb(hex_colour: str) -> tuple[int, int, int]:
+    """``"#2e9d5b"`` → ``(46, 157, 91)``."""
+    value = int(hex_colour.lstrip("#"), 16)
+    return (value >> 16) & 0xFF, (value >> 8) & 0xFF, value & 0xFF
+
+
+#: Region colours (RGB) by telemetry region code 0…3, the dashboard's
+#: (``controller.law.REGION_COLOURS``); the S-SR tube is TS-SR's red, the hand held in SS-SR
+#: its dark red.
+REGION_COLOURS = tuple(rgb(c) for c in LAW_REGION_COLOURS)
+H_DR, R_DR, S_SR = REGION_COLOURS[:3]
 
 
 #: Points along the path (and rings of each tube): 96 keep a 15 cm circle within 0.1 mm

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.law import REGION_NAMES
 from controller.protocol.messages import Exercise
 from server.viewer import geometry as g
 
@@ -401,7 +402,7 @@ def panel_text(
     if sample is not None:
         d = math.dist(sample.x, sample.x_des) * 100.0
         lines.append(
-            f"**Region** {g.REGION_NAMES[sample.region]} · **distance** {d:.1f} cm"
+            f"**Region** {REGION_NAMES[sample.region]} · **distance** {d:.1f} cm"
             + (f" · {sample.state}" if sample.state else "")
         )
         lines.append(

@@ -114,3 +114,11 @@ def test_viser_frames_carry_one_timestamp_so_the_client_does_not_pace_them() -> 
     finally:
         server.stop()
     assert len(stamps) == 3 and len(set(stamps)) == 1, stamps
+
+
+def test_the_3d_view_paints_each_region_in_the_dashboards_colour() -> None:
+    """One palette (controller.law.REGION_COLOURS, generated into the dashboard): the hand
+    held in SS-SR is dark red, not TS-SR's red as the 3D view once painted it."""
+    assert g.rgb("#2e9d5b") == (46, 157, 91)
+    assert g.REGION_COLOURS == ((46, 157, 91), (224, 161, 0), (209, 52, 59), (143, 29, 34))
+    assert g.REGION_COLOURS[:3] == (g.H_DR, g.R_DR, g.S_SR)

@@ -16,11 +16,12 @@ def test_the_generated_client_matches_the_server(tmp_path: Path) -> None:
         "web/src/api/schema.d.ts is stale against create_app().openapi(): "
         "run `rehab web client` and commit it"
     )
-    glossary = WEB_ROOT / "src" / "api" / "glossary.ts"
-    assert glossary.read_text() == (tmp_path / "glossary.ts").read_text(), (
-        "web/src/api/glossary.ts is stale against server/glossary.py: "
-        "run `rehab web client` and commit it"
-    )
+    for name, source in (("glossary.ts", "server/glossary.py"),
+                         ("constants.ts", "controller.law and controller.protocol")):  # fmt: skip
+        committed = WEB_ROOT / "src" / "api" / name
+        assert committed.read_text() == (tmp_path / name).read_text(), (
+            f"web/src/api/{name} is stale against {source}: run `rehab web client` and commit it"
+        )
 
 
 def test_the_dashboard_type_checks_against_the_client() -> None:

@@ -2,6 +2,7 @@
 import { useEffect, useRef } from "preact/hooks";
 import uPlot from "uplot";
 import "uplot/dist/uPlot.min.css";
+import { REGION_COLOURS } from "./regions";
 
 /** A band from..to on one axis; ``span`` limits a y band to x values span[0]..span[1] (a
  * band whose limits changed during the time shown: one band per interval). */
@@ -104,7 +105,7 @@ export function Chart(props: ChartProps) {
           ? { label: props.xLabel, stroke: "#222", grid: { show: false }, splits: () => props.xTicks!.splits, values: () => props.xTicks!.labels }
           : { label: props.xLabel, stroke: "#222", grid: { stroke: "#e5e7eb" } },
         { label: props.yLabel, stroke: "#222", grid: { stroke: "#e5e7eb" }, size: 60 },
-        ...(props.y2Label ? [{ label: props.y2Label, scale: "y2", side: 1, stroke: "#2e9d5b", grid: { show: false }, size: 60 }] : []),
+        ...(props.y2Label ? [{ label: props.y2Label, scale: "y2", side: 1, stroke: REGION_COLOURS[0], grid: { show: false }, size: 60 }] : []),
       ],
       scales: {
         x: props.xRange ? { time: false, range: () => latest.current.xRange ?? props.xRange! } : { time: false },

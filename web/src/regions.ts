@@ -1,13 +1,27 @@
-// The region palette and names: the ONE place the dashboard (and, by docs/architecture.md,
-// the 3D view) takes its region colours from.
+// The regions' names and colours as the dashboard uses them. Both come from Python
+// (controller.law.REGION_NAMES / REGION_COLOURS, generated into api/constants.ts), as do the
+// 3D view's and the simulator's plots: one palette.
 import { GLOSSARY } from "./api/glossary";
+import { LAW_BOUNDS, REGIONS } from "./api/constants";
 
-export const REGION_NAMES = ["H-DR", "R-DR", "TS-SR", "SS-SR"] as const;
+export const REGION_NAMES = REGIONS.names;
 export type RegionName = (typeof REGION_NAMES)[number];
 
 /** Colours by region code (0 H-DR … 3 SS-SR). TS-SR and SS-SR are both the safety stop. */
-export const REGION_COLOURS: readonly string[] = ["#2e9d5b", "#e0a100", "#d1343b", "#8f1d22"];
-export const REGION_BANDS = { hdr: "rgba(46,157,91,0.16)", rdr: "rgba(224,161,0,0.18)", ssr: "rgba(209,52,59,0.14)" };
+export const REGION_COLOURS: readonly string[] = REGIONS.colours;
+
+/** `#rrggbb` at opacity `alpha` (0…1), as CSS `rgba(…)`. */
+export function translucent(hex: string, alpha: number): string {
+  const v = parseInt(hex.slice(1), 16);
+  return `rgba(${(v >> 16) & 255},${(v >> 8) & 255},${v & 255},${alpha})`;
+}
+
+/** The bands' fills on charts: H-DR, R-DR and the safety stop (TS-SR's red), translucent. */
+export const REGION_BANDS = {
+  hdr: translucent(REGION_COLOURS[0], 0.16),
+  rdr: translucent(REGION_COLOURS[1], 0.18),
+  ssr: translucent(REGION_COLOURS[2], 0.14),
+};
 
 /** What each region means, for a therapist. */
 export const REGION_MEANING: readonly string[] = REGION_NAMES.map((n) => GLOSSARY.regions[n]);
@@ -17,7 +31,7 @@ export function regionName(code: number | null | undefined): string {
 }
 
 export function regionColour(code: number | null | undefined): string {
-  return code == null || code < 0 || code > 3 ? "#6b7280" : REGION_COLOURS[code];
+  return code == null || code < 0 || code > 3 ? REGIONS.idle_colour : REGION_COLOURS[code];
 }
 
 /** The paper's stiffness profile k_p(r) in N/m at r (m): k1 (1 − v)² v with
@@ -31,8 +45,8 @@ export function stiffness(r: number, a_h: number, a: number, k1: number): number
 export const cm = (m: number | null | undefined, digits = 1): string =>
   m == null || !Number.isFinite(m) ? "—" : `${(m * 100).toFixed(digits)} cm`;
 
-/** Largest a_h the server accepts (BOUNDS["a_h"] = 0…0.3 m), in cm. */
-export const A_H_MAX_CM = 30;
+/** Largest a_h the server accepts (the law's bound, LAW_BOUNDS.a_h), in cm. */
+export const A_H_MAX_CM = Math.round(LAW_BOUNDS.a_h.high * 100);
 
 /** The a_h field's text read as centimetres: the value typed, the value that is set (`tenths`:
  * rounded half up to 0.1 cm = 1 mm, the step a therapist sets; `null` when invalid), or an

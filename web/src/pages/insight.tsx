@@ -5,7 +5,7 @@ import { useState } from "preact/hooks";
 import { api, data, type Session, type SessionDetail } from "../api";
 import { GLOSSARY } from "../api/glossary";
 import { Chart } from "../chart";
-import { cm, parseAhCm } from "../regions";
+import { REGION_COLOURS, cm, parseAhCm } from "../regions";
 import { ErrorBox, Loading, useLoad } from "../ui";
 
 /** Below this share of the recorded force explained (R²), a what-if carries a warning. */
@@ -203,14 +203,14 @@ export function StopRecords({ sessionId, t0 }: { sessionId: string; t0: number }
           </p>
           <div class="stop-charts">
             <Chart title="distance (cm)" testId={`stop-${i}-distance`} data={[s.window.t, s.window.distance_m.map((v) => v * 100)]} series={[{ label: "distance (cm)", stroke: "#1f2937", width: 1.5 }]} xLabel="s from the stop" yLabel="cm" height={140} />
-            <Chart title="speed (m/s)" testId={`stop-${i}-speed`} data={[s.window.t, s.window.speed_m_s]} series={[{ label: "speed (m/s)", stroke: "#e0a100", width: 1.5 }]} xLabel="s from the stop" yLabel="m/s" height={140} />
+            <Chart title="speed (m/s)" testId={`stop-${i}-speed`} data={[s.window.t, s.window.speed_m_s]} series={[{ label: "speed (m/s)", stroke: REGION_COLOURS[1], width: 1.5 }]} xLabel="s from the stop" yLabel="m/s" height={140} />
             <Chart
               title="force (N)"
               testId={`stop-${i}-force`}
               data={[s.window.t, s.window.f_h_N, s.window.f_allowed_N]}
               series={[
                 { label: "patient (N)", stroke: "#1f3a93", width: 1.5 },
-                { label: "allowed (N)", stroke: "#2e9d5b", width: 1.5, dash: [6, 4] },
+                { label: "allowed (N)", stroke: REGION_COLOURS[0], width: 1.5, dash: [6, 4] },
               ]}
               xLabel="s from the stop"
               yLabel="N"

@@ -293,7 +293,7 @@ function Live({ session }: { session: SessionDetail }) {
           data={EMPTY3}
           series={[
             { label: "patient's force (N)", stroke: "#1f3a93", width: 2 },
-            { label: "allowed force (N)", stroke: "#e0a100", width: 2, dash: [6, 4] },
+            { label: "allowed force (N)", stroke: REGION_COLOURS[1], width: 2, dash: [6, 4] },
           ]}
           xLabel="session time (s)"
           yLabel="N"

@@ -7,15 +7,17 @@ import { navigate } from "../router";
 import { ErrorBox, Loading, busyWords, inView, useLoad } from "../ui";
 import { Workspace, pathPoints, type ExerciseForm } from "../workspace";
 import { cm } from "../regions";
+import { EXERCISE_LIMITS } from "../api/constants";
 
 // The limits the server and the rig apply (controller/protocol/messages.py, Exercise and
-// exercise_problem; the rig checks the path against its arm with the patient's a_t).
-const PERIOD_S = [1, 120] as const;
-const REPETITIONS = [1, 1000] as const;
-const DURATION_S = [2, 7200] as const;
-const LONGEST_S = 7200;
-const MAX_SPEED_CM_S = 100;
-const SIZE_MAX_CM = 200;
+// exercise_problem, generated into api/constants.ts; the rig checks the path against its
+// arm with the patient's a_t).
+const PERIOD_S = EXERCISE_LIMITS.period_s;
+const REPETITIONS = EXERCISE_LIMITS.repetitions;
+const DURATION_S = EXERCISE_LIMITS.duration_s;
+const LONGEST_S = EXERCISE_LIMITS.longest_session_s;
+const MAX_SPEED_CM_S = Math.round(EXERCISE_LIMITS.max_path_speed_m_s * 100);
+const SIZE_MAX_CM = Math.round(EXERCISE_LIMITS.max_coordinate_m * 100);
 
 /** The exercise fields as typed (cm, °, s, min): checked before anything is sent. */
 type Fields = { size0: string; size1: string; cx: string; cy: string; angle: string; period: string; repetitions: string; minutes: string };
@@ -271,7 +273,7 @@ export function NewSession({ patientId }: { patientId: number }) {
             {limit === "duration" && field("minutes", "Duration (min)", { min: 0.5, max: DURATION_S[1] / 60, step: 0.5 })}
           </div>
           <p class="muted">
-            The rig accepts 1 to 120 s per repetition and a hand speed up to {MAX_SPEED_CM_S} cm/s{ex ? `; this path peaks at ${peakSpeedCmS(ex).toFixed(0)} cm/s` : ""}.
+            The rig accepts {PERIOD_S[0]} to {PERIOD_S[1]} s per repetition and a hand speed up to {MAX_SPEED_CM_S} cm/s{ex ? `; this path peaks at ${peakSpeedCmS(ex).toFixed(0)} cm/s` : ""}.
           </p>
         </section>
         <section class="card">

@@ -1,6 +1,7 @@
 // Progress: each metric across the patient's sessions, with the a_h in force during each.
 import { api, data, getJson } from "../api";
 import { Chart } from "../chart";
+import { REGION_COLOURS } from "../regions";
 import { ErrorBox, Loading, fmtDate, useLoad } from "../ui";
 import { StopsAcrossSessions } from "./insight";
 
@@ -61,7 +62,7 @@ export function Progress({ patientId }: { patientId: number }) {
               data={[x, values, ah] as unknown as [number[], number[], number[]]}
               series={[
                 { label: legend, stroke: "#1f3a93", width: 2, points: { show: true, size: 7 } },
-                { label: "a_h in force (cm)", stroke: "#2e9d5b", width: 2, dash: [5, 4], scale: "y2", points: { show: true, size: 6 } },
+                { label: "a_h in force (cm)", stroke: REGION_COLOURS[0], width: 2, dash: [5, 4], scale: "y2", points: { show: true, size: 6 } },
               ]}
               y2Label="a_h (cm)"
               xTicks={{ splits: x, labels: x.map(String) }}

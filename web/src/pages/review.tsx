@@ -298,7 +298,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
             data={charts.force}
             series={[
               { label: "patient's force (N)", stroke: "#1f3a93", width: 1.5 },
-              { label: "allowed force (N)", stroke: "#e0a100", width: 1.5, dash: [6, 4] },
+              { label: "allowed force (N)", stroke: REGION_COLOURS[1], width: 1.5, dash: [6, 4] },
             ]}
             xLabel="time (s)"
             yLabel="N"
