@@ -30,7 +30,7 @@ class Region(StrEnum):
 _REGION_ORDER = (Region.HDR, Region.RDR, Region.TSSR, Region.SSSR)
 
 #: The regions' names by telemetry code 0…3: the one list the simulator's plots, the server's
-#: metrics, the 3D view and (generated, ``web/src/api/limits.ts``) the dashboard read.
+#: metrics, the 3D view and (generated, ``web/src/api/constants.ts``) the dashboard read.
 REGION_NAMES: tuple[str, ...] = tuple(str(r) for r in _REGION_ORDER)
 #: How every view draws the regions, by code (sRGB hex): H-DR green, R-DR amber, TS-SR red,
 #: SS-SR dark red (both safety-stop regions red, the holding one darker). Data, not I/O: the
