@@ -725,7 +725,7 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("router", help="(internal) the router process of a run")
     r.add_argument("--listen", required=True)
     r.add_argument("--go", default=None)
-    parser.add_argument("--only", nargs="*", choices=sorted(FAULTS), help="these faults only")
+    parser.add_argument("--only", nargs="*", metavar="NAME", help="these faults only (--list)")
     parser.add_argument("--postgres", default=None, help="PostgreSQL server URL (own database)")
     parser.add_argument("--json", default=None, help="also write the rows as JSON here")
     parser.add_argument("--postgres-only", action="store_true", help="skip the SQLite run")
@@ -735,9 +735,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.list:
         print(listing())
         return 0
+    unknown = sorted(set(args.only or ()) - set(FAULTS))
+    if unknown:
+        parser.error(f"unknown fault {', '.join(unknown)}; the faults are {', '.join(FAULTS)}")
     needs_pg = sorted(set(args.only or ()) & POSTGRES_ONLY)
-    if needs_pg and not args.postgres:
-        parser.error(f"{', '.join(needs_pg)} need --postgres URL")
+    if (needs_pg or args.postgres_only) and not args.postgres:
+        parser.error(f"{', '.join(needs_pg) or '--postgres-only'} need --postgres URL")
     if args.command == "serve":
         return serve(args.port, args.go)
     if args.command == "router":

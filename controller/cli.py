@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -202,11 +204,29 @@ def _print_summary(m: dict[str, Any]) -> None:
         print(f"  plot written to {m['plot']}")
 
 
+#: The repository checkout holding ``benchmarks/`` (beside ``controller/`` in a clone).
+REPOSITORY = Path(__file__).resolve().parents[1]
+
+
+def run_benchmark(module: str, argv: Sequence[str]) -> int:
+    """Run ``python -m benchmarks.<module> argv`` as its own process from the repository
+    checkout (the benchmarks are not installed with the product) in this directory, with
+    this interpreter; its exit status. A clear refusal (exit 2) without a checkout."""
+    if not (REPOSITORY / "benchmarks" / f"{module}.py").is_file():
+        print(
+            f"rehab: needs the repository checkout (benchmarks/{module}.py is not installed "
+            "with the package): run it from the repository, e.g. `uv run rehab …`",
+            file=sys.stderr,
+        )
+        return 2
+    path = os.pathsep.join(p for p in (str(REPOSITORY), os.environ.get("PYTHONPATH")) if p)
+    env = {**os.environ, "PYTHONPATH": path}
+    return subprocess.call([sys.executable, "-m", f"benchmarks.{module}", *argv], env=env)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.tls:  # the bus's TLS + ACL against plain TCP (benchmarks/tls_bench.py)
-        from benchmarks.tls_bench import main as tls_bench
-
-        return tls_bench(["--json"] if args.json else [])
+        return run_benchmark("tls_bench", ["--json"] if args.json else [])
     if args.hardware:  # the loop on a rig file's devices (the HIL bench's, simulated)
         from controller.runtime.bench import bench_hardware
 

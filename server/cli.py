@@ -46,6 +46,7 @@ from typing import Any
 
 from controller.cli import build_parser as controller_parser
 from controller.cli import main as controller_main
+from controller.cli import run_benchmark
 
 SERVER_COMMANDS = ("server", "ingest", "db", "user", "demo", "web", "pki", "faults")
 ROLES = ("admin", "therapist", "engineer")
@@ -330,25 +331,8 @@ def _cmd_web_client(args: argparse.Namespace) -> int:
 
 
 def _cmd_faults(args: argparse.Namespace) -> int:
-    try:
-        from benchmarks import faults
-    except ImportError as exc:  # an installed package without the repository
-        raise CommandError(
-            "needs the repository checkout (benchmarks/faults.py is not installed with the "
-            "package): run it from the repository, e.g. `uv run rehab faults`"
-        ) from exc
-    if args.list:
-        print(faults.listing())
-        return 0
-    unknown = sorted(set(args.only or ()) - set(faults.FAULTS))
-    if unknown:
-        raise CommandError(
-            f"unknown fault {', '.join(unknown)}; the faults are {', '.join(faults.FAULTS)}"
-        )
-    needs_pg = sorted(set(args.only or ()) & faults.POSTGRES_ONLY)
-    if (needs_pg or args.postgres_only) and not args.postgres:
-        raise CommandError(f"{', '.join(needs_pg) or '--postgres-only'} need --postgres URL")
-    argv: list[str] = []
+    """``python -m benchmarks.faults`` in its own process (it checks the names itself)."""
+    argv: list[str] = ["--list"] if args.list else []
     if args.only:
         argv += ["--only", *args.only]
     for flag, value in (("--postgres", args.postgres), ("--json", args.json),
@@ -357,7 +341,7 @@ def _cmd_faults(args: argparse.Namespace) -> int:
             argv += [flag, value]
     if args.postgres_only:
         argv.append("--postgres-only")
-    return int(faults.main(argv))
+    return run_benchmark("faults", argv)
 
 
 # --- the parser ---------------------------------------------------------------------------

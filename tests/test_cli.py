@@ -299,11 +299,12 @@ def test_faults_parses_its_options() -> None:
     assert (args.only, args.postgres, args.json) == (["flood", "pg-gone"], "postgresql://h/db", "f")
 
 
-def test_faults_lists_every_fault_of_the_table(capsys: pytest.CaptureFixture[str]) -> None:
+def test_faults_lists_every_fault_of_the_table(capfd: pytest.CaptureFixture[str]) -> None:
+    """``rehab faults`` runs ``python -m benchmarks.faults`` as its own process."""
     from server.cli import main as rehab
 
     assert rehab(["faults", "--list"]) == 0
-    out = capsys.readouterr().out
+    out = capfd.readouterr().out
     names = [line.split()[0] for line in out.splitlines()]
     for name in ("baseline", "server-kill-20s", "pg-terminated", "pg-gone", "flood", "replays"):
         assert name in names
@@ -318,12 +319,12 @@ def test_faults_lists_every_fault_of_the_table(capsys: pytest.CaptureFixture[str
     ],
 )
 def test_faults_refuses_what_it_cannot_run(
-    capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+    capfd: pytest.CaptureFixture[str], argv: list[str], message: str
 ) -> None:
     from server.cli import main as rehab
 
-    assert rehab(["faults", *argv]) == 2  # refused before any process starts
-    out, err = capsys.readouterr()
+    assert rehab(["faults", *argv]) == 2  # refused before any fault's process starts
+    out, err = capfd.readouterr()
     assert out == "" and message in err and "Traceback" not in err
 
 
