@@ -37,6 +37,7 @@ from server.errors import (
 )
 from server.ops.guard import RequestGuard
 from server.settings import Settings, get_settings
+from server.static import precompressed
 
 log = logging.getLogger("rehab.server")
 
@@ -186,9 +187,10 @@ def _swagger(app: FastAPI, web_dir: str = "") -> None:
     built = dist_dir(web_dir) / "swagger"
 
     @app.get("/docs/assets/{rel:path}", include_in_schema=False)
-    async def docs_asset(rel: str) -> FileResponse:
-        """A file of Swagger UI (a 404 until the dashboard is built, or for any other path)."""
-        return FileResponse(inside(built, rel), headers={"Cache-Control": "no-cache"})
+    async def docs_asset(rel: str, request: Request) -> FileResponse:
+        """A file of Swagger UI (a 404 until the dashboard is built, or for any other path),
+        precompressed when accepted."""
+        return precompressed(inside(built, rel), request, {"Cache-Control": "no-cache"})
 
     @app.get("/docs", include_in_schema=False)
     async def docs() -> Response:

@@ -13,7 +13,9 @@ dependency), and serving it from the server's own origin.
 - :data:`router` serves ``/assets/*`` (hashed, cached for a year), ``/redoc`` (ReDoc from the
   local ``redoc`` bundle copied into the build) and every other ``GET`` that is not an API
   path with ``index.html`` (single-page-app fallback, never cached), with a
-  Content-Security-Policy that forbids any request leaving the origin.
+  Content-Security-Policy that forbids any request leaving the origin. Files are sent
+  precompressed (Brotli or gzip, written by the build) where the browser accepts it
+  (:mod:`server.static`).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from controller.protocol import messages as m
 from controller.protocol import telemetry as tm
 from server.errors import DomainError
 from server.glossary import as_json
+from server.static import precompressed
 
 log = logging.getLogger("rehab.server.web")
 
@@ -207,7 +210,7 @@ def _page(request: Request) -> Response:
     headers = {"Cache-Control": "no-cache", "Content-Security-Policy": CSP}
     if not index.is_file():
         return HTMLResponse(_NOT_BUILT, status_code=503, headers=headers)
-    return FileResponse(index, media_type="text/html", headers=headers)
+    return precompressed(index, request, headers, media_type="text/html")
 
 
 def inside(base: Path, rel: str) -> Path:
@@ -220,9 +223,10 @@ def inside(base: Path, rel: str) -> Path:
 
 @router.get("/assets/{rel:path}")
 def asset(rel: str, request: Request) -> FileResponse:
-    """A built, content-hashed asset (cached for a year)."""
+    """A built, content-hashed asset (cached for a year), precompressed when accepted."""
     path = inside(_dist(request) / "assets", rel)
-    return FileResponse(path, headers={"Cache-Control": "public, max-age=31536000, immutable"})
+    immutable = {"Cache-Control": "public, max-age=31536000, immutable"}
+    return precompressed(path, request, immutable)
 
 
 @router.get("/redoc")
@@ -238,9 +242,8 @@ def redoc() -> HTMLResponse:
 
 @router.get("/redoc/{rel:path}")
 def redoc_asset(rel: str, request: Request) -> FileResponse:
-    return FileResponse(
-        inside(_dist(request) / "redoc", rel), headers={"Cache-Control": "no-cache"}
-    )
+    path = inside(_dist(request) / "redoc", rel)
+    return precompressed(path, request, {"Cache-Control": "no-cache"})
 
 
 @router.get("/favicon.svg")
