@@ -2,7 +2,7 @@
 // stream. No patient names or notes appear here (the API strips them for engineers too).
 import { useEffect, useRef, useState } from "preact/hooks";
 import { api, data, type Rig } from "../api";
-import { emergencyStop, useRigs } from "../main";
+import { emergencyStop, useRigs } from "../rigs";
 import { ErrorBox, busyWords, fmtDate, useLoad } from "../ui";
 import type { LivePayload } from "../live";
 

@@ -7,7 +7,7 @@ import { ApiError, api, data, type Regions, type SessionDetail } from "../api";
 import { AhSlider } from "../ahslider";
 import { Chart } from "../chart";
 import { Ring, type LivePayload } from "../live";
-import { bindEstopKey, stopCause, useRigs } from "../main";
+import { bindEstopKey, stopCause, useRigs } from "../rigs";
 import { A_H_MAX_CM, REGION_BANDS, REGION_COLOURS, REGION_MEANING, REGION_NAMES, cm, parseAhCm, regionColour, regionName } from "../regions";
 import { ErrorBox, Loading, inView, useLoad } from "../ui";
 import { PatientScreen } from "../display/pairing";

@@ -2,7 +2,7 @@
 // exercise (drawn to scale in the workspace), start; a created session can be cancelled.
 import { useState } from "preact/hooks";
 import { api, data, type Session } from "../api";
-import { useRigs } from "../main";
+import { useRigs } from "../rigs";
 import { navigate } from "../router";
 import { ErrorBox, Loading, busyWords, inView, useLoad } from "../ui";
 import { Workspace, pathPoints, type ExerciseForm } from "../workspace";

@@ -2,7 +2,7 @@
 // (share of time in the free band, H-DR) come from the sessions list.
 import { useMemo, useState } from "preact/hooks";
 import { ApiError, api, data, type Patient, type Session, type Stage } from "../api";
-import { useRigs } from "../main";
+import { useRigs } from "../rigs";
 import { navigate } from "../router";
 import { cm } from "../regions";
 import { ErrorBox, Loading, PATIENT_ROLES, fmtDate, inView, roleHint, useLoad } from "../ui";
