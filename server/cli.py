@@ -317,7 +317,8 @@ def _cmd_web_build(args: argparse.Namespace) -> int:
 
 
 def _cmd_web_client(args: argparse.Namespace) -> int:
-    from server.web import WEB_ROOT, BuildError, generate_client
+    from server.web import WEB_ROOT, BuildError
+    from server.webclient import generate_client
 
     try:
         out = generate_client(WEB_ROOT)

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from server.web import WEB_ROOT, generate_client, install_if_needed, run_node, stale_reason
+from server.web import WEB_ROOT, install_if_needed, run_node, stale_reason
+from server.webclient import generate_client
 
 
 def test_the_generated_client_matches_the_server(tmp_path: Path) -> None:
