@@ -316,6 +316,16 @@ def _cmd_web_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_web_check(args: argparse.Namespace) -> int:
+    from server.web import WEB_ROOT, BuildError, check
+
+    try:
+        check(WEB_ROOT)
+    except BuildError as exc:
+        raise CommandError(str(exc)) from exc
+    return 0
+
+
 def _cmd_web_client(args: argparse.Namespace) -> int:
     from server.web import WEB_ROOT, BuildError
     from server.webclient import generate_client
@@ -465,6 +475,10 @@ def build_parser() -> argparse.ArgumentParser:
         "client", help="regenerate web/src/api/schema.d.ts from the server's OpenAPI document"
     )
     p.set_defaults(func=_cmd_web_client)
+    p = web_sub.add_parser(
+        "check", help="the dashboard's static checks: types (tsc) and unit tests (Vitest)"
+    )
+    p.set_defaults(func=_cmd_web_check)
 
     p = sub.add_parser(
         "faults",

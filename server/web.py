@@ -139,6 +139,26 @@ def install_if_needed(root: Path = WEB_ROOT, say: Callable[[str], None] = print)
     npm(["ci", "--no-audit", "--no-fund", "--loglevel=error"], root)
 
 
+#: The dashboard's static checks, in the order ``rehab web check`` runs them: each a name and
+#: the script (under ``node_modules``) with its arguments.
+CHECKS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("types (tsc --noEmit)", ("typescript/bin/tsc", "--noEmit", "-p", ".")),
+    ("unit tests (Vitest)", ("vitest/vitest.mjs", "run")),
+)
+
+
+def check(root: Path = WEB_ROOT, say: Callable[[str], None] = print) -> None:
+    """Run every one of :data:`CHECKS` in ``root`` (installing packages first if needed);
+    :class:`BuildError` names the first that fails."""
+    install_if_needed(root, say)
+    for name, (script, *args) in CHECKS:
+        say(f"dashboard {name}")
+        try:
+            run_node([str(root / "node_modules" / script), *args], root)
+        except BuildError as exc:
+            raise BuildError(f"the dashboard's {name} failed ({exc})") from exc
+
+
 def build(root: Path = WEB_ROOT, say: Callable[[str], None] = print) -> Path:
     """Build ``root/dist`` (installing packages first if needed); its path."""
     if not (root / "package.json").is_file():

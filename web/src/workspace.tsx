@@ -1,13 +1,7 @@
 // The exercise drawn to scale inside the rig's reachable workspace (SVG, metres → px).
-export type ExerciseForm = {
-  kind: "circle" | "ellipse" | "line" | "figure8";
-  center: [number, number];
-  size: [number, number];
-  angle: number;
-  period: number;
-  repetitions: number | null;
-  duration: number | null;
-};
+import { pathPoints, type ExerciseForm } from "./exercise";
+
+export type { ExerciseForm };
 
 /** Runs of equal colour: [first index, end index (exclusive), colour]. */
 function runs(colours: string[]): [number, number, string][] {
@@ -43,26 +37,6 @@ function byColour(
   return [...parts].map(([colour, d]) => [colour, d.join("")]);
 }
 
-/** Points (m) of one repetition of the exercise path. */
-export function pathPoints(ex: ExerciseForm, n = 200): [number, number][] {
-  const [cx, cy] = ex.center;
-  const [a, b] = ex.size;
-  const out: [number, number][] = [];
-  const ca = Math.cos(ex.angle);
-  const sa = Math.sin(ex.angle);
-  for (let i = 0; i <= n; i++) {
-    const phi = (2 * Math.PI * i) / n;
-    let x: number;
-    let y: number;
-    if (ex.kind === "circle") [x, y] = [a * Math.cos(phi), a * Math.sin(phi)];
-    else if (ex.kind === "ellipse") [x, y] = [a * Math.cos(phi), b * Math.sin(phi)];
-    else if (ex.kind === "line") [x, y] = [a * Math.cos(phi), 0];
-    else [x, y] = [(a / 2) * Math.sin(phi), (b / 2) * Math.sin(2 * phi)];
-    if (ex.kind !== "circle" && ex.kind !== "figure8") [x, y] = [x * ca - y * sa, x * sa + y * ca];
-    out.push([cx + x, cy + y]);
-  }
-  return out;
-}
 
 export function Workspace({
   exercise,

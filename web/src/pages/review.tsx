@@ -9,6 +9,7 @@ import { Chart, type Band, type Mark } from "../chart";
 import { REGION_BANDS, REGION_COLOURS, REGION_NAMES, cm, regionColour } from "../regions";
 import { ErrorBox, Loading, fmtDate, fmtDuration, useLoad } from "../ui";
 import { Workspace, type ExerciseForm } from "../workspace";
+import { after, bandSteps, before, type BandStep, type ParamChange, type Radii } from "../changes";
 import { Exports, StopRecords, WhatIfCard } from "./insight";
 import { ViewerFrame } from "./live";
 
@@ -124,15 +125,6 @@ function Notes({ sessionId }: { sessionId: string }) {
   );
 }
 
-type ParamChange = Schemas["ParamChangeOut"];
-type Radii = { a_h: number; a_i: number; a_r: number; a_t: number };
-/** The radii (m) in force from ``from`` (s from the session's first sample) on; ``null`` where
- * the page cannot tell them. */
-export type BandStep = { from: number; radii: Radii | null };
-
-const before = (c: ParamChange) => (c.params.before ?? {}) as Record<string, unknown>;
-const after = (c: ParamChange) => (c.params.after ?? {}) as Record<string, unknown>;
-
 /** a_h (m) at the start when a live change moved it, else ``null``: the session's params
  * follow its live changes, so the starting value is the first such change's "before". */
 function startAhOf(s: SessionDetail): number | null {
@@ -165,39 +157,6 @@ function bandWords(c: ParamChange): string {
   if (!b || !a) return "";
   const moved = (["a_r", "a_t"] as const).filter((k) => Math.abs(a[k] - b[k]) >= 0.0005);
   return moved.map((k) => `${k} ${(b[k] * 100).toFixed(1)} → ${cm(a[k])}`).join(", ");
-}
-
-/** Parameters the radii depend on (controller/law/constants.py ``derive``). */
-const RADII_INPUTS = ["a_h", "a", "p", "h_t", "a_r_reading"];
-
-/** The bands over the session as steps, from the radii at its end (``end``, m) and its live
- * ``changes`` (rig time, s; ``t0`` the first sample's), each undone newest first. Each change
- * carries the radii before and after it (the server's, from the full parameters); for one
- * that does not, a change of a_h alone keeps ``a_i² − a_h²``, ``a_r² − a_h²`` (ln 3 / a,
- * ln(1/p) / a) and ``a_t − a_r`` (h_t), and before a change of a, p or h_t the radii are
- * unknown here (``null``). */
-export function bandSteps(changes: ParamChange[], end: Radii, t0: number): BandStep[] {
-  const steps: BandStep[] = [];
-  let cur: Radii | null = end;
-  for (const c of [...changes].reverse()) {
-    steps.unshift({ from: Math.max(0, c.t - t0), radii: (c.radii_after as Radii | null | undefined) ?? cur });
-    if (c.radii_before) {
-      cur = c.radii_before as Radii;
-      continue;
-    }
-    const moved = Object.keys(after(c)).filter((k) => RADII_INPUTS.includes(k));
-    if (!cur || !moved.length) continue;
-    const b = before(c).a_h;
-    if (moved.some((k) => k !== "a_h") || typeof b !== "number") {
-      cur = null;
-      continue;
-    }
-    const r: Radii = cur;
-    const shift = (x: number) => Math.sqrt(Math.max(0, x * x - r.a_h * r.a_h + b * b));
-    cur = { a_h: b, a_i: shift(r.a_i), a_r: shift(r.a_r), a_t: shift(r.a_r) + (r.a_t - r.a_r) };
-  }
-  steps.unshift({ from: 0, radii: cur });
-  return steps;
 }
 
 /** The distance chart's shading (cm): H-DR, R-DR and the safety stop beyond a_r, one set per

@@ -1,0 +1,150 @@
+// An exercise as the new-session form describes it: the path's points and peak speed, the
+// fields' checks against the limits the server and the rig apply, and a refusal in the
+// page's words. Pure functions (no Preact), unit-tested in exercise.test.ts.
+import { EXERCISE_LIMITS } from "./api/constants";
+
+export type ExerciseForm = {
+  kind: "circle" | "ellipse" | "line" | "figure8";
+  center: [number, number];
+  size: [number, number];
+  angle: number;
+  period: number;
+  repetitions: number | null;
+  duration: number | null;
+};
+
+/** Points (m) of one repetition of the exercise path. */
+export function pathPoints(ex: ExerciseForm, n = 200): [number, number][] {
+  const [cx, cy] = ex.center;
+  const [a, b] = ex.size;
+  const out: [number, number][] = [];
+  const ca = Math.cos(ex.angle);
+  const sa = Math.sin(ex.angle);
+  for (let i = 0; i <= n; i++) {
+    const phi = (2 * Math.PI * i) / n;
+    let x: number;
+    let y: number;
+    if (ex.kind === "circle") [x, y] = [a * Math.cos(phi), a * Math.sin(phi)];
+    else if (ex.kind === "ellipse") [x, y] = [a * Math.cos(phi), b * Math.sin(phi)];
+    else if (ex.kind === "line") [x, y] = [a * Math.cos(phi), 0];
+    else [x, y] = [(a / 2) * Math.sin(phi), (b / 2) * Math.sin(2 * phi)];
+    if (ex.kind !== "circle" && ex.kind !== "figure8") [x, y] = [x * ca - y * sa, x * sa + y * ca];
+    out.push([cx + x, cy + y]);
+  }
+  return out;
+}
+
+// The limits the server and the rig apply (controller/protocol/messages.py, Exercise and
+// exercise_problem, generated into api/constants.ts; the rig checks the path against its
+// arm with the patient's a_t).
+export const PERIOD_S = EXERCISE_LIMITS.period_s;
+export const REPETITIONS = EXERCISE_LIMITS.repetitions;
+export const DURATION_S = EXERCISE_LIMITS.duration_s;
+export const LONGEST_S = EXERCISE_LIMITS.longest_session_s;
+export const MAX_SPEED_CM_S = Math.round(EXERCISE_LIMITS.max_path_speed_m_s * 100);
+export const SIZE_MAX_CM = Math.round(EXERCISE_LIMITS.max_coordinate_m * 100);
+
+/** The exercise fields as typed (cm, °, s, min): checked before anything is sent. */
+export type Fields = { size0: string; size1: string; cx: string; cy: string; angle: string; period: string; repetitions: string; minutes: string };
+export type Limit = "open" | "repetitions" | "duration";
+export type Problem = { field: keyof Fields | "path"; text: string };
+
+/** `text` as a number, or null (empty, letters); a decimal comma is accepted. */
+export function numberOf(text: string): number | null {
+  const t = text.trim().replace(",", ".");
+  return t !== "" && Number.isFinite(Number(t)) ? Number(t) : null;
+}
+
+/** The hand's peak speed on the path (cm/s): ω · max‖p'(φ)‖, as the rig computes it. */
+export function peakSpeedCmS(ex: ExerciseForm): number {
+  const [a, b] = ex.size;
+  let most = 0;
+  for (let i = 0; i < 720; i++) {
+    const phi = (2 * Math.PI * i) / 720;
+    const [dx, dy] =
+      ex.kind === "circle" ? [a, 0] : ex.kind === "ellipse" ? [a * Math.sin(phi), b * Math.cos(phi)] : ex.kind === "line" ? [a * Math.sin(phi), 0] : [(a / 2) * Math.cos(phi), b * Math.cos(2 * phi)];
+    most = Math.max(most, Math.hypot(dx, dy));
+  }
+  return ((2 * Math.PI) / ex.period) * most * 100;
+}
+
+/** The farthest any point of the path lies outside the ring [lo, hi] m around `base` (m; ≤ 0 inside). */
+export function outsideRing(ex: ExerciseForm, base: [number, number], lo: number, hi: number): number {
+  let worst = -Infinity;
+  for (const [x, y] of pathPoints(ex, 720)) {
+    const r = Math.hypot(x - base[0], y - base[1]);
+    worst = Math.max(worst, r - hi, lo - r);
+  }
+  return worst;
+}
+
+const within = (v: number | null, [lo, hi]: readonly [number, number]) => v !== null && v >= lo && v <= hi;
+
+/** The exercise the fields describe (m, rad, s) and what is wrong with them, in the page's units. */
+export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limit, ring: { base: [number, number]; lo: number; hi: number }): { exercise: ExerciseForm | null; problems: Problem[] } {
+  const problems: Problem[] = [];
+  const sizeName = kind === "circle" ? "Radius" : kind === "line" ? "Half-length" : kind === "ellipse" ? "Semi-axis x" : "Width";
+  const twoSizes = kind === "ellipse" || kind === "figure8";
+  const size = (field: "size0" | "size1", name: string) => {
+    const v = numberOf(f[field]);
+    if (v === null || v <= 0) problems.push({ field, text: `${name} must be a number of centimetres above 0.` });
+    else if (v > SIZE_MAX_CM) problems.push({ field, text: `${name} must be at most ${SIZE_MAX_CM} cm.` });
+    return v ?? 0;
+  };
+  const s0 = size("size0", sizeName);
+  const s1 = twoSizes ? size("size1", kind === "ellipse" ? "Semi-axis y" : "Height") : s0;
+  const cx = numberOf(f.cx);
+  const cy = numberOf(f.cy);
+  if (cx === null || Math.abs(cx) > SIZE_MAX_CM) problems.push({ field: "cx", text: `Centre x must be a number of centimetres from −${SIZE_MAX_CM} to ${SIZE_MAX_CM}.` });
+  if (cy === null || Math.abs(cy) > SIZE_MAX_CM) problems.push({ field: "cy", text: `Centre y must be a number of centimetres from −${SIZE_MAX_CM} to ${SIZE_MAX_CM}.` });
+  const angle = kind === "ellipse" || kind === "line" ? numberOf(f.angle) : 0;
+  if (!within(angle, [-180, 180])) problems.push({ field: "angle", text: "Angle must be from −180° to 180°." });
+  const period = numberOf(f.period);
+  if (!within(period, PERIOD_S)) problems.push({ field: "period", text: `Seconds per repetition must be from ${PERIOD_S[0]} to ${PERIOD_S[1]}.` });
+  const reps = numberOf(f.repetitions);
+  const minutes = numberOf(f.minutes);
+  if (limit === "repetitions") {
+    if (reps === null || !Number.isInteger(reps) || !within(reps, REPETITIONS)) problems.push({ field: "repetitions", text: `Repetitions must be a whole number from ${REPETITIONS[0]} to ${REPETITIONS[1]}.` });
+    else if (period !== null && within(period, PERIOD_S) && reps * period > LONGEST_S)
+      problems.push({ field: "repetitions", text: `${reps} repetitions of ${period} s last ${Math.round((reps * period) / 60)} min: a session lasts at most ${LONGEST_S / 60} min.` });
+  }
+  if (limit === "duration" && (minutes === null || !within(minutes * 60, DURATION_S)))
+    problems.push({ field: "minutes", text: `Duration must be from ${DURATION_S[0]} s (${(DURATION_S[0] / 60).toFixed(2)} min) to ${DURATION_S[1] / 60} min.` });
+  if (problems.some((p) => p.field !== "repetitions" && p.field !== "minutes")) return { exercise: null, problems };
+  const exercise: ExerciseForm = {
+    kind,
+    center: [cx! / 100, cy! / 100],
+    size: [s0 / 100, s1 / 100],
+    angle: ((angle ?? 0) * Math.PI) / 180,
+    period: period!,
+    repetitions: limit === "repetitions" ? reps : null,
+    duration: limit === "duration" && minutes !== null ? minutes * 60 : null,
+  };
+  const out = outsideRing(exercise, ring.base, ring.lo, ring.hi);
+  if (out > 0)
+    problems.push({ field: "path", text: `Part of the path is ${(out * 100).toFixed(1)} cm outside the green ring (${(ring.lo * 100).toFixed(0)} to ${(ring.hi * 100).toFixed(0)} cm from the base): move the centre or make the path smaller.` });
+  const speed = peakSpeedCmS(exercise);
+  if (speed > MAX_SPEED_CM_S)
+    problems.push({ field: "path", text: `Too fast: the hand would move at up to ${speed.toFixed(0)} cm/s; the rig allows ${MAX_SPEED_CM_S} cm/s. Make the path smaller or the seconds per repetition at least ${Math.ceil((exercise.period * speed) / MAX_SPEED_CM_S * 10) / 10}.` });
+  return { exercise, problems };
+}
+
+const cmOf = (m: string) => `${(Number(m) * 100).toFixed(1)} cm`;
+
+/** A refusal from the server or the rig in the page's words: cm, cm/s, the green ring. */
+export function inPageWords(message: string, ring: { lo: number; hi: number }): string {
+  const green = `Keep the whole path in the green ring, ${(ring.lo * 100).toFixed(0)} to ${(ring.hi * 100).toFixed(0)} cm from the base.`;
+  const rig = message.match(/^rig (\S+) refused the configuration: (.*)$/s);
+  const who = rig ? `${rig[1]} refused the exercise: ` : "";
+  let m = (rig ? rig[2] : message).replace(/^exercise: /, "").replace(/Value error, /g, "");
+  const out = m.match(/leaves the workspace .*?point \((-?[\d.]+), (-?[\d.]+)\) m is ([\d.]+) m from the base/);
+  const near = m.match(/comes within ([\d.]+) m of the (outer|inner|base)/);
+  const fast = m.match(/peak speed ([\d.e+-]+) m\/s exceeds ([\d.e+-]+) m\/s/);
+  if (out) m = `the path leaves what the arm can reach: the point (${cmOf(out[1])}, ${cmOf(out[2])}) is ${cmOf(out[3])} from the base. ${green}`;
+  else if (near) m = `the path comes within ${cmOf(near[1])} of where the arm is ${near[2] === "outer" ? "fully stretched" : "folded"}. ${green}`;
+  else if (fast) m = `too fast: the hand would move at up to ${(Number(fast[1]) * 100).toFixed(0)} cm/s; the rig allows ${(Number(fast[2]) * 100).toFixed(0)} cm/s. Make the path smaller or the seconds per repetition longer.`;
+  else if (/^period = /.test(m)) m = `seconds per repetition must be from ${PERIOD_S[0]} to ${PERIOD_S[1]}.`;
+  else if (/size must be positive/.test(m)) m = "the size of the path must be above 0 cm.";
+  else m = m.replace(/(-?\d+\.\d+) m\b/g, (_, v: string) => cmOf(v));
+  return who ? who + m : m.charAt(0).toUpperCase() + m.slice(1);
+}
