@@ -44,10 +44,61 @@ router = APIRouter(tags=["viewer"], include_in_schema=False)
 _CLIENT = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
 
 
+#: Runs first in viser's page. viser's client shows "Software WebGL rendering detected"
+#: (``BrowserWarning.tsx``) as a notification over the scene's top-left corner that stays
+#: until closed; a clinic's tablet without graphics acceleration always gets it. It is taken
+#: out before it is drawn (a MutationObserver's callback runs before the next paint), and the
+#: dashboard that frames the view is told once, to say it small beside the view
+#: (``web/src/pages/live.tsx`` ViewerFrame); opened on its own, the page says it in a line
+#: in its bottom corner. The observer stops once it has seen it, or after a minute.
+SOFTWARE_WEBGL_NOTE = """<script>(function () {
+  var TITLE = "Software WebGL rendering detected";
+  var observer = new MutationObserver(function (records) {
+    for (var i = 0; i < records.length; i++) {
+      var added = records[i].addedNodes;
+      for (var j = 0; j < added.length; j++) {
+        var node = added[j];
+        if (node.nodeType !== 1) continue;
+        var alerts = node.matches("[role=alert]") ? [node] : node.querySelectorAll("[role=alert]");
+        for (var k = 0; k < alerts.length; k++) {
+          if ((alerts[k].textContent || "").indexOf(TITLE) < 0) continue;
+          alerts[k].style.setProperty("display", "none", "important");
+          alerts[k].setAttribute("data-rehab-hidden", "software-webgl");
+          observer.disconnect();
+          tell();
+          return;
+        }
+      }
+    }
+  });
+  function tell() {
+    if (window.parent !== window) {
+      window.parent.postMessage({ rehab: "viewer-software-webgl" }, location.origin);
+      return;
+    }
+    var note = document.createElement("div");
+    note.setAttribute("data-rehab-note", "software-webgl");
+    note.textContent = "Drawn in software (no graphics acceleration): it may be slow.";
+    note.style.cssText = "position:fixed;right:6px;bottom:4px;z-index:1;font:12px system-ui," +
+      "sans-serif;color:#4b5563;background:rgba(255,255,255,0.8);padding:1px 6px;" +
+      "border-radius:4px;pointer-events:none";
+    document.body.appendChild(note);
+  }
+  observer.observe(document.documentElement, { childList: true, subtree: true });
+  setTimeout(function () { observer.disconnect(); }, 60000);
+})();</script>"""
+
+
+def with_software_note(page: bytes) -> bytes:
+    """viser's page with :data:`SOFTWARE_WEBGL_NOTE` first in its ``<head>``."""
+    head = page.index(b"<head>") + len(b"<head>")
+    return page[:head] + SOFTWARE_WEBGL_NOTE.encode() + page[head:]
+
+
 @lru_cache(maxsize=1)
 def _page() -> tuple[bytes, bytes, str]:
-    """viser's page, gzipped, and its entity tag."""
-    raw = _CLIENT.read_bytes()
+    """viser's page (:func:`with_software_note`), gzipped, and its entity tag."""
+    raw = with_software_note(_CLIENT.read_bytes())
     return raw, gzip.compress(raw, 6), '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
 
 

@@ -33,6 +33,18 @@ const EMPTY_BARS: uPlot.AlignedData = [[0, 1, 2, 3], [0, 0, 0, 0]];
 export function ViewerFrame({ src, title, startHidden = false }: { src: string; title: string; startHidden?: boolean }) {
   const [available, setAvailable] = useState<boolean | null>(null);
   const [shown, setShown] = useState(() => !startHidden && localStorage.getItem(VIEWER_PREF) === "on");
+  // The view's page says when this device draws it in software (server/viewer/router.py
+  // SOFTWARE_WEBGL_NOTE takes viser's notification off the scene): said once, here, small.
+  const frame = useRef<HTMLIFrameElement>(null);
+  const [software, setSoftware] = useState(false);
+  useEffect(() => {
+    const heard = (e: MessageEvent) => {
+      const said = e.data as { rehab?: string } | null;
+      if (e.origin === location.origin && e.source === frame.current?.contentWindow && said?.rehab === "viewer-software-webgl") setSoftware(true);
+    };
+    window.addEventListener("message", heard);
+    return () => window.removeEventListener("message", heard);
+  }, []);
   useEffect(() => {
     if (!shown) return;
     fetch(src, { method: "GET", credentials: "same-origin" })
@@ -54,6 +66,7 @@ export function ViewerFrame({ src, title, startHidden = false }: { src: string; 
   return (
     <div>
       <iframe
+        ref={frame}
         class="viewer"
         src={src}
         title={title}
@@ -63,6 +76,11 @@ export function ViewerFrame({ src, title, startHidden = false }: { src: string; 
           if (win) bindEstopKey(win);
         }}
       />
+      {software && (
+        <p class="muted viewer-note" data-testid="viewer-software">
+          This device draws the 3D view in software (no graphics acceleration): it may be slow. Hide it if the page lags.
+        </p>
+      )}
       {button}
     </div>
   );
