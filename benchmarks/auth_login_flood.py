@@ -27,11 +27,13 @@ from pathlib import Path
 import httpx
 import uvicorn
 from pydantic import SecretStr
+from sqlalchemy import delete
 
 from server import migrate
 from server.app import create_app
 from server.auth.service import create_user
 from server.auth.throttle import Backoff
+from server.auth.throttle_store import LoginThrottle
 from server.settings import Settings
 
 PASSWORD = "benchmark pass phrase one"
@@ -140,6 +142,9 @@ def main() -> None:
         # Phase 3: the flood's address block would answer everything with 429; start from a
         # fresh throttle (as after the flood is forgotten) to see one account's own backoff.
         app.state.login_guard = None
+        with app.state.db.writer() as db:  # the backoff is in the database (every replica's)
+            db.execute(delete(LoginThrottle))
+            db.commit()
         with httpx.Client(timeout=60.0) as own_browser:
             ok = own_browser.post(
                 f"{base}/api/auth/login", json={"username": "victim", "password": PASSWORD}

@@ -2,8 +2,10 @@
 
 from server.audit.models import AuditEntry
 from server.auth.models import ApiToken, LoginSession, User
+from server.auth.throttle_store import LoginThrottle
 from server.bridge.requests import BusRequest
 from server.db import Base
+from server.display.stored import DisplayPairing
 from server.patients.models import Patient
 from server.rigs.models import Rig
 from server.sessions.models import (
@@ -20,7 +22,9 @@ __all__ = [
     "AuditEntry",
     "Base",
     "BusRequest",
+    "DisplayPairing",
     "LoginSession",
+    "LoginThrottle",
     "Patient",
     "Rig",
     "SessionEvent",

@@ -57,7 +57,7 @@ def _guard(request: Request) -> service.LoginGuard:
     state = request.app.state
     guard: service.LoginGuard | None = getattr(state, "login_guard", None)
     if guard is None:
-        guard = state.login_guard = service.LoginGuard.of(state.settings)
+        guard = state.login_guard = service.LoginGuard.of(state.settings, state.db)
     return guard
 
 
@@ -109,7 +109,8 @@ async def login(body: Login, request: Request, response: Response) -> LoginOut:
     guard, address = _guard(request), _client(request)
     key = service.device_key(secret, body.username, request.cookies.get(DEVICE_COOKIE))
     key = key or guard.account_key(body.username)
-    _refuse_if_throttled(guard, key, address)
+    # The throttle may be in the database (every replica's): read and written off the loop.
+    await run_in_threadpool(_refuse_if_throttled, guard, key, address)
     database: Database = request.app.state.db
 
     def attempt() -> tuple[LoginOut, str] | None:
@@ -132,14 +133,15 @@ async def login(body: Login, request: Request, response: Response) -> LoginOut:
     async with _gate(request):
         # Again: the failures of the attempts queued before this one count, so a flood of
         # simultaneous guesses is cut off at the free allowance, not after it has all run.
-        _refuse_if_throttled(guard, key, address)
+        await run_in_threadpool(_refuse_if_throttled, guard, key, address)
         result = await run_in_threadpool(attempt)
-        block = guard.failed(key, address) if result is None else 0.0  # before the next turn
+        # Counted before the next turn.
+        block = await run_in_threadpool(guard.failed, key, address) if result is None else 0.0
     if result is None:
         LOGIN_FAILURES.inc()
         await run_in_threadpool(_audit_failure, request, body.username, address, block)
         raise DomainError(401, "wrong username or password", type=BAD_CREDENTIALS)
-    guard.succeeded(key)
+    await run_in_threadpool(guard.succeeded, key)
     out, raw = result
     _set_session_cookies(response, settings, raw, out.csrf_token, body.username)
     return out

@@ -23,7 +23,8 @@ from sqlalchemy.orm import Session
 from server.auth.models import ApiToken, LoginSession, Role, User
 from server.auth.passwords import problem_with
 from server.auth.throttle import Backoff, TokenBucket
-from server.db import utcnow
+from server.auth.throttle_store import StoredBackoff
+from server.db import Database, utcnow
 from server.errors import SESSION_EXPIRED, DomainError, conflict, invalid
 from server.ops.metrics import SESSIONS_ENDED
 from server.settings import Settings
@@ -242,14 +243,16 @@ class LoginGuard:
     audit: TokenBucket
 
     @classmethod
-    def of(cls, settings: Settings) -> LoginGuard:
+    def of(cls, settings: Settings, db: Database | None = None) -> LoginGuard:
+        """The throttle of an app: its backoff in ``db`` (every replica shares it,
+        ``server.auth.throttle_store``), or in this process's memory without one."""
+
         def backoff(free: int) -> Backoff:
-            return Backoff(
-                free=free,
-                base_s=settings.login_backoff_base_s,
-                max_s=settings.login_backoff_max_s,
-                forget_s=settings.login_forget_s,
-            )
+            base, most = settings.login_backoff_base_s, settings.login_backoff_max_s
+            forget = settings.login_forget_s
+            if db is not None:
+                return StoredBackoff(db, free=free, base_s=base, max_s=most, forget_s=forget)
+            return Backoff(free=free, base_s=base, max_s=most, forget_s=forget)
 
         return cls(
             accounts=backoff(settings.login_free_failures_account),

@@ -6,11 +6,11 @@ capability token and a short pairing code. The token is an HMAC-SHA256, under th
 secret key, of ``{kind: "display", rig, pairing, expiry}``; it is accepted by one route
 only, ``GET /api/display/{rig_id}/stream`` of its own rig, and only while its pairing is
 live: unpairing (``DELETE /api/display/{rig_id}/pair``) ends every pairing of the rig at
-once, and a restarted server knows no pairing (the screen asks to be paired again, never
-shows anything on an old token). The code (8 characters, 10 minutes, used once) is typed on
-the screen's own browser and exchanged for the token (``POST /api/display/claim``), so a TV
-can be paired without a link. Every other route ignores the token: it names no user, so
-anything that needs a sign-in answers 401.
+once. The server keeps its pairings in the database (``server.display.stored``), so every
+API replica knows them; :class:`Pairings` here keeps them in memory. The code (8 characters,
+10 minutes, used once) is typed on the screen's own browser and exchanged for the token
+(``POST /api/display/claim``), so a TV can be paired without a link. Every other route
+ignores the token: it names no user, so anything that needs a sign-in answers 401.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
+
+from sqlalchemy.orm import Session
 
 from server.auth.signed import UnsignedError, sign, unsign
 from server.errors import DomainError
@@ -109,7 +111,10 @@ class Pairing:
 
 @dataclass
 class Pairings:
-    """The live pairings of one app (in memory: a restart unpairs every screen)."""
+    """The live pairings of one process, in memory (a restart unpairs every screen); the
+    server keeps them in its database instead (``server.display.stored.StoredPairings``,
+    whose ``within`` is the request's unit of work: a change there commits with its audit
+    row, and on SQLite under the write lock that unit already holds)."""
 
     secret: str
     _by_id: dict[str, Pairing] = field(default_factory=dict)
@@ -117,13 +122,25 @@ class Pairings:
     _failures: list[float] = field(default_factory=list)
 
     def pair(
-        self, rig: str, by: str, lifetime_s: float = LIFETIME_S, now: float | None = None
+        self,
+        rig: str,
+        by: str,
+        lifetime_s: float = LIFETIME_S,
+        now: float | None = None,
+        within: Session | None = None,
     ) -> tuple[Pairing, str]:
         """A new pairing of ``rig`` and its token."""
         t = time.time() if now is None else now
         self._expire(t)
+        pairing = self._new(rig, by, lifetime_s, t)
+        with self._lock:
+            self._by_id[pairing.id] = pairing
+        return pairing, issue(self.secret, rig, pairing.id, pairing.expires)
+
+    @staticmethod
+    def _new(rig: str, by: str, lifetime_s: float, t: float) -> Pairing:
         code = "".join(secrets.choice(_ALPHABET) for _ in range(CODE_LENGTH))
-        pairing = Pairing(
+        return Pairing(
             id=secrets.token_urlsafe(12),
             rig=rig,
             by=by,
@@ -131,18 +148,15 @@ class Pairings:
             code=code,
             code_expires=t + min(CODE_LIFETIME_S, lifetime_s),
         )
-        with self._lock:
-            self._by_id[pairing.id] = pairing
-        return pairing, issue(self.secret, rig, pairing.id, pairing.expires)
 
-    def claim(self, code: str, now: float | None = None) -> tuple[Pairing, str]:
+    def claim(
+        self, code: str, now: float | None = None, within: Session | None = None
+    ) -> tuple[Pairing, str]:
         """The pairing and token of a pairing ``code`` (once), or 404/429 in words."""
         t = time.time() if now is None else now
-        wanted = code.strip().upper().replace("-", "").replace(" ", "")
+        wanted = normal_code(code)
+        self._refuse_if_guessing(t)
         with self._lock:
-            self._failures = [f for f in self._failures if t - f < 60.0]
-            if len(self._failures) >= CLAIM_FAILURES_PER_MIN:
-                raise DomainError(429, "too many wrong pairing codes: wait a minute")
             for p in self._by_id.values():
                 if (
                     not p.claimed
@@ -151,8 +165,20 @@ class Pairings:
                 ):
                     p.claimed = True
                     return p, issue(self.secret, p.rig, p.id, p.expires)
+        raise self._wrong_code(t)
+
+    def _refuse_if_guessing(self, t: float) -> None:
+        """429 once :data:`CLAIM_FAILURES_PER_MIN` wrong codes came in the last minute."""
+        with self._lock:
+            self._failures = [f for f in self._failures if t - f < 60.0]
+            if len(self._failures) >= CLAIM_FAILURES_PER_MIN:
+                raise DomainError(429, "too many wrong pairing codes: wait a minute")
+
+    def _wrong_code(self, t: float) -> DomainError:
+        """Count a wrong code; the 404 to answer."""
+        with self._lock:
             self._failures.append(t)
-        raise DomainError(
+        return DomainError(
             404, "no screen waits for this code (mistyped, used or older than 10 minutes)"
         )
 
@@ -162,12 +188,16 @@ class Pairings:
         p = self._by_id.get(pairing_id)
         return p is not None and p.rig == rig and t < p.expires
 
+    async def alive(self, pairing_id: str, rig: str, now: float | None = None) -> bool:
+        """:meth:`live`, from the event loop (never blocked on a database read)."""
+        return self.live(pairing_id, rig, now)
+
     def of_rig(self, rig: str, now: float | None = None) -> list[Pairing]:
         self._expire(time.time() if now is None else now)
         with self._lock:
             return [p for p in self._by_id.values() if p.rig == rig]
 
-    def unpair(self, rig: str) -> list[Pairing]:
+    def unpair(self, rig: str, within: Session | None = None) -> list[Pairing]:
         """End every pairing of ``rig``; the pairings ended."""
         with self._lock:
             gone = [p for p in self._by_id.values() if p.rig == rig]
@@ -179,3 +209,8 @@ class Pairings:
         with self._lock:
             for key in [k for k, p in self._by_id.items() if p.expires <= now]:
                 del self._by_id[key]
+
+
+def normal_code(code: str) -> str:
+    """A typed pairing code as issued: upper case, without spaces and the dash."""
+    return code.strip().upper().replace("-", "").replace(" ", "")

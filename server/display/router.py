@@ -18,8 +18,14 @@ from server.audit.service import record
 from server.deps import DB, RigIdPath, Therapist
 from server.display.capability import HEADER, Pairings, verify
 from server.display.progress import Progress
+from server.display.stored import StoredPairings
 from server.errors import DomainError
+from server.rigs.models import Rig
 from server.sessions.models import TherapySession
+from server.sessions.router import state_of_flags
+from server.sessions.service import summary_samples
+from server.viewer.geometry import path_points
+from server.viewer.hub import radii_of
 
 router = APIRouter(prefix="/api/display", tags=["display"])
 
@@ -70,15 +76,13 @@ def pairings_of(request: Request) -> Pairings:
     """The app's pairings (made on first use, signed with the app's secret key)."""
     state = request.app.state
     pairings: Pairings | None = getattr(state, "display_pairings", None)
-    if pairings is None:
-        pairings = Pairings(state.settings.secret_key.get_secret_value())
+    if pairings is None:  # in the database: every API replica knows them (display/stored.py)
+        pairings = StoredPairings(state.settings.secret_key.get_secret_value(), db=state.db)
         state.display_pairings = pairings
     return pairings
 
 
 def _rig_known(request: Request, db: DB, rig_id: str) -> None:
-    from server.rigs.models import Rig
-
     bridge = request.app.state.bridge
     heard = bridge is not None and rig_id in bridge.live
     if not heard and db.get(Rig, rig_id) is None:
@@ -92,7 +96,7 @@ def pair(
     """Pair a screen facing the patient with ``rig_id``: a link (the capability after
     ``#``, never sent to the server as part of the address) and a pairing code. Audited."""
     _rig_known(request, db, rig_id)
-    p, token = pairings_of(request).pair(rig_id, user.username)
+    p, token = pairings_of(request).pair(rig_id, user.username, within=db)
     now = time.time()
     record(
         db,
@@ -131,7 +135,7 @@ def paired(rig_id: RigIdPath, request: Request, user: Therapist) -> PairedOut:
 def unpair(rig_id: RigIdPath, request: Request, user: Therapist, db: DB) -> UnpairOut:
     """Unpair every screen of ``rig_id``: their streams end within one tick and their
     capabilities are refused from then on. Audited."""
-    gone = pairings_of(request).unpair(rig_id)
+    gone = pairings_of(request).unpair(rig_id, within=db)
     record(
         db,
         user,
@@ -148,7 +152,7 @@ def unpair(rig_id: RigIdPath, request: Request, user: Therapist, db: DB) -> Unpa
 @router.post("/claim", response_model=ClaimOut)
 def claim(body: ClaimIn, request: Request, db: DB) -> ClaimOut:
     """A screen types its pairing code and gets its display-only capability. Audited."""
-    p, token = pairings_of(request).claim(body.code)
+    p, token = pairings_of(request).claim(body.code, within=db)
     record(
         db,
         None,
@@ -173,7 +177,7 @@ async def stream(rig_id: RigIdPath, request: Request) -> StreamingResponse:
     Nothing else of the patient or the session is sent."""
     claims = verify(pairings_of(request).secret, request.headers.get(HEADER, ""), rig_id)
     pairings = pairings_of(request)
-    if not pairings.live(claims.pairing, rig_id):
+    if not await pairings.alive(claims.pairing, rig_id):
         raise DomainError(401, "display capability refused: this screen was unpaired")
     return StreamingResponse(
         _events(request, pairings, claims.pairing, claims.expires, rig_id),
@@ -189,12 +193,10 @@ def _data(payload: dict[str, Any]) -> str:
 def _session_facts(request: Request, session_id: str) -> tuple[str, Any]:
     """The patient's first name and the session's stored 50 Hz samples (a screen opened
     mid-session counts the repetitions and time in the free band from the start)."""
-    from server.sessions import service
-
     with request.app.state.db.sessions() as db:
         row = db.get(TherapySession, session_id)
         name = row.patient.name if row is not None and row.patient is not None else ""
-        stored = service.summary_samples(db, session_id)
+        stored = summary_samples(db, session_id)
         db.rollback()
     return (name.split()[0] if name.split() else ""), stored
 
@@ -203,8 +205,6 @@ class _Follow:
     """The session a screen follows: its progress and what its scene was."""
 
     def __init__(self, session_id: str, status: Any, name: str, stored: Any) -> None:
-        from server.viewer.geometry import path_points
-
         self.session_id = session_id
         ex = status.exercise
         points, closed = path_points(ex)
@@ -219,8 +219,6 @@ class _Follow:
 
     def scene(self, status: Any) -> dict[str, Any] | None:
         """The scene message when the radii changed since the last one sent (else None)."""
-        from server.viewer.hub import radii_of
-
         a_h, a_r, a_t = radii_of(status.params)
         key = (round(a_h, 5), round(a_r, 5), round(a_t, 5))
         if key == self.scene_key:
@@ -252,8 +250,6 @@ async def _events(
     request: Request, pairings: Pairings, pairing: str, expires: float, rig_id: str
 ) -> AsyncIterator[str]:
     """The screen's stream: only what it draws, ending when the pairing does."""
-    from server.sessions.router import state_of_flags
-
     bridge = request.app.state.bridge
     follow: _Follow | None = None
     sampled: tuple[int, str] | None = None  # (seq, rig state) of the newest sample sent
@@ -261,7 +257,7 @@ async def _events(
     yield ": paired\n\n"
     while not await request.is_disconnected():
         now = time.time()
-        if not pairings.live(pairing, rig_id, now):
+        if not await pairings.alive(pairing, rig_id, now):
             kind = "expired" if now >= expires else "unpaired"
             yield _data({"type": kind})
             return

@@ -27,11 +27,12 @@ from hypothesis import HealthCheck, given, settings
 from pydantic import SecretStr
 from schemathesis.checks import not_a_server_error
 from schemathesis.python.asgi import ASGIClient
-from sqlalchemy import select, update
+from sqlalchemy import delete, select, update
 
 from server.app import create_app
 from server.auth.models import ApiToken, User
 from server.auth.service import create_api_token
+from server.auth.throttle_store import LoginThrottle
 from server.bootstrap import ensure_reference_data
 from server.db import Database
 from server.inputs import bad_character
@@ -639,7 +640,10 @@ def test_any_text_in_an_anonymous_login_is_a_clean_4xx(
     """Whatever text a stranger sends as a username or password (NUL, surrogates, C1
     controls, emoji, white space), the answer is 401, 422 or 429 with a problem body, never a
     5xx, on SQLite and PostgreSQL; and a 422 exactly when the text is not acceptable."""
-    app.state.login_guard = None  # a fresh throttle per example
+    app.state.login_guard = None  # a fresh throttle per example (its backoff is stored)
+    with app.state.db.writer() as db:
+        db.execute(delete(LoginThrottle))
+        db.commit()
     client = TestClient(app, raise_server_exceptions=False)
     body = json.dumps({"username": username, "password": password})
     response = client.post(
