@@ -9,7 +9,7 @@ from __future__ import annotations
 from datetime import timedelta
 
 import httpx
-from playwright.sync_api import Page, Request, expect
+from playwright.sync_api import Locator, Page, Request, expect
 from sqlalchemy import select
 
 from server.auth.models import ApiToken
@@ -33,8 +33,8 @@ def _me(stack: Stack, secret: str) -> httpx.Response:
     return httpx.get(stack.url("/api/auth/me"), headers={"Authorization": f"Bearer {secret}"})
 
 
-def _nav(page: Page) -> list[str]:
-    return page.get_by_role("navigation", name="Main").get_by_role("link").all_inner_texts()
+def _nav(page: Page) -> Locator:
+    return page.get_by_role("navigation", name="Main")
 
 
 def test_an_engineer_creates_copies_and_revokes_a_token(stack: Stack, tab: Page) -> None:
@@ -97,8 +97,8 @@ def test_an_admin_has_the_page_and_a_therapist_is_refused(stack: Stack, tab: Pag
         db.commit()
     sign_in(tab, stack.base, username="ada", path="/tokens")
     for width in each_width(tab):
-        assert "Tokens" in _nav(tab)
         expect(tab.get_by_role("heading", name="API tokens")).to_be_visible()
+        expect(_nav(tab).get_by_role("link", name="Tokens")).to_be_visible()
         expect(tab.get_by_test_id("tokens-none")).to_have_text("You have no tokens yet.")
         # The navigation of an admin (six links) still fits one row beside the buttons.
         fits = "document.documentElement.scrollWidth <= window.innerWidth"
@@ -120,7 +120,8 @@ def test_an_admin_has_the_page_and_a_therapist_is_refused(stack: Stack, tab: Pag
             "API tokens are for engineers and administrators. Your account's role (therapist) "
             "is not allowed to open it; ask an administrator."
         )
-        assert "Tokens" not in _nav(tab)
+        expect(_nav(tab).get_by_role("link", name="Rigs")).to_be_visible()  # drawn, and:
+        expect(_nav(tab).get_by_role("link", name="Tokens")).to_have_count(0)
         expect(tab.get_by_test_id("token-form")).to_have_count(0)
         screenshot(tab, f"tokens-therapist-refused-{width}")
     assert asked == []
