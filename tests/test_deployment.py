@@ -21,6 +21,8 @@ from typing import Any
 import pytest
 from compose_spec import PyCompose
 
+from server.bridge.shard import Shard, shard_of
+
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = (ROOT / "docker-compose.yml").read_text()
 DOCKERFILE = (ROOT / "Dockerfile").read_text()
@@ -31,26 +33,82 @@ def compose() -> dict[str, Any]:
     return parsed
 
 
+def _of_kind(kind: str) -> dict[str, dict[str, Any]]:
+    """The services whose name starts with ``kind`` (``api-``, ``ingest-``, ``controller-``)."""
+    return {name: s for name, s in compose()["services"].items() if name.startswith(kind)}
+
+
 def test_the_file_follows_the_compose_specification() -> None:
     services = compose()["services"]
-    assert set(services) == {"zenoh", "postgres", "migrate", "server", "controller-rig-1"}
+    assert set(services) == {
+        "zenoh", "postgres", "migrate", "api-1", "api-2", "ingest-0", "ingest-1",
+        "controller-rig-1", "controller-rig-4",
+    }  # fmt: skip
 
 
 def test_the_parts_are_wired_in_order() -> None:
     s = compose()["services"]
-    assert s["server"]["depends_on"]["migrate"]["condition"] == "service_completed_successfully"
     assert s["migrate"]["depends_on"]["postgres"]["condition"] == "service_healthy"
-    assert "tls/zenoh:7447" in s["server"]["environment"]["REHAB_ZENOH_CONNECT"]
-    assert "tls/zenoh:7447" in s["controller-rig-1"]["command"]
-    assert s["server"]["environment"]["REHAB_DATABASE_URL"].startswith("postgresql+psycopg://")
+    for name, service in {**_of_kind("api-"), **_of_kind("ingest-")}.items():
+        after = service["depends_on"]
+        assert after["migrate"]["condition"] == "service_completed_successfully", name
+        assert after["zenoh"]["condition"] == "service_started", name
+        assert "tls/zenoh:7447" in service["environment"]["REHAB_ZENOH_CONNECT"], name
+        url = service["environment"]["REHAB_DATABASE_URL"]
+        assert url.startswith("postgresql+psycopg://") and "@postgres:5432/" in url, name
+    for name, rig in _of_kind("controller-").items():
+        assert "tls/zenoh:7447" in rig["command"], name
     assert "--no-multicast-scouting" in s["zenoh"]["command"]
 
 
-def test_only_the_server_is_health_checked_on_readyz() -> None:
+def test_two_api_replicas_store_nothing_and_are_published_apart() -> None:
+    """The API tier: two replicas of one configuration (the same secret: a sign-in, a CSRF
+    token, a capability made by one is good on the other), neither storing telemetry, each
+    on a port of its own for the load balancer that fronts them (docs/scaling.md)."""
+    api = _of_kind("api-")
+    assert len(api) == 2
+    one, two = api.values()
+    for name, service in api.items():
+        assert service["command"][:2] == ["rehab", "server"], name
+        assert "--no-ingest" in service["command"], name
+        assert service["environment"]["REHAB_INGEST"] == "0", name
+        assert [p.split(":")[-1] for p in service["ports"]] == ["8000"], name
+    assert one["environment"] == two["environment"] and one["command"] == two["command"]
+    published = [p.split(":")[0] for s in api.values() for p in s["ports"]]
+    assert len(set(published)) == 2, published
+
+
+def _shard(service: dict[str, Any]) -> str:
+    command = service["command"]
+    assert command[:2] == ["rehab", "ingest"], command
+    return str(command[command.index("--shard") + 1])
+
+
+def test_each_ingest_shard_runs_once_and_each_has_a_rig() -> None:
+    """The ingest tier: shards 0/N … N-1/N, each exactly once (a shard run twice does its
+    rigs' work twice, stored once by the idempotent writes; a shard missing stores nothing
+    of its rigs), and the file's rigs spread over them."""
+    shards = [_shard(s) for s in _of_kind("ingest-").values()]
+    parsed = [Shard.parse(text) for text in shards]
+    n = int(shards[0].split("/")[1])
+    assert sorted(shards) == [f"{i}/{n}" for i in range(n)] and n == 2, shards
+    for name, service in _of_kind("ingest-").items():
+        assert service["healthcheck"] == {"disable": True}, name
+        assert "REHAB_SECRET_KEY" not in service["environment"], name  # it serves nothing
+        assert "REHAB_INGEST" not in service["environment"], name
+    rigs = [s["command"][s["command"].index("--rig") + 1] for s in _of_kind("controller-").values()]
+    assert sorted(rigs) == ["rig-1", "rig-4"]
+    for shard in parsed:
+        assert [r for r in rigs if shard.owns(r)], f"shard {shard} has no rig in the file"
+    assert sorted(shard_of(r, n) for r in rigs) == list(range(n))
+
+
+def test_only_the_api_is_health_checked_on_readyz() -> None:
     """The image's HEALTHCHECK asks /readyz; the services that serve no HTTP switch it off."""
     s = compose()["services"]
-    assert "/readyz" in " ".join(s["server"]["healthcheck"]["test"])
-    for name in ("migrate", "controller-rig-1"):
+    for name in _of_kind("api-"):
+        assert "/readyz" in " ".join(s[name]["healthcheck"]["test"]), name
+    for name in ("migrate", *_of_kind("ingest-"), *_of_kind("controller-")):
         assert s[name]["healthcheck"] == {"disable": True}, name
 
 
@@ -69,13 +127,18 @@ def _mounts(service: dict[str, Any]) -> dict[str, str]:
 
 def test_every_bus_process_mounts_only_its_own_certificates_read_only() -> None:
     s = compose()["services"]
-    router, server, rig = s["zenoh"], s["server"], s["controller-rig-1"]
+    router = s["zenoh"]
     assert router["command"][:2] == ["-c", "/pki/router.json5"]
     assert _mounts(router)["/pki"].endswith("/deploy/pki/router")
-    assert _mounts(server)["/pki"].endswith("/deploy/pki/server")
-    assert server["environment"]["REHAB_PKI_DIR"] == "/pki"
-    assert _mounts(rig)["/pki"].endswith("/deploy/pki/rig-1")
-    assert rig["command"][rig["command"].index("--pki") + 1] == "/pki"
+    for name, server in {**_of_kind("api-"), **_of_kind("ingest-")}.items():
+        assert _mounts(server)["/pki"].endswith("/deploy/pki/server"), name  # the server's
+        assert server["environment"]["REHAB_PKI_DIR"] == "/pki", name
+    for name, rig in _of_kind("controller-").items():
+        rig_id = rig["command"][rig["command"].index("--rig") + 1]
+        assert _mounts(rig)["/pki"].endswith(f"/deploy/pki/{rig_id}"), name
+        assert rig["command"][rig["command"].index("--pki") + 1] == "/pki"
+        assert f"rehab pki issue --rig {rig_id}" in COMPOSE, f"{rig_id}'s certificate"
+        assert rig_id in next(line for line in COMPOSE.splitlines() if "pki bundle" in line)
     assert "tcp/" not in COMPOSE.replace("# ", "")  # no plain-TCP endpoint anywhere
     assert "ca.key" not in COMPOSE
 
@@ -104,7 +167,8 @@ def test_the_router_configuration_the_file_expects_is_what_rehab_pki_bundle_writ
 
 def test_no_secret_is_written_in_the_file_and_images_are_pinned() -> None:
     s = compose()["services"]
-    assert s["server"]["environment"]["REHAB_SECRET_KEY"].startswith("${REHAB_SECRET_KEY:?")
+    for name in _of_kind("api-"):
+        assert s[name]["environment"]["REHAB_SECRET_KEY"].startswith("${REHAB_SECRET_KEY:?")
     assert s["postgres"]["environment"]["POSTGRES_PASSWORD"].startswith("${POSTGRES_PASSWORD:?")
     for name, service in s.items():
         image = service.get("image", "")
