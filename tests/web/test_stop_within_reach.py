@@ -190,6 +190,8 @@ class SlowStream:
         self.port = server.sockets[0].getsockname()[1]
         ready.set()
         self.loop.run_forever()
+        server.close()
+        self.loop.close()
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         up_reader, up_writer = await asyncio.open_connection(*self.target)
@@ -225,6 +227,16 @@ class SlowStream:
         await asyncio.gather(*tasks, return_exceptions=True)
 
     def close(self) -> None:
+        """End every connection's tasks, then the loop (no coroutine is left pending for the
+        garbage collector to finalise on a closed loop)."""
+
+        async def shutdown() -> None:
+            tasks = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+
+        asyncio.run_coroutine_threadsafe(shutdown(), self.loop).result(10.0)
         self.loop.call_soon_threadsafe(self.loop.stop)
 
 
