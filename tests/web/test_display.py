@@ -21,6 +21,7 @@ import numpy as np
 from PIL import Image
 from playwright.sync_api import Browser, BrowserContext, Page, ViewportSize, expect
 
+from controller.law import REGION_COLOURS
 from tests.runtime.conftest import free_port
 from tests.server.conftest import PASSWORD
 from tests.web.conftest import Stack, shot, sign_in, wait_until, watch_origin
@@ -119,14 +120,13 @@ class Relay:
 
 
 def _palette() -> tuple[list[str], str, float]:
-    """REGION_COLOURS of regions.ts, the screen's background and the corridor's mix."""
-    regions = (WEB / "regions.ts").read_text()
-    line = next(x for x in regions.splitlines() if "REGION_COLOURS" in x and "=" in x)
+    """The regions' colours (``controller.law.REGION_COLOURS``, generated into the dashboard),
+    the screen's background and the corridor's mix."""
     draw = (WEB / "display" / "draw.ts").read_text()
     background = re.search(r'BACKGROUND = "(#[0-9a-f]{6})"', draw)
     mix = re.search(r"CORRIDOR_MIX = ([0-9.]+)", draw)
     assert background and mix
-    return re.findall(r"#[0-9a-fA-F]{6}", line), background.group(1), float(mix.group(1))
+    return list(REGION_COLOURS), background.group(1), float(mix.group(1))
 
 
 def _rgb(h: str) -> tuple[int, int, int]:

@@ -14,6 +14,7 @@ from typing import Any
 import httpx
 from playwright.sync_api import Page, expect
 
+from controller.law import REGION_COLOURS
 from tests.server.conftest import PASSWORD
 from tests.web.conftest import Stack, shot, sign_in, wait_until, watch_origin
 
@@ -68,12 +69,9 @@ _REGION_PIXELS = """(hexes) => {
 
 
 def _palette() -> list[str]:
-    """``REGION_COLOURS`` of web/src/regions.ts (the dashboard's one palette)."""
-    import re
-
-    text = (Path(__file__).parents[2] / "web" / "src" / "regions.ts").read_text()
-    line = next(x for x in text.splitlines() if "REGION_COLOURS" in x and "=" in x)
-    return re.findall(r"#[0-9a-fA-F]{6}", line)
+    """The regions' colours by code (``controller.law.REGION_COLOURS``, the one palette the
+    dashboard's generated constants carry)."""
+    return list(REGION_COLOURS)
 
 
 def test_a_session_from_start_to_review(rig_stack: Stack, tab: Page) -> None:
