@@ -287,7 +287,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from controller.runtime.core import RuntimeLimits
+    from controller.runtime.limits import RuntimeLimits
     from controller.runtime.node import RigNode, simulated_rig
 
     if args.sim == bool(args.hardware):

@@ -340,7 +340,7 @@ def test_controller_watchdog_outside_its_range_exits_2(
 
 def test_controller_watchdog_parses_and_defaults_to_the_runtime_limit() -> None:
     from controller.cli import build_parser
-    from controller.runtime.core import RuntimeLimits
+    from controller.runtime.limits import RuntimeLimits
 
     args = build_parser().parse_args(["controller", "--rig", "rig-1", "--sim", "--watchdog", "2"])
     assert args.watchdog == 2.0

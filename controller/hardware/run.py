@@ -14,7 +14,7 @@ from controller.hardware.driver import CanopenRigDriver, hardware_rig
 from controller.hardware.rigfile import RigFile, load_rig_file
 from controller.hardware.twin.bench import HilBench
 from controller.hardware.twin.host import BenchProcess
-from controller.runtime.core import RuntimeLimits
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.rig import HardwareRig
 
 #: How long a read waits for the bench's simulated drives to answer a SYNC (s): they share

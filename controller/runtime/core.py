@@ -64,8 +64,11 @@ from controller.protocol.messages import (
     Event,
     Exercise,
 )
+from controller.runtime.braking import Brake
 from controller.runtime.exercise import ExercisePlan, check_exercise
+from controller.runtime.fade import SMOOTHSTEP_SLOPE, Blend
 from controller.runtime.frames import FrameRing, SessionJournal
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.recorder import Recorder
 from controller.runtime.rig import Rig, RigReading
 from controller.runtime.session_step import session_step
@@ -80,116 +83,6 @@ class State(StrEnum):
     ESTOP = "estop"
 
 
-@dataclass(frozen=True)
-class RuntimeLimits:
-    """Limits the runtime enforces on its own, whatever the law or the server says.
-
-    torque : N·m per joint, clipped on every write.
-    speed : m/s of the hand; above it, a safety stop.
-    force : N of measured human force; above it for ``force_samples`` periods in a row, a stop.
-    stale_s : s without a new sensor stamp before a fault.
-    overrun_streak : consecutive overrun periods before a fault.
-    link_policy, link_grace_s : what a running session does when the server's liveliness
-        disappears: ``stop`` after ``link_grace_s`` seconds without it (default: a server
-        restart does not stop the patient), or ``continue`` recording to the journal.
-    torque_rate : N·m/s, the fastest a configuration change may move a joint's torque: the
-        floor of every configuration fade.
-    stop_blend_s : s, shortest and longest fade into a stop (the fade is as long as
-        ``torque_rate`` asks, within these bounds).
-    hold_speed : m/s; in a stop, above it the damping escalates (its torque by at most
-        ``stop_torque_rate`` N·m/s) up to ``damping_max`` (N·s/m; the actuators' limits clip
-        the torque), below it the extra damping relaxes at ``damping_rate`` (N·s/m per s).
-    stop_grace_s : s after a stop from which a hand still faster than ``speed`` faults to
-        torque off, if the robot is feeding it energy or the damping has been at its
-        maximum for as long.
-    torque_step : N·m, the most any fade (configuration, stop, emergency stop, release)
-        or a stop's damping moves a joint's torque in one tick, at any loop rate: a fade
-        lasts at least ``15‖Δ‖/(8·torque_step)`` ticks whatever its length in seconds.
-    torque_slope : N·m/s, the fastest the torque written to a joint may change (CiA 402's
-        torque slope, 0x6087): the last stage of every torque, with ``torque_step`` per tick
-        at most; a limited sample is flagged like a saturated one. Power removal is exempt.
-    estop_fade_s : s, shortest fade into an emergency stop (longer when ``stop_torque_rate``
-        or ``torque_step`` asks, at most the longest stop fade).
-    estop_rest_speed, estop_release_force, estop_brake_s, estop_release_s : the emergency
-        stop brakes and holds (damping, model compensation, the human force cancelled)
-        until the hand has been slower than ``estop_rest_speed`` (m/s) for 20 ms with the
-        person's force below ``estop_release_force`` (N), or for ``estop_brake_s`` at most;
-        then its torque fades to zero over ``estop_release_s`` at least (and as many ticks
-        as ``torque_step`` asks), and motor power is removed with no torque applied.
-    watchdog_s : s without a tick before the process's watchdog removes motor power.
-    """
-
-    torque: tuple[float, float] = (40.0, 25.0)
-    speed: float = 2.0
-    force: float = 80.0
-    force_samples: int = 5
-    stale_s: float = 0.005
-    overrun_streak: int = 10
-    link_policy: Literal["stop", "continue"] = "stop"
-    link_grace_s: float = 10.0
-    torque_rate: float = 200.0
-    stop_blend_s: tuple[float, float] = (0.02, 0.05)
-    hold_speed: float = 0.1
-    damping_rate: float = 250.0
-    damping_max: float = 400.0
-    stop_torque_rate: float = 1000.0
-    brake_tau_s: float = 0.05
-    stop_grace_s: float = 0.3
-    torque_step: float = 1.5
-    torque_slope: float = 2000.0
-    estop_fade_s: float = 0.005
-    estop_rest_speed: float = 0.02
-    estop_release_force: float = 10.0
-    estop_brake_s: float = 1.0
-    estop_release_s: float = 0.2
-    watchdog_s: float = 0.25
-    #: Accept a ``start`` only for the session the last accepted configuration was for
-    #: (the server configures, then starts, in one exchange); ``rehab controller`` sets it.
-    start_needs_config: bool = False
-
-    def report(self) -> dict[str, float]:
-        """The limits a stop is explained against (sent with each session's start)."""
-        return {
-            "speed": self.speed,
-            "force": self.force,
-            "force_samples": self.force_samples,
-            "stale_s": self.stale_s,
-            "watchdog_s": self.watchdog_s,
-            "link_grace_s": self.link_grace_s,
-        }
-
-    def __post_init__(self) -> None:
-        lo, hi = self.stop_blend_s
-        positive = {
-            "speed": self.speed,
-            "force": self.force,
-            "torque_rate": self.torque_rate,
-            "hold_speed": self.hold_speed,
-            "damping_rate": self.damping_rate,
-            "stop_torque_rate": self.stop_torque_rate,
-            "brake_tau_s": self.brake_tau_s,
-            "watchdog_s": self.watchdog_s,
-            "estop_rest_speed": self.estop_rest_speed,
-            "torque_step": self.torque_step,
-            "torque_slope": self.torque_slope,
-            "estop_fade_s": self.estop_fade_s,
-            "estop_release_force": self.estop_release_force,
-            "estop_brake_s": self.estop_brake_s,
-            "estop_release_s": self.estop_release_s,
-        }
-        for name, value in positive.items():
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"RuntimeLimits.{name} = {value!r} must be finite and > 0")
-        if not (0.0 < lo <= hi <= 0.5):
-            raise ValueError(
-                f"RuntimeLimits.stop_blend_s = {self.stop_blend_s!r} needs 0 < lo ≤ hi ≤ 0.5 s"
-            )
-        if not all(math.isfinite(t) and t > 0.0 for t in self.torque):
-            raise ValueError(f"RuntimeLimits.torque = {self.torque!r} must be finite and > 0")
-        if not (0.0 <= self.damping_max < math.inf and 0.0 <= self.stop_grace_s < math.inf):
-            raise ValueError("RuntimeLimits.damping_max and stop_grace_s must be finite and ≥ 0")
-
-
 class _Outbox(queue.SimpleQueue[Any]):
     """Messages for the sender; putting one wakes it."""
 
@@ -200,20 +93,6 @@ class _Outbox(queue.SimpleQueue[Any]):
     def put(self, item: Any, block: bool = True, timeout: float | None = None) -> None:
         super().put(item, block, timeout)
         self.wake.set()
-
-
-#: Peak slope of the quintic smoothstep ``6u⁵ − 15u⁴ + 10u³`` (at ``u = 1/2``).
-SMOOTHSTEP_SLOPE = 15.0 / 8.0
-
-
-@dataclass
-class _Blend:
-    """A fading difference: the applied torque is the source's plus ``(1 − S(u))·offset``,
-    ``u = (tick − start_tick) / ticks``."""
-
-    offset: Vec
-    start_tick: int
-    ticks: int
 
 
 @dataclass(frozen=True)
@@ -306,7 +185,7 @@ class ControlCore:
         self._inp = np.zeros(N_IN)
         self._out = np.zeros(N_OUT)
         self._out_old = np.zeros(N_OUT)
-        self._blend: _Blend | None = None
+        self._blend: Blend | None = None
         self._pending: _Pending | None = None
         self._last_tau = np.zeros(2)
         self._slope_step = min(self.limits.torque_slope * dt, self.limits.torque_step)  # N·m
@@ -317,11 +196,6 @@ class ControlCore:
         self._torque_off = False
         self._watchdog_trip: str | None = None
         self.fault_detail = ""
-        self._stop_tick = 0
-        self._damping = 0.0  # N·s/m, the escalated task-space damping of a stop
-        self._saturated_since = 0
-        self._rest_ticks = 0
-        self._release: _Blend | None = None  # the emergency stop's fade to zero torque
         self._last_stamp = -math.inf
         self._stale_since: float | None = None
         self._force_streak = 0
@@ -333,8 +207,10 @@ class ControlCore:
         self._last_r = 0.0
         self._hold_x: tuple[float, float] | None = None  # where a stop holds the hand, m
         self._links = (float(rig.arm.l1), float(rig.arm.l2))  # m
-        self._theta_nominal = tuple(self.arm.theta()[0:3].tolist())  # the mass terms, kg·m²
+        t1, t2, t3 = self.arm.theta()[0:3].tolist()
+        self._theta_nominal = (t1, t2, t3)  # the mass terms, kg·m²
         check_loop(params, dt, self._theta_nominal)  # stable at this rate, on this arm
+        self.brake = Brake(self.limits, dt, self._theta_nominal)  # a stop's braking
 
     @property
     def wake(self) -> threading.Event:
@@ -762,8 +638,7 @@ class ControlCore:
             self.rig.enable()
             self._torque_off = False
         self.state, self.stop_reason, self.fault_detail = State.IDLE, "", ""
-        self._damping = 0.0
-        self._release = None
+        self.brake.clear()
         self._pending = _Pending("transition")
         self._event("reset", "latched stop cleared")
 
@@ -813,10 +688,8 @@ class ControlCore:
         if self.state is not State.STOPPED:  # a latched stop keeps its own choice
             self._cancel_in_stop = not self.fault_detail
         self.state, self.stop_reason = State.ESTOP, "emergency stop"
-        self._release = None
         self._pending = None if self._torque_off else _Pending("estop")
-        self._stop_tick = self.ticks
-        self._rest_ticks = 0
+        self.brake.begin(self.ticks, emergency=True)
         self._event("emergency_stop", "emergency stop (category 1)")
 
     def _stop(
@@ -835,7 +708,7 @@ class ControlCore:
             return
         self.state, self.stop_reason = state, reason
         self._cancel_in_stop = kind == "safety_stop"
-        self._stop_tick = self.ticks
+        self.brake.begin(self.ticks)
         if not self._torque_off:
             self._pending = _Pending("stop")
         if kind == "fault":
@@ -903,7 +776,7 @@ class ControlCore:
                     math.ceil(seconds / self.dt - 1e-9),
                     math.ceil(SMOOTHSTEP_SLOPE * size / lim.torque_step - 1e-9),
                 )
-                self._blend = _Blend(offset, self.ticks, ticks) if ticks > 0 else None
+                self._blend = Blend(offset, self.ticks, ticks) if ticks > 0 else None
         blend = self._blend
         if blend is not None:
             u = min(1.0, (self.ticks - blend.start_tick) / blend.ticks)
@@ -996,104 +869,25 @@ class ControlCore:
         out[OUT_FALLOWED], out[OUT_FALLOWED + 1] = fa0, fa1
         inp[6], inp[7] = h0, h1
         if state is State.STOPPED or state is State.ESTOP:
-            e0, e1 = self._hold_slow(jac, v0, v1, q1, w0, w1)
+            brake, tick = self.brake, self.ticks
+            e0, e1 = brake.damping_torque(jac, v0, v1, q1, tick)
             t0, t1 = t0 + e0, t1 + e1
+            speed = math.hypot(v0, v1)
+            if not self._torque_off:
+                last0, last1 = self._last_tau.tolist()
+                why = brake.runaway(speed, w0, w1, (last0, last1), tick)
+                if why:
+                    self._fault_off(why)
             if state is State.ESTOP:
-                gain = self._estop_gain(math.hypot(v0, v1), math.hypot(f0, f1), t0, t1)
+                gain = 0.0
+                if not self._torque_off:
+                    force = math.hypot(f0, f1)
+                    fading = self._blend is not None
+                    gain, power_off = brake.estop_gain(speed, force, t0, t1, tick, fading)
+                    if power_off:
+                        self._power_off_after_estop(speed)
                 t0, t1 = gain * t0, gain * t1
         return np.array([t0, t1])
-
-    def _estop_gain(self, speed: float, force: float, t0: float, t1: float) -> float:
-        """The emergency stop's factor on its braking torque ``(t0, t1)`` (N·m): 1 while it
-        brakes and holds; once the hand (``speed``, m/s) has rested 20 ms with the person's
-        ``force`` (N) below ``estop_release_force``, or after ``estop_brake_s``, a quintic
-        fade to 0 over ``estop_release_s`` (and as many ticks as ``torque_step`` asks); at 0
-        motor power is removed, with no torque applied."""
-        if self._torque_off:
-            return 0.0
-        lim = self.limits
-        release = self._release
-        if release is None:
-            resting = speed < lim.estop_rest_speed and force < lim.estop_release_force
-            self._rest_ticks = self._rest_ticks + 1 if resting else 0
-            since = (self.ticks - self._stop_tick) * self.dt
-            if self._blend is not None or (
-                self._rest_ticks * self.dt < 0.02 and since < lim.estop_brake_s
-            ):
-                return 1.0
-            size = max(abs(t0), abs(t1)) if math.isfinite(t0 + t1) else 0.0
-            ticks = max(
-                math.ceil(lim.estop_release_s / self.dt - 1e-9),
-                math.ceil(SMOOTHSTEP_SLOPE * size / lim.torque_step - 1e-9),
-            )
-            release = self._release = _Blend(np.zeros(2), self.ticks, ticks)
-        u = min(1.0, (self.ticks - release.start_tick) / release.ticks)
-        if u >= 1.0:
-            self._power_off_after_estop(speed)
-            return 0.0
-        return 1.0 - u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
-
-    def _hold_slow(
-        self,
-        jac: tuple[float, float, float, float],
-        v0: float,
-        v1: float,
-        q1: float,
-        w0: float,
-        w1: float,
-    ) -> tuple[float, float]:
-        """Extra damping of a stop, ``−Jᵀ b ẋ`` (N·m), for the Jacobian ``jac`` (row-major),
-        the hand's velocity ``(v0, v1)`` (m/s), the elbow angle ``q1`` (rad) and the joint
-        rates ``(w0, w1)`` (rad/s). While the hand is faster than ``hold_speed``, ``b`` grows
-        as fast as ``stop_torque_rate`` allows (the torque it adds moves by at most
-        ``stop_torque_rate·dt`` per tick) up to ``damping_max``; the actuators' limits clip
-        the total. Below ``hold_speed`` it relaxes at ``damping_rate``. Torque off when,
-        ``stop_grace_s`` after the stop, the hand is still faster than ``speed`` and either
-        the robot is feeding it energy (``τ·q̇ > 0``) or the damping has been at its maximum
-        for ``stop_grace_s``. The emergency stop removes power once the hand is at rest or
-        ``estop_brake_s`` has passed."""
-        lim = self.limits
-        speed = math.hypot(v0, v1)
-        if not math.isfinite(speed):
-            return 0.0, 0.0
-        j00, j01, j10, j11 = jac
-        p0, p1 = j00 * v0 + j10 * v1, j01 * v0 + j11 * v1  # Jᵀ ẋ
-        per_b = max(abs(p0), abs(p1))  # N·m per N·s/m of damping
-        # The braking time constant, the smallest eigenvalue of (Jᵀ b J)⁻¹ M (the nominal,
-        # lighter arm's M: a conservative bound), stays above brake_tau_s, so the braking
-        # torque fades over tens of ticks instead of stepping as the hand comes to rest.
-        lam = _largest_generalized_eigenvalue(
-            (j00 * j00 + j10 * j10, j00 * j01 + j10 * j11, j01 * j01 + j11 * j11),
-            self._mass(q1),
-        )
-        ceiling = (
-            lim.damping_max if lam <= 0.0 else min(lim.damping_max, 1.0 / (lim.brake_tau_s * lam))
-        )
-        if speed > lim.hold_speed:
-            step = min(lim.stop_torque_rate * self.dt, lim.torque_step)
-            grow = step / max(per_b, 1e-6)
-            self._damping = min(ceiling, self._damping + grow)
-        else:
-            self._damping = max(0.0, self._damping - lim.damping_rate * self.dt)
-        self._damping = min(self._damping, ceiling)
-        if self._damping < ceiling:
-            self._saturated_since = self.ticks
-        since = (self.ticks - self._stop_tick) * self.dt
-        if not self._torque_off:
-            last0, last1 = self._last_tau.tolist()
-            feeding = last0 * w0 + last1 * w1 > 0.0
-            saturated = (self.ticks - self._saturated_since) * self.dt >= lim.stop_grace_s
-            if speed > lim.speed and since >= lim.stop_grace_s and (feeding or saturated):
-                self._fault_off(f"hand at {speed:.2f} m/s in the stop, above {lim.speed:g} m/s")
-        b = self._damping
-        return -b * p0, -b * p1
-
-    def _mass(self, q1: float) -> tuple[float, float, float]:
-        """The nominal arm's mass matrix at elbow angle ``q1`` (rad): ``(m00, m01, m11)``,
-        kg·m²."""
-        t1, t2, t3 = self._theta_nominal
-        c2 = math.cos(q1)
-        return t1 + 2.0 * t3 * c2, t2 + t3 * c2, t2
 
     def _power_off_after_estop(self, speed: float) -> None:
         self._torque_off = True
@@ -1218,23 +1012,6 @@ class ControlCore:
     def stored(self, session: str, up_to_seq: int) -> None:
         """The server stored ``session`` up to ``up_to_seq`` (:meth:`Recorder.stored`)."""
         self.recorder.stored(session, up_to_seq, self.session_id)
-
-
-def _largest_generalized_eigenvalue(
-    b: tuple[float, float, float], m: tuple[float, float, float]
-) -> float:
-    """The largest ``λ`` with ``det(B − λM) = 0`` for symmetric 2×2 ``B`` (positive
-    semi-definite) and ``M`` (positive definite), each given as ``(x00, x01, x11)``: the
-    largest eigenvalue of ``M⁻¹B``, in closed form. 0 when ``M`` is singular or not finite."""
-    b00, b01, b11 = b
-    m00, m01, m11 = m
-    a = m00 * m11 - m01 * m01
-    if not (math.isfinite(a) and a > 0.0):
-        return 0.0
-    half_b = 0.5 * (b00 * m11 + b11 * m00 - 2.0 * b01 * m01)
-    c = b00 * b11 - b01 * b01
-    disc = max(0.0, half_b * half_b - a * c)
-    return (half_b + math.sqrt(disc)) / a
 
 
 def _finite(q0: float, q1: float, w0: float, w1: float, f0: float, f1: float) -> bool:

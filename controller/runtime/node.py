@@ -14,8 +14,9 @@ from controller.law.presets import SIM_DEFAULT
 from controller.paths.trajectories import build_trajectory
 from controller.protocol.messages import Exercise
 from controller.protocol.pki import Identity
-from controller.runtime.core import ControlCore, RuntimeLimits
+from controller.runtime.core import ControlCore
 from controller.runtime.frames import reload_journals
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.link import RigLink, Sender, zenoh_config
 from controller.runtime.loop import FixedRateLoop
 from controller.runtime.rig import Rig, SimulatedRig

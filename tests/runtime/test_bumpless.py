@@ -14,8 +14,10 @@ from hypothesis import strategies as st
 from controller.arm.friction import JointFriction
 from controller.law.presets import SIM_DEFAULT
 from controller.protocol import Command, ConfigAck, ConfigRequest, Exercise, RegionParams
-from controller.runtime.core import SMOOTHSTEP_SLOPE, ControlCore, RuntimeLimits, State
+from controller.runtime.core import ControlCore, State
 from controller.runtime.exercise import build_trajectory
+from controller.runtime.fade import SMOOTHSTEP_SLOPE
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.rig import SimulatedRig
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams

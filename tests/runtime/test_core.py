@@ -18,7 +18,8 @@ from controller.protocol import (
     RegionParams,
 )
 from controller.protocol import telemetry as tm
-from controller.runtime.core import ControlCore, RuntimeLimits, State
+from controller.runtime.core import ControlCore, State
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.node import simulated_rig
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import TRUE_ARM
@@ -108,7 +109,7 @@ def test_emergency_stop_acts_on_the_next_tick_and_fades_into_braking() -> None:
     assert blend is not None and blend.ticks >= round(core.limits.estop_fade_s / core.dt)
     for _ in range(blend.ticks):
         core.tick()
-    assert core._blend is None and core._release is None
+    assert core._blend is None and core.brake.release is None
     samples = frames(core)
     estop = samples[samples["flags"] & tm.FLAG_ESTOP != 0]
     assert len(estop) == blend.ticks + 1
@@ -119,7 +120,7 @@ def test_emergency_stop_acts_on_the_next_tick_and_fades_into_braking() -> None:
     inp[0:2], inp[2:4], inp[4:6] = last["q"], last["qd"], last["f_h"]
     b0, b1 = damping2(pack(PARAMS, rig.arm), inp, core.theta, True)
     jac = core.arm.jacobian(np.asarray(last["q"], dtype=float))
-    extra = -core._damping * jac.T @ (jac @ np.asarray(last["qd"], dtype=float))
+    extra = -core.brake.damping * jac.T @ (jac @ np.asarray(last["qd"], dtype=float))
     np.testing.assert_allclose(last["tau"], np.array([b0, b1]) + extra, atol=1e-3)
     events = [m for m in outbox(core) if isinstance(m, Event)]
     assert any(e.kind == "emergency_stop" for e in events)

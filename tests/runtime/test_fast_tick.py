@@ -15,7 +15,8 @@ from controller.law.fast2dof import OUT_R, OUT_X, OUT_XD
 from controller.paths.trajectories import Circle, Ellipse, FigureEight, Line, Trajectory
 from controller.protocol import Exercise
 from controller.protocol import telemetry as tm
-from controller.runtime.core import State, _largest_generalized_eigenvalue
+from controller.runtime.braking import largest_generalized_eigenvalue
+from controller.runtime.core import State
 from controller.runtime.exercise import ExercisePlan, _minimum_jerk, desired_packed
 from controller.runtime.frames import FrameBuilder
 from controller.runtime.loop import FixedRateLoop, realtime_setup
@@ -318,7 +319,7 @@ def test_the_stops_braking_bound_equals_numpys_eigenvalue(
     jac = arm.jacobian(np.array(q))
     jj = jac.T @ jac
     expected = float(np.max(np.real(np.linalg.eigvals(np.linalg.solve(arm.mass(np.array(q)), jj)))))
-    got = _largest_generalized_eigenvalue((jj[0, 0], jj[0, 1], jj[1, 1]), core._mass(q[1]))
+    got = largest_generalized_eigenvalue((jj[0, 0], jj[0, 1], jj[1, 1]), core.brake.mass(q[1]))
     assert got == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 

@@ -12,7 +12,8 @@ import numpy as np
 from controller.arm.planar2 import TwoLinkParams
 from controller.law.presets import SIM_DEFAULT
 from controller.protocol import Exercise
-from controller.runtime.core import ControlCore, RuntimeLimits, State
+from controller.runtime.core import ControlCore, State
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.loop import FixedRateLoop
 from controller.runtime.rig import HardwareCalibration, HardwareRig
 

@@ -24,8 +24,9 @@ from controller.protocol import (
     Exercise,
 )
 from controller.protocol import telemetry as tm
-from controller.runtime.core import ControlCore, RuntimeLimits, State
+from controller.runtime.core import ControlCore, State
 from controller.runtime.exercise import PLAN_C, ExercisePlan, check_exercise
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.loop import FixedRateLoop
 from tests.runtime.test_bumpless import LoggingRig, make_core, start
 

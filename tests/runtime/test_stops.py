@@ -13,8 +13,9 @@ import pytest
 
 from controller.paths.trajectories import TrajectorySample
 from controller.protocol import Command, Event, Exercise
-from controller.runtime.core import ControlCore, RuntimeLimits, State
+from controller.runtime.core import ControlCore, State
 from controller.runtime.exercise import build_trajectory
+from controller.runtime.limits import RuntimeLimits
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams, hand_velocity
 from controller.sim.scenarios import TRUE_ARM
@@ -150,7 +151,7 @@ def test_a_push_held_against_the_stopped_rig(hill: float) -> None:
     )
     if math.isfinite(hill):
         assert run.torque_off_tick is None and run.speed_hold < 1.0
-        assert core._damping > 0.0  # the damping was escalated
+        assert core.brake.damping > 0.0  # the damping was escalated
     else:
         assert run.torque_off_tick is not None and not rig.enabled
         assert "in the stop" in core.fault_detail or "in the stop" in str(
@@ -203,7 +204,7 @@ def test_the_emergency_stop_brakes_then_removes_power() -> None:
         core.tick()
         ticks += 1
     assert not _powered(rig) and core.torque_off
-    release = core._release
+    release = core.brake.release
     assert release is not None  # power went off at the end of the release, not before
     assert ticks * core.dt <= core.limits.estop_brake_s + release.ticks * core.dt + 0.002
     assert np.abs(rig.log[-2]).max() <= core.limits.torque_step  # faded before power off
@@ -319,7 +320,7 @@ def run_estop(patient: pt.PatientModel, dt: float = 1e-3, press: float = 3.0) ->
             core.submit_command(Command(command_id="e", kind="estop"))
         core.tick()
         speeds.append(math.hypot(*hand_velocity(rig._packed, *rig._y)))
-        if release is None and core._release is not None:
+        if release is None and core.brake.release is not None:
             release = i
         if off is None and not rig.enabled:
             off = i

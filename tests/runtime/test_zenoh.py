@@ -29,7 +29,7 @@ from controller.protocol import (
     encode,
 )
 from controller.protocol import telemetry as tm
-from controller.runtime.core import RuntimeLimits
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.link import zenoh_config
 from controller.runtime.node import RigNode, simulated_rig
 from tests.runtime.conftest import FaultyRig

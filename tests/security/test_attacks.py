@@ -32,7 +32,7 @@ from controller.protocol.messages import CommandKind
 from controller.protocol.pki import Pki
 from controller.protocol.telemetry import SAMPLE_DTYPE
 from controller.protocol.transport import require_identity, zenoh_config
-from controller.runtime.core import RuntimeLimits
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.node import RigNode, simulated_rig
 from server.app import create_app
 from server.settings import Settings

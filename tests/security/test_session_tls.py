@@ -16,7 +16,7 @@ from pydantic import SecretStr
 from controller.law.presets import SIM_DEFAULT
 from controller.protocol.pki import Pki
 from controller.protocol.transport import require_identity
-from controller.runtime.core import RuntimeLimits
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.node import RigNode, simulated_rig
 from server.app import create_app
 from server.settings import Settings

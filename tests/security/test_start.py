@@ -4,7 +4,8 @@ same exchange (RuntimeLimits.start_needs_config, set by ``rehab controller``).""
 from __future__ import annotations
 
 from controller.protocol import Command, CommandAck, ConfigRequest, Exercise
-from controller.runtime.core import ControlCore, RuntimeLimits, State
+from controller.runtime.core import ControlCore, State
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.node import simulated_rig
 from tests.runtime.conftest import FaultyRig
 from tests.runtime.test_core import PARAMS, outbox

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from controller.protocol.telemetry import FLAG_SESSION, FLAG_STOPPED, SAMPLE_DTYPE
-from controller.runtime.core import RuntimeLimits
+from controller.runtime.limits import RuntimeLimits
 from server.insight.forensics import RigLimits, stop_record
 
 ROOT = Path(__file__).resolve().parents[2]

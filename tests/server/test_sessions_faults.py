@@ -21,8 +21,8 @@ from hypothesis import strategies as st
 from controller.law.presets import SIM_DEFAULT
 from controller.protocol import telemetry as tm
 from controller.runtime import link
-from controller.runtime.core import RuntimeLimits
 from controller.runtime.frames import FrameRing
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.node import RigNode, simulated_rig
 from server.bridge.ingest import SessionTrack
 from tests.runtime.conftest import free_port

@@ -17,7 +17,7 @@ from fastapi import FastAPI
 from pydantic import SecretStr
 
 from controller.law.presets import SIM_DEFAULT
-from controller.runtime.core import RuntimeLimits
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.node import RigNode, simulated_rig
 from server.app import create_app
 from server.auth.service import create_user

@@ -24,7 +24,7 @@ from pydantic import SecretStr
 
 import server.auth.service as auth_service
 from controller.law.presets import SIM_DEFAULT
-from controller.runtime.core import RuntimeLimits
+from controller.runtime.limits import RuntimeLimits
 from controller.runtime.node import RigNode, simulated_rig
 from server.app import create_app
 from server.auth.service import create_user
