@@ -57,7 +57,7 @@ export function messageOf(body: unknown, status: number): string {
         .map((e) => {
           const o = e as Record<string, unknown>;
           const loc = String(Array.isArray(o.loc) ? o.loc.filter((x) => x !== "body").join(".") : (o.pointer ?? o.field ?? "")).replace(/_/g, " ");
-          return `${loc ? loc + ": " : ""}${String(o.msg ?? o.detail ?? o.message ?? JSON.stringify(e))}`;
+          return `${loc ? `${loc}: ` : ""}${String(o.msg ?? o.detail ?? o.message ?? JSON.stringify(e))}`;
         })
         .join("; ");
     }
@@ -75,7 +75,7 @@ const conventions: Middleware = {
   },
   async onResponse({ response, request }) {
     if (response.ok) return response;
-    let body: unknown = undefined;
+    let body: unknown;
     const text = await response.clone().text();
     try {
       body = JSON.parse(text);

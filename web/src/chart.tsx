@@ -95,21 +95,23 @@ export function Chart(props: ChartProps) {
   latest.current = props;
 
   useEffect(() => {
-    const el = host.current!;
+    const el = host.current;
+    if (!el) return;
+    const { xTicks, xRange, yRange } = props;
     const opts: uPlot.Options = {
       width: Math.max(280, el.clientWidth),
       height: props.height ?? 220,
       series: [{ label: props.xLabel }, ...props.series],
       axes: [
-        props.xTicks
-          ? { label: props.xLabel, stroke: "#222", grid: { show: false }, splits: () => props.xTicks!.splits, values: () => props.xTicks!.labels }
+        xTicks
+          ? { label: props.xLabel, stroke: "#222", grid: { show: false }, splits: () => xTicks.splits, values: () => xTicks.labels }
           : { label: props.xLabel, stroke: "#222", grid: { stroke: "#e5e7eb" } },
         { label: props.yLabel, stroke: "#222", grid: { stroke: "#e5e7eb" }, size: 60 },
         ...(props.y2Label ? [{ label: props.y2Label, scale: "y2", side: 1, stroke: REGION_COLOURS[0], grid: { show: false }, size: 60 }] : []),
       ],
       scales: {
-        x: props.xRange ? { time: false, range: () => latest.current.xRange ?? props.xRange! } : { time: false },
-        y: props.yRange ? { range: () => latest.current.yRange ?? props.yRange! } : {},
+        x: xRange ? { time: false, range: () => latest.current.xRange ?? xRange } : { time: false },
+        y: yRange ? { range: () => latest.current.yRange ?? yRange } : {},
         ...(props.y2Label ? { y2: { range: (_u: uPlot, _min: number, max: number) => [0, Math.max(1, max * 1.2)] as uPlot.Range.MinMax } } : {}),
       },
       legend: { live: false },

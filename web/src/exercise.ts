@@ -110,13 +110,14 @@ export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limi
   }
   if (limit === "duration" && (minutes === null || !within(minutes * 60, DURATION_S)))
     problems.push({ field: "minutes", text: `Duration must be from ${DURATION_S[0]} s (${(DURATION_S[0] / 60).toFixed(2)} min) to ${DURATION_S[1] / 60} min.` });
-  if (problems.some((p) => p.field !== "repetitions" && p.field !== "minutes")) return { exercise: null, problems };
+  // (a missing centre or period is among the problems already: the checks only tell TypeScript)
+  if (problems.some((p) => p.field !== "repetitions" && p.field !== "minutes") || cx === null || cy === null || period === null) return { exercise: null, problems };
   const exercise: ExerciseForm = {
     kind,
-    center: [cx! / 100, cy! / 100],
+    center: [cx / 100, cy / 100],
     size: [s0 / 100, s1 / 100],
     angle: ((angle ?? 0) * Math.PI) / 180,
-    period: period!,
+    period,
     repetitions: limit === "repetitions" ? reps : null,
     duration: limit === "duration" && minutes !== null ? minutes * 60 : null,
   };

@@ -34,10 +34,10 @@ function StopOnlyBar({ kept }: { kept: StopCapability }) {
   const names = kept.rigs.join(", ");
   const until = new Date(kept.expires).toLocaleTimeString([], { hour: "2-digit", minute: "2-digit" });
   return (
-    <div class="estop-bar stop-only" role="region" aria-label="Emergency stop" data-testid="stop-only-bar">
+    <section class="estop-bar stop-only" aria-label="Emergency stop" data-testid="stop-only-bar">
       {live &&
         kept.rigs.map((id) => (
-          <button key={id} class="estop" data-testid={`estop-${id}`} title="Emergency stop (keyboard: Alt+E)" onClick={async () => setResult((await emergencyStop(id, kept.token)).text)}>
+          <button type="button" key={id} class="estop" data-testid={`estop-${id}`} title="Emergency stop (keyboard: Alt+E)" onClick={async () => setResult((await emergencyStop(id, kept.token)).text)}>
             EMERGENCY STOP {id}
           </button>
         ))}
@@ -51,7 +51,7 @@ function StopOnlyBar({ kept }: { kept: StopCapability }) {
           {result}
         </span>
       )}
-    </div>
+    </section>
   );
 }
 
@@ -93,7 +93,7 @@ function LatchedRigs() {
             <span data-testid={`stop-cause-${r.id}`}>({stopCause(r) ? `cause: ${stopCause(r)}` : "the rig reported no cause"}) </span>
           )}
           — check the patient, then Reset. It cannot start a session until then.{" "}
-          <button class="secondary" onClick={() => setAsking(r.id)} data-testid={`reset-${r.id}`}>
+          <button type="button" class="secondary" onClick={() => setAsking(r.id)} data-testid={`reset-${r.id}`}>
             Reset {r.id}
           </button>{" "}
           {msg[r.id] && <span>{msg[r.id]}</span>}
@@ -107,10 +107,10 @@ function LatchedRigs() {
           onCancel={() => setAsking(null)}
           actions={
             <>
-              <button onClick={() => reset(asking, "empty")} data-testid="reset-no-patient">
+              <button type="button" onClick={() => reset(asking, "empty")} data-testid="reset-no-patient">
                 No patient is on the rig: reset
               </button>
-              <button onClick={() => reset(asking, "checked")} data-testid="reset-checked">
+              <button type="button" onClick={() => reset(asking, "checked")} data-testid="reset-checked">
                 Yes, I checked the patient: reset
               </button>
             </>
@@ -133,9 +133,10 @@ function EStopBar() {
   if (!running.length && !result) return <LatchedRigs />;
   return (
     <>
-    <div class="estop-bar" role="region" aria-label="Emergency stop">
+    <section class="estop-bar" aria-label="Emergency stop">
       {running.map((r) => (
         <button
+          type="button"
           key={r.id}
           class="estop"
           data-testid={`estop-${r.id}`}
@@ -149,12 +150,12 @@ function EStopBar() {
       {result && (
         <span class="estop-result" role="status" data-testid="estop-result">
           {result}{" "}
-          <button class="link" onClick={() => setResult("")}>
+          <button type="button" class="link" onClick={() => setResult("")}>
             dismiss
           </button>
         </span>
       )}
-    </div>
+    </section>
     <LatchedRigs />
     </>
   );
@@ -172,7 +173,7 @@ function Guard({ children, path }: { children: ComponentChildren; path: string }
           {String((error as Error).message ?? error)}
         </p>
         <p>
-          <button onClick={() => location.reload()}>Reload the page</button> <a href="/">Go to the start page</a>
+          <button type="button" onClick={() => location.reload()}>Reload the page</button> <a href="/">Go to the start page</a>
         </p>
       </main>
     );
@@ -180,6 +181,38 @@ function Guard({ children, path }: { children: ComponentChildren; path: string }
 }
 
 const THERAPIST_PAGES = ["/patients", "/sessions"];
+
+/** The routes: an exact path, or a pattern with ":name" parts (see router.match), and its page. */
+const ROUTES: [string, (m: Record<string, string>, query: URLSearchParams, user: User) => ComponentChildren][] = [
+  ["/patients", () => <PatientList />],
+  ["/patients/:id/progress", (m) => <Progress patientId={Number(m.id)} />],
+  ["/patients/:id", (m) => <PatientPage key={m.id} patientId={Number(m.id)} />],
+  ["/sessions/new", (_, query) => <NewSession patientId={Number(query.get("patient") ?? 0)} />],
+  ["/sessions/:id/live", (m) => <LiveSession key={m.id} sessionId={m.id} />],
+  ["/sessions/:id", (m) => <SessionReview key={m.id} sessionId={m.id} />],
+  ["/engineering", () => <Engineering />],
+  ["/engineering/rigs/:id", (m) => <RigPage key={m.id} rigId={m.id} />],
+  ["/audit", (_, __, user) => <AuditPage me={user} />],
+  ["/users", (_, __, user) => <UsersPage me={user} />],
+  ["/tokens", (_, __, user) => <TokensPage me={user} />],
+  ["/", () => <Loading what="your start page" />],
+];
+
+/** The page at a path: the first route that matches, or "Page not found". */
+function pageAt(path: string, query: URLSearchParams, user: User): ComponentChildren {
+  for (const [pattern, page] of ROUTES) {
+    const m = pattern.includes(":") ? match(pattern, path) : path === pattern ? {} : null;
+    if (m) return page(m, query, user);
+  }
+  return (
+    <main>
+      <h1>Page not found</h1>
+      <p>
+        There is no page at <code>{path}</code>. <a href="/">Go to the start page</a>.
+      </p>
+    </main>
+  );
+}
 
 /** What a user whose role may not read patient records sees on a patient or session page
  * (the page itself is not mounted, so it requests nothing). */
@@ -247,9 +280,9 @@ function App() {
     setKept(null);
     const asked = query.get("next");
     // Only a page of this site ("/…", never "//host/…", which names another site).
-    const next = asked && asked.startsWith("/") && !asked.startsWith("//") && !asked.startsWith("/\\") ? asked : null;
+    const next = asked?.startsWith("/") && !asked.startsWith("//") && !asked.startsWith("/\\") ? asked : null;
     // The 3D view is the server's own page, not one of the dashboard's: load it.
-    if (next && next.startsWith("/viewer/")) return location.assign(next);
+    if (next?.startsWith("/viewer/")) return location.assign(next);
     navigate(next && !next.startsWith("/signin") ? next : u.role === "engineer" ? "/engineering" : "/patients", true);
   };
 
@@ -314,33 +347,10 @@ function App() {
     );
 
   const therapist = PATIENT_ROLES.includes(user.role);
-  let page;
-  let m: Record<string, string> | null;
-  if (!therapist && THERAPIST_PAGES.some((p) => path.startsWith(p))) {
-    page = <NotForEngineers />;
-  } else if (path === "/patients") page = <PatientList />;
-  else if ((m = match("/patients/:id/progress", path))) page = <Progress patientId={Number(m.id)} />;
-  else if ((m = match("/patients/:id", path))) page = <PatientPage key={m.id} patientId={Number(m.id)} />;
-  else if (path === "/sessions/new") page = <NewSession patientId={Number(query.get("patient") ?? 0)} />;
-  else if ((m = match("/sessions/:id/live", path))) page = <LiveSession key={m.id} sessionId={m.id} />;
-  else if ((m = match("/sessions/:id", path))) page = <SessionReview key={m.id} sessionId={m.id} />;
-  else if (path === "/engineering") page = <Engineering />;
-  else if ((m = match("/engineering/rigs/:id", path))) page = <RigPage key={m.id} rigId={m.id} />;
-  else if (path === "/audit") page = <AuditPage me={user} />;
-  else if (path === "/users") page = <UsersPage me={user} />;
-  else if (path === "/tokens") page = <TokensPage me={user} />;
-  else if (path === "/") page = <Loading what="your start page" />;
-  else
-    page = (
-      <main>
-        <h1>Page not found</h1>
-        <p>
-          There is no page at <code>{path}</code>. <a href="/">Go to the start page</a>.
-        </p>
-      </main>
-    );
+  const page = !therapist && THERAPIST_PAGES.some((p) => path.startsWith(p)) ? <NotForEngineers /> : pageAt(path, query, user);
 
   return (
+    // biome-ignore lint/a11y/useKeyWithClickEvents lint/a11y/noStaticElementInteractions: delegates the clicks of the <a> links inside (router.onLink); Enter on a focused link fires the same click, so the keyboard is served
     <div class="shell" onClick={onLink}>
       <EStopBar />
       <header class="top">
@@ -372,7 +382,7 @@ function App() {
         <span class="who" data-testid="who">
           {user.full_name || user.username} ({user.role})
         </span>
-        <button class="secondary" onClick={askSignOut} data-testid="signout" title="Ends every sign-in of this user, on every device">
+        <button type="button" class="secondary" onClick={askSignOut} data-testid="signout" title="Ends every sign-in of this user, on every device">
           Sign out (all devices)
         </button>
       </header>
@@ -383,7 +393,7 @@ function App() {
           cancel="Stay signed in"
           onCancel={() => setLeaving(null)}
           actions={
-            <button class="danger" onClick={() => void signOut()} data-testid="signout-anyway">
+            <button type="button" class="danger" onClick={() => void signOut()} data-testid="signout-anyway">
               Sign out anyway
             </button>
           }
@@ -404,7 +414,8 @@ function App() {
   );
 }
 
-const root = document.getElementById("app")!;
+const root = document.getElementById("app");
+if (!root) throw new Error("index.html has no element with id app");
 root.textContent = "";
 // The patient's screen signs nobody in: display-only, by its own capability.
 render(location.pathname === "/display" || location.pathname.startsWith("/display/") ? <Display /> : <App />, root);

@@ -10,7 +10,7 @@ export const rigsStore = {
   listeners: new Set<(r: Rig[]) => void>(),
   set(r: Rig[]) {
     this.rigs = r;
-    this.listeners.forEach((f) => f(r));
+    for (const f of this.listeners) f(r);
   },
 };
 

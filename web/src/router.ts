@@ -7,11 +7,13 @@ export function navigate(to: string, replace = false): void {
   if (to === location.pathname + location.search) return;
   if (replace) history.replaceState(null, "", to);
   else history.pushState(null, "", to);
-  listeners.forEach((f) => f());
+  for (const f of listeners) f();
   window.scrollTo(0, 0);
 }
 
-window.addEventListener("popstate", () => listeners.forEach((f) => f()));
+window.addEventListener("popstate", () => {
+  for (const f of listeners) f();
+});
 
 export function useLocation(): { path: string; query: URLSearchParams } {
   const [, tick] = useState(0);
@@ -41,7 +43,7 @@ export function onLink(e: MouseEvent): void {
   const a = (e.target as HTMLElement).closest("a");
   if (!a || a.target || a.hasAttribute("download") || e.ctrlKey || e.metaKey || e.shiftKey) return;
   const href = a.getAttribute("href");
-  if (!href || !href.startsWith("/") || href.startsWith("/api/") || href.startsWith("/docs") || href.startsWith("/redoc")) return;
+  if (!href?.startsWith("/") || href.startsWith("/api/") || href.startsWith("/docs") || href.startsWith("/redoc")) return;
   e.preventDefault();
   navigate(href);
 }

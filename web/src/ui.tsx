@@ -60,7 +60,11 @@ export function useLoad<T>(load: () => Promise<T>, deps: unknown[]): Loaded<T> {
     let live = true;
     setLoading(true);
     load()
-      .then((v) => live && (setValue(v), setError(null)))
+      .then((v) => {
+        if (!live) return;
+        setValue(v);
+        setError(null);
+      })
       .catch((e) => live && setError(e))
       .finally(() => live && setLoading(false));
     return () => {
@@ -116,7 +120,8 @@ export function Confirm({ title, children, actions, cancel, onCancel, testId }: 
         <h2 id={`${testId}-title`}>{title}</h2>
         {children}
         <div class="row confirm-actions">
-          <button class="secondary" onClick={onCancel} autoFocus data-testid={`${testId}-cancel`}>
+          {/* biome-ignore lint/a11y/noAutofocus: a dialog moves the focus into itself (WAI-ARIA dialog pattern), onto the safe answer, so Enter or Escape never goes ahead by accident */}
+          <button type="button" class="secondary" onClick={onCancel} autoFocus data-testid={`${testId}-cancel`}>
             {cancel}
           </button>
           {actions}

@@ -30,7 +30,7 @@ export type View = { scale: number; ox: number; oy: number };
 
 /** Fit the path and the restoring band around it into `w × h` (px) with margins, the top
  * `top` px left for the counters. */
-export function fit(scene: Scene, w: number, h: number, top: number, bottom: number): View {
+export function fitView(scene: Scene, w: number, h: number, top: number, bottom: number): View {
   let [x0, y0, x1, y1] = [Infinity, Infinity, -Infinity, -Infinity];
   for (const [x, y] of scene.path) {
     x0 = Math.min(x0, x);

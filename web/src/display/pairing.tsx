@@ -65,11 +65,11 @@ export function PatientScreen({ rigId }: { rigId: string }) {
 
   return (
     <div class="patient-screen row" data-testid="patient-screen">
-      <button class="secondary" onClick={open} data-testid="open-patient-screen">
+      <button type="button" class="secondary" onClick={open} data-testid="open-patient-screen">
         Open the patient's screen
       </button>
       {(screens > 0 || paired) && (
-        <button class="secondary" onClick={unpair} data-testid="unpair-patient-screen">
+        <button type="button" class="secondary" onClick={unpair} data-testid="unpair-patient-screen">
           Unpair the patient's screen
         </button>
       )}

@@ -68,8 +68,7 @@ export function openStream(rigId: string, token: string, on: StreamEvents): () =
           const { value, done } = await reader.read();
           if (done) break;
           buffer += value;
-          let end: number;
-          while ((end = buffer.indexOf("\n\n")) >= 0) {
+          for (let end = buffer.indexOf("\n\n"); end >= 0; end = buffer.indexOf("\n\n")) {
             const block = buffer.slice(0, end);
             buffer = buffer.slice(end + 2);
             const data = block

@@ -191,7 +191,13 @@ export function AuditPage({ me }: { me: User }) {
       <form class="filters audit-filters" data-testid="audit-filters" onSubmit={(e) => e.preventDefault()}>
         <label>
           Concerning
-          <select aria-label="Concerning" value={entity} onChange={(e) => reset(() => (setEntity(e.currentTarget.value), setPatient("")))}>
+          <select aria-label="Concerning" value={entity} onChange={(e) => {
+              const value = e.currentTarget.value;
+              reset(() => {
+                setEntity(value);
+                setPatient("");
+              });
+            }}>
             {ENTITIES.map(([v, w]) => (
               <option key={v} value={v}>
                 {w}
@@ -295,7 +301,7 @@ export function AuditPage({ me }: { me: User }) {
           {needle ? ` of ${loaded.length} loaded` : ""}
         </span>
         {more && (
-          <button class="secondary" data-testid="audit-older" disabled={rows.loading} onClick={() => setLimit((n) => Math.min(AUDIT_MAX, n + AUDIT_PAGE))}>
+          <button type="button" class="secondary" data-testid="audit-older" disabled={rows.loading} onClick={() => setLimit((n) => Math.min(AUDIT_MAX, n + AUDIT_PAGE))}>
             {rows.loading ? "Loading…" : "Show older entries"}
           </button>
         )}
@@ -425,7 +431,7 @@ export function UsersPage({ me }: { me: User }) {
                     {u.id === me.id ? (
                       <span class="muted">you</span>
                     ) : (
-                      <button class="secondary" onClick={() => setActive(u, !u.active)}>
+                      <button type="button" class="secondary" onClick={() => setActive(u, !u.active)}>
                         {u.active ? "Deactivate" : "Reactivate"}
                       </button>
                     )}

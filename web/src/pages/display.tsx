@@ -5,7 +5,7 @@
 import { useEffect, useRef, useState } from "preact/hooks";
 import { messageOf } from "../api";
 import { REGION_COLOURS } from "../regions";
-import { BACKGROUND, corridorColour, drawBackdrop, drawMoving, fit, type View } from "../display/draw";
+import { BACKGROUND, corridorColour, drawBackdrop, drawMoving, fitView, type View } from "../display/draw";
 import { openStream, type Frame, type Scene, type Summary } from "../display/stream";
 import "../display/display.css";
 
@@ -118,10 +118,11 @@ function Screen({ rig, token, onRefused }: { rig: string; token: string; onRefus
   const [fullscreen, setFullscreen] = useState(!!document.fullscreenElement);
 
   useEffect(() => {
-    const c = canvas.current!;
-    const ctx = c.getContext("2d", { alpha: false })!;
+    const c = canvas.current;
+    const ctx = c?.getContext("2d", { alpha: false });
     const backdrop = document.createElement("canvas");
-    const bctx = backdrop.getContext("2d", { alpha: false })!;
+    const bctx = backdrop.getContext("2d", { alpha: false });
+    if (!c || !ctx || !bctx) throw new Error("the patient's screen needs a 2D canvas to draw on");
     let scene: Scene | null = null;
     let view: View | null = null;
     let unit = 10;
@@ -251,7 +252,7 @@ function Screen({ rig, token, onRefused }: { rig: string; token: string; onRefus
       unit = Math.max(6, Math.min(w, h) / 70); // the size of things drawn, px
       if (backdropDirty) {
         backdropDirty = false;
-        view = scene ? fit(scene, w, h, 0.16 * h, 0.13 * h) : null;
+        view = scene ? fitView(scene, w, h, 0.16 * h, 0.13 * h) : null;
         drawBackdrop(bctx, w, h, scene, view, unit);
       }
       ctx.drawImage(backdrop, 0, 0);
@@ -269,9 +270,9 @@ function Screen({ rig, token, onRefused }: { rig: string; token: string; onRefus
       if (s && view && m !== "paused") drawMoving(ctx, view, unit, s.d, s.h, s.r);
       // Where the hand and the ring are, in the page's CSS pixels (for tests and benchmarks).
       const box = c.getBoundingClientRect();
-      const page = (x: number, y: number): [number, number] => [box.left + (view!.ox + x * view!.scale) / dpr, box.top + (view!.oy - y * view!.scale) / dpr];
-      probe.cursor = s && view && m !== "paused" ? page(s.h[0], s.h[1]) : null;
-      probe.target = s && view && m !== "paused" ? page(s.d[0], s.d[1]) : null;
+      const page = (v: View, [x, y]: [number, number]): [number, number] => [box.left + (v.ox + x * v.scale) / dpr, box.top + (v.oy - y * v.scale) / dpr];
+      probe.cursor = s && view && m !== "paused" ? page(view, s.h) : null;
+      probe.target = s && view && m !== "paused" ? page(view, s.d) : null;
       probe.mode = m;
       if (m !== shownMode) {
         shownMode = m;
@@ -361,7 +362,7 @@ function Screen({ rig, token, onRefused }: { rig: string; token: string; onRefus
         </p>
       )}
       {!fullscreen && (mode === "waiting" || mode === "connecting") && (
-        <button class="display-fs" onClick={() => void document.documentElement.requestFullscreen?.().catch(() => undefined)} data-testid="display-fullscreen">
+        <button type="button" class="display-fs" onClick={() => void document.documentElement.requestFullscreen?.().catch(() => undefined)} data-testid="display-fullscreen">
           Full screen
         </button>
       )}

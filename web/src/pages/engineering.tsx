@@ -144,10 +144,10 @@ export function RigPage({ rigId }: { rigId: string }) {
             ))}
           </dl>
           <div class="row">
-            <button class="estop" onClick={async () => setMsg((await emergencyStop(rigId)).text)}>
+            <button type="button" class="estop" onClick={async () => setMsg((await emergencyStop(rigId)).text)}>
               Emergency stop {rigId}
             </button>
-            <button
+            <button type="button"
               class="secondary"
               disabled={!(r.state === "estop" || r.state === "stopped")}
               title="Only a rig latched in an emergency or safety stop can be reset"

@@ -56,7 +56,7 @@ export function ViewerFrame({ src, title, startHidden = false }: { src: string; 
     setShown(!shown);
   };
   const button = (
-    <button class="secondary" onClick={toggle} data-testid="viewer-toggle">
+    <button type="button" class="secondary" onClick={toggle} data-testid="viewer-toggle">
       {shown ? "Hide the 3D view" : "Show the 3D view"}
     </button>
   );
@@ -274,7 +274,7 @@ function Live({ session }: { session: SessionDetail }) {
           <span class={`conn conn-${connection}`} role="status" data-testid="connection">
             {connection === "live" ? (running || rigState === "idle" || rigState === "unknown" ? "● live" : `● live — rig ${rigState}`) : connection === "lost" ? "connection lost — retrying…" : connection === "ended" ? "stream ended" : "connecting…"}
           </span>
-          <button class="stop" onClick={stop} disabled={!running} data-testid="stop">
+          <button type="button" class="stop" onClick={stop} disabled={!running} data-testid="stop">
             Stop the session
           </button>
         </div>
@@ -395,5 +395,7 @@ function Live({ session }: { session: SessionDetail }) {
 function barPaths(): uPlot.Series.PathBuilder {
   // 3 = BarsPathBuilderFacetUnit.Color (a const enum: not importable under isolatedModules)
   const colour = { unit: 3 as uPlot.Series.BarsPathBuilderFacetUnit, values: () => [...REGION_COLOURS] };
-  return uPlotLib.paths.bars!({ size: [0.6, 90], align: 0, disp: { fill: colour, stroke: colour } });
+  const bars = uPlotLib.paths.bars;
+  if (!bars) throw new Error("this uPlot build has no bar paths");
+  return bars({ size: [0.6, 90], align: 0, disp: { fill: colour, stroke: colour } });
 }

@@ -200,8 +200,8 @@ export function NewSession({ patientId }: { patientId: number }) {
               The session is prepared on {created.rig_id} but not started.
             </p>
             <div class="row">
-              <button onClick={startCreated}>Start it now</button>
-              <button class="secondary" onClick={cancel} data-testid="cancel-session">
+              <button type="button" onClick={startCreated}>Start it now</button>
+              <button type="button" class="secondary" onClick={cancel} data-testid="cancel-session">
                 Cancel the session
               </button>
             </div>
@@ -219,10 +219,10 @@ export function NewSession({ patientId }: { patientId: number }) {
               </div>
             )}
             <div class="row">
-              <button disabled={busy || blocked} onClick={() => create(true)} aria-describedby={blocked ? "start-blocked" : undefined} data-testid="start">
+              <button type="button" disabled={busy || blocked} onClick={() => create(true)} aria-describedby={blocked ? "start-blocked" : undefined} data-testid="start">
                 {busy ? "Starting…" : chosen ? `Start on ${chosen}` : "Pick a rig to start"}
               </button>
-              <button class="secondary" disabled={busy || blocked} onClick={() => create(false)} aria-describedby={blocked ? "start-blocked" : undefined} data-testid="prepare">
+              <button type="button" class="secondary" disabled={busy || blocked} onClick={() => create(false)} aria-describedby={blocked ? "start-blocked" : undefined} data-testid="prepare">
                 Prepare without starting
               </button>
             </div>

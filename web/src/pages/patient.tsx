@@ -352,10 +352,10 @@ function RecommendationCard({ patient, version, onApplied }: { patient: Patient;
           </form>
         ) : (
           <div class="row">
-            <button onClick={() => setConfirming(true)} disabled={busy} data-testid="approve">
+            <button type="button" onClick={() => setConfirming(true)} disabled={busy} data-testid="approve">
               Approve: set a_h to {cm(rec.recommended_a_h)}
             </button>
-            <button class="secondary" onClick={() => setDismissing(true)} data-testid="dismiss">
+            <button type="button" class="secondary" onClick={() => setDismissing(true)} data-testid="dismiss">
               Dismiss
             </button>
           </div>
@@ -373,7 +373,7 @@ function RecommendationCard({ patient, version, onApplied }: { patient: Patient;
           cancel="Not now"
           onCancel={() => setConfirming(false)}
           actions={
-            <button onClick={approve} disabled={busy} data-testid="approve-confirm-yes">
+            <button type="button" onClick={approve} disabled={busy} data-testid="approve-confirm-yes">
               Set a_h to {cm(rec.recommended_a_h)}
             </button>
           }
@@ -453,7 +453,7 @@ export function PatientPage({ patientId }: { patientId: number }) {
           {p.name} <span class="muted">{p.code}</span>
         </h1>
         <div class="row">
-          <button onClick={() => navigate(`/sessions/new?patient=${p.id}`)} disabled={p.archived} data-testid="start-session">
+          <button type="button" onClick={() => navigate(`/sessions/new?patient=${p.id}`)} disabled={p.archived} data-testid="start-session">
             Start a session
           </button>
           <a class="button secondary" href={`/patients/${p.id}/progress`}>
@@ -489,10 +489,10 @@ export function PatientPage({ patientId }: { patientId: number }) {
           {p.archived && <div><dt>Status</dt><dd>archived</dd></div>}
         </dl>
         <div class="row">
-          <button class="secondary" onClick={() => setEditing(!editing)} aria-expanded={editing}>
+          <button type="button" class="secondary" onClick={() => setEditing(!editing)} aria-expanded={editing}>
             {editing ? "Close the form" : "Edit the profile"}
           </button>
-          <button class="secondary" onClick={archive}>
+          <button type="button" class="secondary" onClick={archive}>
             {p.archived ? "Unarchive" : "Archive"}
           </button>
         </div>

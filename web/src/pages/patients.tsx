@@ -109,7 +109,7 @@ export function PatientList() {
 
   const header = (key: Key, label: string) => (
     <th aria-sort={sort.key === key ? (sort.dir === 1 ? "ascending" : "descending") : "none"}>
-      <button class="sort" onClick={() => setSort({ key, dir: sort.key === key ? (-sort.dir as 1 | -1) : 1 })}>
+      <button type="button" class="sort" onClick={() => setSort({ key, dir: sort.key === key ? (-sort.dir as 1 | -1) : 1 })}>
         {label} {sort.key === key ? (sort.dir === 1 ? "↑" : "↓") : ""}
       </button>
     </th>
@@ -119,7 +119,7 @@ export function PatientList() {
     <main>
       <div class="title-row">
         <h1>Patients</h1>
-        <button onClick={() => setCreating(!creating)} aria-expanded={creating} data-testid="new-patient">
+        <button type="button" onClick={() => setCreating(!creating)} aria-expanded={creating} data-testid="new-patient">
           {creating ? "Close the form" : "New patient"}
         </button>
       </div>

@@ -201,7 +201,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
   const ex = s.exercise as unknown as ExerciseForm;
   const radii = d?.radii as { a_h: number; a_i: number; a_r: number; a_t: number } | undefined;
   const desired = d?.trace.x_des as [number, number][] | undefined;
-  const mid = desired && desired.length ? desired[Math.floor(desired.length / 2)] : ex.center;
+  const mid = desired?.length ? desired[Math.floor(desired.length / 2)] : ex.center;
   const circles: [number, number, number, string][] | undefined = radii
     ? [
         [mid[0], mid[1], radii.a_h, REGION_COLOURS[0]],
@@ -210,7 +210,7 @@ export function SessionReview({ sessionId }: { sessionId: string }) {
       ]
     : undefined;
   const steps = radii ? bandSteps(changes, radii, t0) : [];
-  const tEnd = charts && charts.distance[0].length ? Math.max(Number(d?.duration_s ?? 0), charts.distance[0][charts.distance[0].length - 1]) : Number(d?.duration_s ?? 0);
+  const tEnd = charts?.distance[0].length ? Math.max(Number(d?.duration_s ?? 0), charts.distance[0][charts.distance[0].length - 1]) : Number(d?.duration_s ?? 0);
   const bands = stepBands(steps, tEnd);
   // Unknown radii come first (once unknown, every earlier step is): shaded from here on.
   const shadedFrom = steps.length && !steps[0].radii ? (steps.find((st) => st.radii)?.from ?? tEnd) : null;

@@ -49,6 +49,7 @@ export function SignIn({ notice, onSignedIn }: { notice: string; onSignedIn: (u:
       <form onSubmit={submit} aria-label="Sign in">
         <label>
           Username
+          {/* biome-ignore lint/a11y/noAutofocus: the sign-in page has one task, and the therapist types at once (a keyboard user need not Tab past the emergency-stop bar first) */}
           <input name="username" autoComplete="username" required value={username} onInput={(e) => setUsername(e.currentTarget.value)} autoFocus />
         </label>
         <label>

@@ -66,7 +66,7 @@ function Secret({ created, onDone }: { created: Created; onDone: () => void }) {
           ref={field}
           onFocus={(e) => e.currentTarget.select()}
         />
-        <button
+        <button type="button"
           onClick={async () => setCopied((await copyText(created.token, field.current)) ? "yes" : "no")}
           data-testid="token-copy"
         >
@@ -79,7 +79,7 @@ function Secret({ created, onDone }: { created: Created; onDone: () => void }) {
       <p class="muted">
         {created.expires_at ? `It expires on ${fmtDate(created.expires_at)}.` : "It never expires."} Send it as <code>Authorization: Bearer …</code>; it acts as you.
       </p>
-      <button class="secondary" onClick={onDone} data-testid="token-secret-done">
+      <button type="button" class="secondary" onClick={onDone} data-testid="token-secret-done">
         I have stored it: hide it
       </button>
     </section>
@@ -121,7 +121,10 @@ function NewToken({ onCreated }: { onCreated: (t: Created) => void }) {
       <div class="form-grid">
         <label>
           Name
-          <input value={name} maxLength={100} autoComplete="off" placeholder="e.g. nightly export" onInput={(e) => (setName(e.currentTarget.value), setFields(({ name: _, ...rest }) => rest))} aria-invalid={fields.name ? true : undefined} />
+          <input value={name} maxLength={100} autoComplete="off" placeholder="e.g. nightly export" onInput={(e) => {
+              setName(e.currentTarget.value);
+              setFields(({ name: _, ...rest }) => rest);
+            }} aria-invalid={fields.name ? true : undefined} />
           {fields.name && (
             <span class="error" role="alert" data-testid="token-name-error">
               {fields.name}
@@ -130,7 +133,10 @@ function NewToken({ onCreated }: { onCreated: (t: Created) => void }) {
         </label>
         <label>
           Expires in (days)
-          <input type="number" min={1} max={MAX_DAYS} step={1} value={days} onInput={(e) => (setDays(e.currentTarget.value), setFields(({ expires_in_days: _, ...rest }) => rest))} aria-invalid={fields.expires_in_days ? true : undefined} data-testid="token-days" />
+          <input type="number" min={1} max={MAX_DAYS} step={1} value={days} onInput={(e) => {
+              setDays(e.currentTarget.value);
+              setFields(({ expires_in_days: _, ...rest }) => rest);
+            }} aria-invalid={fields.expires_in_days ? true : undefined} data-testid="token-days" />
           {fields.expires_in_days ? (
             <span class="error" role="alert" data-testid="token-days-error">
               {fields.expires_in_days}
@@ -231,7 +237,7 @@ export function TokensPage({ me }: { me: User }) {
                     <td data-testid={`token-state-${t.id}`}>{state === "active" ? "active" : <strong class="down">{state}</strong>}</td>
                     <td>
                       {state === "active" && (
-                        <button class="secondary" onClick={() => setAsking(t)} data-testid={`token-revoke-${t.id}`}>
+                        <button type="button" class="secondary" onClick={() => setAsking(t)} data-testid={`token-revoke-${t.id}`}>
                           Revoke
                         </button>
                       )}
@@ -250,7 +256,7 @@ export function TokensPage({ me }: { me: User }) {
           cancel="Keep it"
           onCancel={() => setAsking(null)}
           actions={
-            <button class="danger" onClick={() => void revoke(asking)} data-testid="revoke-confirm-yes">
+            <button type="button" class="danger" onClick={() => void revoke(asking)} data-testid="revoke-confirm-yes">
               Revoke it
             </button>
           }
