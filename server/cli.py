@@ -476,7 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_web_client)
     p = web_sub.add_parser(
-        "check", help="the dashboard's static checks: types (tsc) and unit tests (Vitest)"
+        "check",
+        help="the dashboard's static checks: types (tsc), lint (Biome) and unit tests (Vitest)",
     )
     p.set_defaults(func=_cmd_web_check)
 

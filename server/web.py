@@ -143,6 +143,8 @@ def install_if_needed(root: Path = WEB_ROOT, say: Callable[[str], None] = print)
 #: the script (under ``node_modules``) with its arguments.
 CHECKS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("types (tsc --noEmit)", ("typescript/bin/tsc", "--noEmit", "-p", ".")),
+    # biome.json: the rules; a warning fails the check as an error does
+    ("lint (Biome)", ("@biomejs/biome/bin/biome", "lint", "--error-on-warnings", ".")),
     ("unit tests (Vitest)", ("vitest/vitest.mjs", "run")),
 )
 
