@@ -1,14 +1,12 @@
 """Session export figures (run from the repository root: ``python benchmarks/export_bench.py
 [--minutes 30] [--json]``): a stored session at 1 kHz (the simulator's samples, stored as the
 bridge stores them, SQLite), exported as full-rate CSV, 50 Hz summary CSV and Parquet through
-``server.sessions.export``: seconds, MB/s and rows/s of each, and the per-cell CSV writer this
-replaced on the first minute (``--old-seconds``). Figures vary with the machine; nothing here
-asserts a time."""
+``server.sessions.export``: seconds, MB and MB/s of each, rows/s of the full-rate CSV.
+Figures vary with the machine; nothing here asserts a time."""
 
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import sys
 import tempfile
@@ -23,8 +21,6 @@ def main() -> None:
     parser.add_argument("--minutes", type=int, default=30)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-
-    import numpy as np
 
     from benchmarks.web_bench import _prepare
     from server.db import Database
@@ -55,16 +51,6 @@ def main() -> None:
             data = export.parquet_bytes(s, sid)
             figures["parquet_s"] = round(time.perf_counter() - t, 2)
             figures["parquet_MB"] = round(len(data) / 1e6, 1)
-            # the per-cell writer this replaced, on the first 60 000 rows
-            first = np.concatenate(list(service.iter_chunks(s, sid))[:60])
-            t = time.perf_counter()
-            out = io.StringIO()
-            out.write(service.csv_header())
-            for line in service.csv_rows(first):
-                out.write(line)
-            old_s = time.perf_counter() - t
-            figures["old_csv_rows_per_s"] = round(first.size / old_s)
-            figures["old_csv_MB_per_s"] = round(len(out.getvalue()) / 1e6 / old_s, 1)
         db.engine.dispose()
     if args.json:
         print(json.dumps(figures))
