@@ -21,6 +21,7 @@ from sqlalchemy.exc import DataError, IntegrityError, OperationalError
 from starlette.exceptions import HTTPException
 
 from controller.law import ParameterError
+from server.allow import method_not_allowed
 from server.db import Database
 from server.errors import (
     CONFLICT,
@@ -98,6 +99,9 @@ def _problem_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(HTTPException)
     async def _http(request: Request, exc: HTTPException) -> Response:
+        if exc.status_code == 405:  # Starlette's Allow names one route's methods (server.allow)
+            refusal = method_not_allowed(app.routes, request.url.path, request.method)
+            return problem_of(refusal, request.url.path)
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         return problem(
             exc.status_code,

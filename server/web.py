@@ -30,6 +30,7 @@ from pathlib import Path
 from fastapi import APIRouter, FastAPI, Request
 from fastapi.responses import FileResponse, HTMLResponse, Response
 
+from server.allow import CATCH_ALL, allowed_methods, method_not_allowed
 from server.errors import DomainError
 from server.static import precompressed
 
@@ -273,9 +274,12 @@ def home(request: Request) -> Response:
     return _page(request)
 
 
-@router.get("/{rel:path}")
+@router.get(CATCH_ALL)
 def fallback(rel: str, request: Request) -> Response:
-    """Any other page of the dashboard; unknown API paths stay a 404."""
+    """Any other page of the dashboard; unknown API paths stay a 404, and a GET of an API
+    path that has only other methods (``GET /api/auth/login``) is a 405 naming them."""
+    if allowed_methods(request.app.routes, request.url.path):
+        raise method_not_allowed(request.app.routes, request.url.path, request.method)
     if rel.startswith(RESERVED) or "." in rel.rsplit("/", 1)[-1]:
         raise DomainError(404, f"no such resource: /{rel}")
     return _page(request)

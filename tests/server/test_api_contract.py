@@ -333,6 +333,41 @@ def test_no_server_errors(
         keep_admin()
 
 
+# --- 405 and Allow: every route of a path, never the dashboard's fallback (ST204, ST205) ----
+
+#: (method, path, the Allow the answer must carry; None: a 404, no such resource). Found by
+#: Schemathesis with every check: the dashboard's GET fallback turned ``GET /api/auth/login``
+#: into a 404, and Starlette's Allow named only the first route of a path.
+WRONG_METHODS = [
+    ("GET", "/api/auth/login", "POST"),
+    ("OPTIONS", "/api/patients", "GET, POST"),
+    ("PUT", "/api/patients/1", "GET, PATCH"),
+    ("OPTIONS", "/api/display/rig-1/pair", "DELETE, GET, POST"),
+    ("DELETE", "/healthz", "GET"),
+    ("POST", "/api/unknown", None),
+    ("DELETE", "/api/sessions/nothing/here", None),
+]
+
+
+@pytest.mark.parametrize(("method", "path", "allow"), WRONG_METHODS)
+def test_a_wrong_method_is_a_405_naming_every_method_of_the_path(
+    admin: TestClient, method: str, path: str, allow: str | None
+) -> None:
+    response = admin.request(method, path)
+    if allow is None:
+        assert _assert_problem(response, 404)["detail"] == f"no such resource: {path}"
+        assert "allow" not in response.headers
+    else:
+        body = _assert_problem(response, 405)
+        assert response.headers["allow"] == allow and allow in body["detail"]
+
+
+def test_the_dashboard_still_answers_its_pages(anonymous: TestClient) -> None:
+    """The fallback's 405 is only for paths the API has: any other GET is the page."""
+    assert anonymous.get("/patients/3").status_code in (200, 503)  # 503: dashboard not built
+    assert anonymous.post("/patients/3").status_code == 404
+
+
 # --- one error shape: RFC 9457 problem details ----------------------------------------------
 
 PROBLEM_KEYS = {"type", "title", "status", "detail", "instance"}
