@@ -1,7 +1,8 @@
 """The admin's pages in the browser: the audit trail shows a therapist's a_h change (who, when,
 old → new in cm, reason), newest first, filtered by patient, action and user, with older entries
 paged in; the users page lists and creates users and refuses bad ones in words; a therapist
-reads the audit trail (the API allows it) but not the users page; an engineer gets neither."""
+reads the audit trail (the API allows it) but not the users page; an engineer gets neither.
+At 1280 and 768 px each role's top bar shows the signed-in name whole, beside every link."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from server.auth.models import User
 from server.auth.service import create_user
 from tests.server.conftest import PASSWORD
 from tests.web.conftest import Stack, shot, sign_in
+from tests.web.widths import each_width, screenshot
 
 DESKTOP: ViewportSize = {"width": 1280, "height": 900}
 TABLET: ViewportSize = {"width": 768, "height": 1024}
@@ -58,6 +60,38 @@ def _expect_nav(page: Page, links: list[str]) -> None:
     expect(nav.get_by_role("link")).to_have_text(links)
 
 
+def _expect_top_bar(page: Page, who: str, name: str) -> None:
+    """At each width the top bar shows ``who`` whole (no ellipsis), and the brand, every link
+    of the navigation, the name and Sign out each lie inside the window, none over another;
+    a screenshot of each (``<name>-<width>``). The page's size is put back afterwards."""
+    size = page.viewport_size
+    for width in each_width(page):
+        shown = page.get_by_test_id("who")
+        expect(shown).to_have_text(who)
+        whole = shown.evaluate("e => e.scrollWidth <= e.clientWidth")
+        assert whole, f"{width} px: the name is cut short: {shown.bounding_box()}"
+        parts = [page.locator("header.top .brand"), shown, page.get_by_test_id("signout")]
+        parts += page.get_by_role("navigation", name="Main").get_by_role("link").all()
+        boxes = []
+        for part in parts:
+            box = part.bounding_box()
+            assert box is not None and box["width"] > 0, (width, part)
+            assert box["x"] >= 0 and box["x"] + box["width"] <= int(width), (width, part, box)
+            boxes.append((part.inner_text(), box))
+        for i, (a, p) in enumerate(boxes):
+            for b, q in boxes[i + 1 :]:
+                apart = (
+                    p["x"] + p["width"] <= q["x"] + 0.5
+                    or q["x"] + q["width"] <= p["x"] + 0.5
+                    or p["y"] + p["height"] <= q["y"] + 0.5
+                    or q["y"] + q["height"] <= p["y"] + 0.5
+                )
+                assert apart, f"{width} px: {a!r} {p} lies over {b!r} {q}"
+        screenshot(page, f"{name}-{width}", full=False)
+    assert size is not None
+    page.set_viewport_size(size)
+
+
 def _rows(page: Page) -> list[str]:
     return page.get_by_test_id("audit-row").all_inner_texts()
 
@@ -81,6 +115,7 @@ def test_an_admin_reads_a_parameter_change_filters_and_pages(stack: Stack, tab: 
     tab.set_viewport_size(DESKTOP)
     sign_in(tab, stack.base, "ada", path="/signin?next=%2Fpatients")
     _expect_nav(tab, ["Patients", "Rigs", "Audit trail", "Users", "Tokens", "API"])
+    _expect_top_bar(tab, "Ada Admin (admin)", "top-bar-admin")
     tab.get_by_role("navigation", name="Main").get_by_role("link", name="Audit trail").click()
     expect(tab).to_have_url(stack.url("/audit"))
     table = tab.get_by_test_id("audit-table")
@@ -200,6 +235,7 @@ def test_an_admin_lists_and_creates_users(stack: Stack, tab: Page) -> None:
 def test_a_therapist_reads_the_audit_trail_but_not_the_users(stack: Stack, tab: Page) -> None:
     sign_in(tab, stack.base, "tina", path="/signin?next=%2Fpatients")
     _expect_nav(tab, ["Patients", "Rigs", "Audit trail", "API"])
+    _expect_top_bar(tab, "Tina Therapist (therapist)", "top-bar-therapist")
     tab.goto(stack.url("/users"))
     expect(tab.get_by_test_id("not-allowed")).to_contain_text("(therapist) is not allowed")
     expect(tab.get_by_test_id("users-table")).to_have_count(0)
@@ -214,6 +250,7 @@ def test_a_therapist_reads_the_audit_trail_but_not_the_users(stack: Stack, tab: 
 def test_an_engineer_gets_neither_page(stack: Stack, tab: Page) -> None:
     sign_in(tab, stack.base, "erin", path="/signin?next=%2Fengineering")
     _expect_nav(tab, ["Rigs", "Tokens", "API"])
+    _expect_top_bar(tab, "Erin Engineer (engineer)", "top-bar-engineer")
     for path in ("/users", "/audit"):
         tab.goto(stack.url(path))
         expect(tab.get_by_test_id("not-allowed")).to_contain_text("(engineer) is not allowed")

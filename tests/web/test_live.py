@@ -208,15 +208,18 @@ def test_the_emergency_stop_on_the_page_stops_the_rig(rig_stack: Stack, tab: Pag
     expect(button).to_be_visible()
     expect(tab.get_by_test_id("patient-table")).to_contain_text("running now")
     shot(tab, "14-estop-bar")
-    # At tablet width the top bar is one row (sign-out does not wrap), and the e-stop bar
-    # takes its own space above it: nothing lies under it at the top of the page.
+    # At tablet width Sign out stays one line inside the top bar (with the name it moves under
+    # the links when the row is full: test_admin checks the name), and the e-stop bar takes
+    # its own space above the top bar: nothing lies under it at the top of the page.
     bar = tab.locator(".estop-bar").bounding_box()
     top = tab.locator("header.top").bounding_box()
-    brand = tab.locator("header.top .brand").bounding_box()
     signout = tab.get_by_test_id("signout").bounding_box()
-    assert bar and top and brand and signout
+    assert bar and top and signout
     assert bar["y"] + bar["height"] <= top["y"] + 0.5, (bar, top)
-    assert signout["height"] < 56 and abs(signout["y"] - brand["y"]) < 24, (signout, brand)
+    assert signout["height"] < 56, signout
+    bottom, right = top["y"] + top["height"], top["x"] + top["width"]
+    assert signout["y"] >= top["y"] and signout["y"] + signout["height"] <= bottom, (signout, top)
+    assert signout["x"] + signout["width"] <= right, (signout, top)
     # Scrolled down, the e-stop stays in view; a control above that gets the keyboard focus
     # is scrolled to below the bar, not under it.
     tab.goto(stack.url(f"/patients/{session['patient_id']}"))

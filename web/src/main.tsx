@@ -347,6 +347,7 @@ function App() {
     );
 
   const therapist = PATIENT_ROLES.includes(user.role);
+  const who = `${user.full_name || user.username} (${user.role})`;
   const page = !therapist && THERAPIST_PAGES.some((p) => path.startsWith(p)) ? <NotForEngineers /> : pageAt(path, query, user);
 
   return (
@@ -379,12 +380,14 @@ function App() {
           )}
           <a href="/docs">API</a>
         </nav>
-        <span class="who" data-testid="who">
-          {user.full_name || user.username} ({user.role})
-        </span>
-        <button type="button" class="secondary" onClick={askSignOut} data-testid="signout" title="Ends every sign-in of this user, on every device">
-          Sign out (all devices)
-        </button>
+        <div class="account">
+          <span class="who" data-testid="who" title={who}>
+            {who}
+          </span>
+          <button type="button" class="secondary" onClick={askSignOut} data-testid="signout" title="Ends every sign-in of this user, on every device">
+            Sign out (all devices)
+          </button>
+        </div>
       </header>
       {leaving && (
         <Confirm
