@@ -17,7 +17,8 @@ import { AUDIT_ROLES, AuditPage, USER_ROLES, UsersPage } from "./pages/admin";
 import { Display } from "./pages/display";
 import { TOKEN_ROLES, TokensPage } from "./pages/tokens";
 import "./style.css";
-import { bindEstopKey, emergencyStop, pollRigs, rigsStore, runningRigs, stopCapability, stopCause, useRigs, type StopCapability } from "./rigs";
+import { bindEstopKey, emergencyStop, pollRigs, rigsStore, runningRigs, startRigPolling, stopCapability, stopCause, useRigStatus, useRigs, type StopCapability } from "./rigs";
+import { staleWarning } from "./rigstatus";
 
 bindEstopKey(window);
 
@@ -126,11 +127,31 @@ function LatchedRigs() {
   );
 }
 
+/** The warning in words when the rigs' status is stale (no successful poll for 3 s, see
+ * rigstatus.ts): under the emergency-stop buttons while a rig is shown running, or alone
+ * in the bar's place when none is (then this page could be missing a rig's button). */
+function RigStatusWarning({ running, alone }: { running: string[]; alone?: boolean }) {
+  const { status, now } = useRigStatus();
+  const words = staleWarning(status, now, running);
+  if (!words) return null;
+  return (
+    <p class={alone ? "rig-stale alone" : "rig-stale"} role="alert" data-testid="rig-status-stale">
+      {words}
+    </p>
+  );
+}
+
 function EStopBar() {
   const rigs = useRigs();
   const [result, setResult] = useState("");
   const running = rigs.filter((r) => r.online && r.state === "running");
-  if (!running.length && !result) return <LatchedRigs />;
+  if (!running.length && !result)
+    return (
+      <>
+        <RigStatusWarning running={[]} alone />
+        <LatchedRigs />
+      </>
+    );
   return (
     <>
     <section class="estop-bar" aria-label="Emergency stop">
@@ -155,6 +176,7 @@ function EStopBar() {
           </button>
         </span>
       )}
+      <RigStatusWarning running={running.map((r) => r.id)} />
     </section>
     <LatchedRigs />
     </>
@@ -260,9 +282,7 @@ function App() {
 
   useEffect(() => {
     if (!user) return;
-    void pollRigs();
-    const id = setInterval(pollRigs, 1000);
-    return () => clearInterval(id);
+    return startRigPolling();
   }, [user]);
 
   useEffect(() => {

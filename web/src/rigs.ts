@@ -2,15 +2,23 @@
 // the entry module's bar and the pages share, in a module of its own so that no page
 // imports the entry module (main.tsx).
 import { useEffect, useState } from "preact/hooks";
-import { api, data, messageOf, postJson, type Rig } from "./api";
+import { ApiError, api, data, messageOf, postJson, type Rig } from "./api";
+import { POLL_TIMEOUT_MS, failureWords, nextPollIn, pollFailed, pollStarted, pollSucceeded, type PollStatus } from "./rigstatus";
 
-/** The rigs, polled while signed in (the emergency-stop bar and rig pickers use it). */
+/** The rigs, polled while signed in (the emergency-stop bar and rig pickers use it), and
+ * how fresh they are: when a poll last succeeded and the last failure's reason. */
 export const rigsStore = {
   rigs: [] as Rig[],
+  status: pollStarted(Date.now()) as PollStatus,
   listeners: new Set<(r: Rig[]) => void>(),
+  statusListeners: new Set<(s: PollStatus) => void>(),
   set(r: Rig[]) {
     this.rigs = r;
     for (const f of this.listeners) f(r);
+  },
+  setStatus(s: PollStatus) {
+    this.status = s;
+    for (const f of this.statusListeners) f(s);
   },
 };
 
@@ -23,14 +31,59 @@ export function useRigs(): Rig[] {
   return rigs;
 }
 
+/** The poll's status, and the page's clock read every second (so that a status turns
+ * stale on screen even while no poll answers at all). */
+export function useRigStatus(): { status: PollStatus; now: number } {
+  const [status, setStatus] = useState(rigsStore.status);
+  const [now, setNow] = useState(Date.now());
+  useEffect(() => {
+    const update = (s: PollStatus) => {
+      setStatus(s);
+      setNow(Date.now());
+    };
+    rigsStore.statusListeners.add(update);
+    const id = setInterval(() => setNow(Date.now()), 1000);
+    return () => {
+      rigsStore.statusListeners.delete(update);
+      clearInterval(id);
+    };
+  }, []);
+  return { status, now };
+}
+
+/** One poll of the rigs: the store keeps the rigs and the outcome (a failure's reason in
+ * words; the rigs it last had stay shown). */
 export async function pollRigs(): Promise<void> {
+  const signal = AbortSignal.timeout(POLL_TIMEOUT_MS);
   try {
-    rigsStore.set(data(await api.GET("/api/rigs")));
-  } catch {
-    /* shown on the pages that need rigs */
+    const rigs = data(await api.GET("/api/rigs", { signal }));
+    rigsStore.set(rigs);
+    rigsStore.setStatus(pollSucceeded(rigsStore.status, Date.now()));
+  } catch (e) {
+    const reason = signal.aborted
+      ? `the server did not answer within ${POLL_TIMEOUT_MS / 1000} s`
+      : failureWords((e as Error).message, e instanceof ApiError ? e.status : 0);
+    rigsStore.setStatus(pollFailed(rigsStore.status, reason));
     return;
   }
   void keepStopCapability(runningRigs());
+}
+
+/** Polls the rigs until the returned function is called: every second, a failed poll
+ * retried with a short backoff (rigstatus.nextPollIn), never given up. */
+export function startRigPolling(): () => void {
+  let stopped = false;
+  let timer: ReturnType<typeof setTimeout> | undefined;
+  rigsStore.setStatus(pollStarted(Date.now()));
+  const next = async () => {
+    await pollRigs();
+    if (!stopped) timer = setTimeout(next, nextPollIn(rigsStore.status.failures));
+  };
+  void next();
+  return () => {
+    stopped = true;
+    clearTimeout(timer);
+  };
 }
 
 /** The ids of the rigs the emergency-stop bar shows (online and running). */
