@@ -3,9 +3,16 @@ clear message before it reaches a service or the database (a NUL byte used to be
 PostgreSQL, ``true`` was taken as the id 1, and a name of three spaces was stored).
 
 * ``Annotated[str, Line(n)]``: one line of text, stripped, no control characters (C0, DEL,
-  C1) and no lone surrogates; ``Name(n)`` is a ``Line`` that must not be blank.
+  C1) and no lone surrogates; ``Name(n)`` is a ``Line`` that must not be blank;
+  ``visible=True``: a person's name, without bidirectional controls or zero-width marks.
 * ``Annotated[str, Text(n)]``: free text (notes) that may hold tabs and line breaks, nothing
   else below U+0020.
+* :data:`IsoDate`, :data:`IsoDateTime`: ISO 8601 text, never a number (``0`` was read as
+  1970-01-01).
+
+Each type states its rules in the OpenAPI document too (a ``pattern`` beside the lengths), so
+that the document is the contract: Schemathesis with every check on holds the server to it
+(``tests/server/test_api_contract.py``).
 * :data:`Number`, :data:`StrictBool`: a JSON number or boolean, never a string or a
   boolean standing in for a number (``"a_h": true`` is not 1.0).
 * :data:`Id`: a database id given in a body: a strict JSON integer (``true``, ``1.0`` and
@@ -22,11 +29,14 @@ from __future__ import annotations
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
+from datetime import date, datetime
 from typing import Annotated, Any
 
 from annotated_types import GroupedMetadata
 from fastapi import Path
-from pydantic import AfterValidator, Field, Strict, StringConstraints
+from pydantic import AfterValidator, BeforeValidator, Field, Strict, StringConstraints
+from pydantic.config import JsonDict
+from pydantic_core import PydanticCustomError
 
 #: Largest id a database integer column holds on every backend (PostgreSQL INTEGER).
 MAX_ID = 2**31 - 1
@@ -35,6 +45,48 @@ MAX_ID = 2**31 - 1
 _NEVER = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\ud800-\udfff]")
 #: What a single line may not contain besides: tab, line feed, carriage return.
 _NOT_IN_LINE = re.compile(r"[\t\n\r]")
+
+#: The same rules as JSON Schema patterns, for the OpenAPI document only (the validators above
+#: and the request guard enforce them, with messages in words). Lone surrogates are left out:
+#: JSON Schema's regular expressions cannot name them. A line is stripped before it is
+#: checked, so white space (tabs and line breaks too) may surround it, never stand inside it,
+#: and its length is the stripped length: the pattern says it (a ``maxLength`` would count
+#: the white space around).
+_CONTROL = r"\x00-\x1f\x7f-\x9f"
+_HIDDEN = r"\u200b-\u200d\u2060\u202a-\u202e\u2066-\u2069\ufeff"
+_EDGE = r"[^\S\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]*"  # white space a strip removes
+TEXT_SCHEMA_PATTERN = r"^[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]*$"
+#: Free text that is not blank: at least one character that is not white space.
+NONBLANK_TEXT_PATTERN = (
+    r"^[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]*[^\s\x00-\x1f\x7f-\x9f]"
+    r"[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]*$"
+)
+
+
+def line_schema_pattern(max_length: int, *, required: bool, visible: bool) -> str:
+    """What a :class:`Line` of at most ``max_length`` characters once stripped
+    (``required``: a :func:`Name`; ``visible``: without hidden marks) accepts, as a JSON
+    Schema pattern: white space a strip removes, then the line (its first and last
+    characters not white space), then white space again."""
+    hidden = _HIDDEN if visible else ""
+    solid = f"[^\\s{_CONTROL}{hidden}]"
+    inner = f"[^{_CONTROL}{hidden}]{{0,{max(max_length - 2, 0)}}}"
+    line = f"{solid}(?:{inner}{solid})?" if max_length > 1 else solid
+    return f"^{_EDGE}{line if required else f'(?:{line})?'}{_EDGE}$"
+
+
+def _line_schema(max_length: int, *, required: bool, visible: bool) -> Any:
+    """A ``json_schema_extra`` that puts :func:`line_schema_pattern` in place of the
+    lengths."""
+    pattern = line_schema_pattern(max_length, required=required, visible=visible)
+
+    def update(schema: dict[str, Any]) -> None:
+        schema.pop("minLength", None)
+        schema.pop("maxLength", None)
+        schema["pattern"] = pattern
+
+    return update
+
 
 #: What each pattern a request type uses allows, in words: a refusal says this, never the
 #: regular expression (:func:`worded` adds one).
@@ -90,6 +142,7 @@ class Line(GroupedMetadata):
     max_length: int
     min_length: int = 0
     pattern: str | None = None
+    visible: bool = False
 
     def __iter__(self) -> Iterator[Any]:
         yield Strict()
@@ -100,11 +153,21 @@ class Line(GroupedMetadata):
             pattern=self.pattern,
         )
         yield AfterValidator(_line)
+        if self.visible:
+            yield AfterValidator(_visible)
+        if self.pattern is None:  # an explicit pattern already names the allowed characters
+            required = self.min_length > 0
+            yield Field(
+                json_schema_extra=_line_schema(
+                    self.max_length, required=required, visible=self.visible
+                )
+            )
 
 
-def Name(max_length: int, *, pattern: str | None = None) -> Line:
-    """A required :class:`Line`: at least one character that is not white space."""
-    return Line(max_length, min_length=1, pattern=pattern)
+def Name(max_length: int, *, pattern: str | None = None, visible: bool = False) -> Line:
+    """A required :class:`Line`: at least one character that is not white space;
+    ``visible``: a person's name, without hidden marks (:func:`hidden_mark`)."""
+    return Line(max_length, min_length=1, pattern=pattern, visible=visible)
 
 
 #: What a person's name may not hold besides: bidirectional controls (embeddings, overrides,
@@ -137,11 +200,6 @@ def _visible(value: str) -> str:
     return value
 
 
-#: ``Annotated[str, Name(n), VISIBLE]``: a person's name without bidirectional controls or
-#: zero-width characters (:func:`hidden_mark`).
-VISIBLE = AfterValidator(_visible)
-
-
 @dataclass(frozen=True)
 class Text(GroupedMetadata):
     """``Annotated[str, Text(n)]``: free text up to ``max_length`` characters; tabs and line
@@ -153,6 +211,40 @@ class Text(GroupedMetadata):
         yield Strict()
         yield from StringConstraints(max_length=self.max_length)
         yield AfterValidator(_text)
+        yield Field(json_schema_extra={"pattern": TEXT_SCHEMA_PATTERN})
+
+
+def _iso_date(value: Any) -> Any:
+    """A date must come as ISO 8601 text: ``0`` is not a date (pydantic would read a number
+    as seconds since 1970: ``date_of_birth: 0`` was stored as 1970-01-01)."""
+    if isinstance(value, date) or (isinstance(value, str) and _ISO.match(value)):
+        return value
+    raise PydanticCustomError("date_type", "not a date in ISO 8601 text")
+
+
+def _iso_datetime(value: Any) -> Any:
+    """The same for a date and time (``since=0.5`` was half a second after 1970)."""
+    if isinstance(value, datetime) or (isinstance(value, str) and _ISO.match(value)):
+        return value
+    raise PydanticCustomError("datetime_parsing", "not a date and time in ISO 8601 text")
+
+
+_ISO = re.compile(r"^\d{4}-\d{2}-\d{2}")
+#: The earliest date of birth the API takes, and the rule as a pattern (the year at least
+#: 1900; "not in the future" is checked by the schema's validator and cannot be a pattern).
+EARLIEST_BIRTH = date(1900, 1, 1)
+BIRTH_PATTERN = r"^(19|[2-9]\d)\d{2}-\d{2}-\d{2}$"
+#: A date as JSON text (``YYYY-MM-DD``), never a number.
+IsoDate = Annotated[date, BeforeValidator(_iso_date)]
+#: A date and time as ISO 8601 text (a query parameter), never a number of seconds.
+IsoDateTime = Annotated[datetime, BeforeValidator(_iso_datetime)]
+#: An ISO 8601 date and time with its time zone, as a JSON Schema pattern (the audit's query).
+ZONED_PATTERN = r"^\d{4}-\d{2}-\d{2}[Tt ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?([Zz]|[+-]\d{2}:\d{2})$"
+#: What a query parameter's text may hold, for the OpenAPI document (the request guard
+#: refuses control characters, tabs and line breaks in the URL): ``Query(json_schema_extra=…)``.
+QUERY_TEXT: JsonDict = {"pattern": r"^[^\x00-\x1f\x7f-\x9f]*$"}
+#: A password as the request guard takes it: tabs and line breaks, no other control character.
+PASSWORD_SCHEMA: JsonDict = {"pattern": TEXT_SCHEMA_PATTERN}
 
 
 #: A database id in a JSON body: a strict integer in [1, MAX_ID].

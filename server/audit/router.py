@@ -12,6 +12,7 @@ from sqlalchemy import select
 from server.audit.models import AuditEntry
 from server.deps import DB, MAX_ID, Therapist
 from server.errors import DomainError
+from server.inputs import QUERY_TEXT, ZONED_PATTERN, IsoDateTime
 
 router = APIRouter(prefix="/api", tags=["audit"])
 
@@ -33,12 +34,22 @@ class AuditOut(BaseModel):
 def list_audit(
     _: Therapist,
     db: DB,
-    entity: str | None = Query(default=None, max_length=32),
-    entity_id: str | None = Query(default=None, max_length=64),
-    action: str | None = Query(default=None, max_length=64),
-    username: str | None = Query(default=None, max_length=64, description="who acted"),
-    since: datetime | None = Query(default=None, description="rows at or after (ISO 8601)"),
-    until: datetime | None = Query(default=None, description="rows before (ISO 8601)"),
+    entity: str | None = Query(default=None, max_length=32, json_schema_extra=QUERY_TEXT),
+    entity_id: str | None = Query(default=None, max_length=64, json_schema_extra=QUERY_TEXT),
+    action: str | None = Query(default=None, max_length=64, json_schema_extra=QUERY_TEXT),
+    username: str | None = Query(
+        default=None, max_length=64, description="who acted", json_schema_extra=QUERY_TEXT
+    ),
+    since: IsoDateTime | None = Query(
+        default=None,
+        description="rows at or after (ISO 8601 with a time zone; before until)",
+        json_schema_extra={"format": "date-time", "pattern": ZONED_PATTERN},
+    ),
+    until: IsoDateTime | None = Query(
+        default=None,
+        description="rows before (ISO 8601 with a time zone; after since)",
+        json_schema_extra={"format": "date-time", "pattern": ZONED_PATTERN},
+    ),
     before_id: int | None = Query(
         default=None,
         ge=1,

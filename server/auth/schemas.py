@@ -6,9 +6,11 @@ from datetime import datetime
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
+from pydantic.config import JsonDict
 
 from server.auth.models import Role
-from server.inputs import RIG_ID_PATTERN, VISIBLE, Line, Name, StrictBool, worded
+from server.auth.service import MIN_PASSWORD
+from server.inputs import PASSWORD_SCHEMA, RIG_ID_PATTERN, Line, Name, StrictBool, worded
 
 #: Usernames: letters, digits and ``_ . @ -``.
 USERNAME_PATTERN = worded(
@@ -16,10 +18,25 @@ USERNAME_PATTERN = worded(
 )
 
 
+#: What a new password must be beyond its length (server.auth.passwords: not common, not
+#: repetitive or sequential, not the user's name); the length is the default of
+#: ``password_min_length``.
+NEW_PASSWORD = (
+    f"at least {MIN_PASSWORD} characters (the default of the password_min_length setting); "
+    "not a common password, not repetitive or sequential, not the username or full name "
+    "(NIST SP 800-63B; see docs/server.md)"
+)
+
+
+#: The document states the default minimum; the service checks the configured one (with
+#: its own message), so a clinic that sets ``password_min_length`` lower is not refused here.
+NEW_PASSWORD_SCHEMA: JsonDict = {**PASSWORD_SCHEMA, "minLength": MIN_PASSWORD}
+
+
 class Login(BaseModel):
     model_config = ConfigDict(extra="forbid")
     username: Annotated[str, Name(64)]
-    password: str = Field(min_length=1, max_length=256)
+    password: str = Field(min_length=1, max_length=256, json_schema_extra=PASSWORD_SCHEMA)
 
 
 class UserOut(BaseModel):
@@ -35,10 +52,13 @@ class UserCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     username: Annotated[str, Name(64, pattern=USERNAME_PATTERN)]
     password: str = Field(
-        min_length=1, max_length=256, description="NIST SP 800-63B rule; see docs/server.md"
+        min_length=1,
+        max_length=256,
+        description=NEW_PASSWORD,
+        json_schema_extra=NEW_PASSWORD_SCHEMA,
     )
     role: Role
-    full_name: Annotated[str, Line(200), VISIBLE] = ""
+    full_name: Annotated[str, Line(200, visible=True)] = ""
 
 
 class UserUpdate(BaseModel):
@@ -48,14 +68,25 @@ class UserUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     role: Role | None = None
     active: StrictBool | None = None
-    full_name: Annotated[str, Line(200), VISIBLE] | None = None
-    password: str | None = Field(default=None, min_length=1, max_length=256)
+    full_name: Annotated[str, Line(200, visible=True)] | None = None
+    password: str | None = Field(
+        default=None,
+        min_length=1,
+        max_length=256,
+        description=NEW_PASSWORD,
+        json_schema_extra=NEW_PASSWORD_SCHEMA,
+    )
 
 
 class PasswordChange(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    current_password: str = Field(min_length=1, max_length=256)
-    new_password: str = Field(min_length=1, max_length=256)
+    current_password: str = Field(min_length=1, max_length=256, json_schema_extra=PASSWORD_SCHEMA)
+    new_password: str = Field(
+        min_length=1,
+        max_length=256,
+        description=NEW_PASSWORD,
+        json_schema_extra=NEW_PASSWORD_SCHEMA,
+    )
 
 
 class TokenCreate(BaseModel):

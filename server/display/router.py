@@ -11,7 +11,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import StreamingResponse
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
 from server.audit.service import record
@@ -20,6 +20,8 @@ from server.display.capability import HEADER, Pairings, verify
 from server.display.progress import Progress
 from server.display.stored import StoredPairings
 from server.errors import DomainError
+from server.inputs import TEXT_SCHEMA_PATTERN
+from server.media import EVENT_STREAM
 from server.rigs.models import Rig
 from server.sessions.models import TherapySession
 from server.sessions.router import state_of_flags
@@ -63,7 +65,10 @@ class UnpairOut(BaseModel):
 
 
 class ClaimIn(BaseModel):
-    code: str = Field(min_length=1, max_length=32)
+    model_config = ConfigDict(extra="forbid")  # the document's truth: nothing else is read
+    code: str = Field(
+        min_length=1, max_length=32, json_schema_extra={"pattern": TEXT_SCHEMA_PATTERN}
+    )
 
 
 class ClaimOut(BaseModel):
@@ -166,7 +171,11 @@ def claim(body: ClaimIn, request: Request, db: DB) -> ClaimOut:
     return ClaimOut(rig_id=p.rig, token=token, expires_in_s=round(p.expires - time.time(), 1))
 
 
-@router.get("/{rig_id}/stream")
+@router.get(
+    "/{rig_id}/stream",
+    response_class=StreamingResponse,
+    responses=EVENT_STREAM,
+)
 async def stream(rig_id: RigIdPath, request: Request) -> StreamingResponse:
     """Server-sent events for the patient's screen, with the ``X-Display-Capability``
     header (no sign-in). ``data:`` JSON with a ``type``: ``scene`` (the path once around,

@@ -23,6 +23,7 @@ from server.errors import DomainError, not_found
 from server.inputs import Id, Line, Number
 from server.insight import forensics
 from server.insight.simdata import law_params
+from server.media import JSON_OBJECT, only
 from server.patients.models import Patient
 from server.sessions.models import SessionState, TherapySession
 from server.stages.models import Stage
@@ -247,7 +248,11 @@ def report_pdf(
     return Response(pdf, media_type="application/pdf", headers=headers)
 
 
-@router.get("/patients/{patient_id}/fhir")
+@router.get(
+    "/patients/{patient_id}/fhir",
+    response_class=Response,
+    responses=only("application/fhir+json", "a FHIR R4 Bundle", JSON_OBJECT),
+)
 def patient_fhir(patient_id: PathId, user: Therapist, db: DB) -> Response:
     """The patient, a Procedure per ended session and an Observation per session metric, as
     a FHIR R4 Bundle (``application/fhir+json``)."""

@@ -9,6 +9,7 @@ from prometheus_client import CONTENT_TYPE_LATEST
 from sqlalchemy import text
 
 from server.errors import DomainError
+from server.media import TEXT, only
 from server.ops.metrics import exposition
 
 router = APIRouter(tags=["operations"])
@@ -39,7 +40,11 @@ def readyz(request: Request) -> dict[str, object]:
     return {"status": "ready", "database_ms": (time.perf_counter() - start) * 1000}
 
 
-@router.get("/metrics", response_class=Response)
+@router.get(
+    "/metrics",
+    response_class=Response,
+    responses=only(CONTENT_TYPE_LATEST, "Prometheus text format", TEXT),
+)
 def metrics(request: Request) -> Response:
     """Prometheus text format (``prometheus-client``): ingest rate and lag, gaps, bridge
     backlog, storage failures and retries, protocol violations and loop faults per rig,

@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query, Request
 from server.audit.service import record
 from server.deps import DB, AppSettings, PathId, Therapist
 from server.errors import DomainError, conflict
+from server.inputs import QUERY_TEXT
 from server.patients import service
 from server.patients.models import Patient
 from server.patients.schemas import (
@@ -63,7 +64,12 @@ def list_patients(
     _: Therapist,
     db: DB,
     archived: bool = Query(default=False, description="list archived patients instead"),
-    q: str | None = Query(default=None, max_length=100, description="part of the code or name"),
+    q: str | None = Query(
+        default=None,
+        max_length=100,
+        description="part of the code or name",
+        json_schema_extra=QUERY_TEXT,
+    ),
 ) -> list[PatientOut]:
     return [_out(p) for p in service.list_patients(db, archived=archived, q=q)]
 

@@ -6,22 +6,67 @@ from datetime import date, datetime
 from typing import Annotated, Any, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic.config import JsonDict
+from pydantic.json_schema import SkipJsonSchema
 
 from controller.law import BOUNDS
-from server.inputs import VISIBLE, Id, Line, Name, Number, Text, worded
+from controller.law.loop import NOMINAL_RATE_HZ, W_S_PER_PERIOD
+from server.bootstrap import STAGE_FIELDS
+from server.inputs import (
+    BIRTH_PATTERN,
+    EARLIEST_BIRTH,
+    Id,
+    IsoDate,
+    Line,
+    Name,
+    Number,
+    Text,
+    line_schema_pattern,
+    worded,
+)
 from server.stages.schemas import RadiiOut
 
 Side = Literal["left", "right", "both"]
 Source = Literal["stage", "patient"]
 
 CODE_PATTERN = worded(r"^[A-Za-z0-9_-]+$", "may hold only letters, digits, '-' and '_' (no spaces)")
-EARLIEST_BIRTH = date(1900, 1, 1)
 
 _A_H = BOUNDS["a_h"]
 _A_H_RANGE: dict[str, Any] = {"minimum": _A_H.low, "maximum": _A_H.high}
 _A_H_DESCRIPTION = (
     f"the patient's own H-DR radius, m, in [{_A_H.low:g}, {_A_H.high:g}]; null keeps the stage's"
 )
+#: A date of birth: ISO text, from 1900 on, not in the future (the last rule is in words only:
+#: no pattern can follow the calendar).
+BirthDate = Annotated[
+    IsoDate,
+    Field(
+        description=f"YYYY-MM-DD, from {EARLIEST_BIRTH.isoformat()} to today",
+        json_schema_extra={"pattern": BIRTH_PATTERN},
+    ),
+]
+#: The least ``w_s`` the product's 1 kHz loop takes (``controller.law.loop.loop_problems``).
+_LEAST_W_S = max(BOUNDS["w_s"].low, W_S_PER_PERIOD / NOMINAL_RATE_HZ)
+#: The overrides' schema as the service checks it (``check_overrides``): only the stage's region
+#: parameters but ``a_h``, each a number within its bound (``w_s`` also as the loop needs),
+#: ``a_r_reading`` a choice.
+OVERRIDES_SCHEMA: JsonDict = {
+    "type": "object",
+    "additionalProperties": False,
+    "properties": {
+        name: (
+            {"enum": ["paper", "exact"]}
+            if name == "a_r_reading"
+            else {
+                "type": "number",
+                "minimum": _LEAST_W_S if name == "w_s" else BOUNDS[name].low,
+                "maximum": BOUNDS[name].high,
+            }
+        )
+        for name in STAGE_FIELDS
+        if name != "a_h"
+    },
+}
 _OVERRIDES_DESCRIPTION = (
     "other region parameters that replace the stage's: a, k1, p, h_t, beta, w_s, a_r_reading"
 )
@@ -40,11 +85,11 @@ def _check_birth(value: date | None) -> date | None:
 class PatientCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     code: Annotated[str, Name(32, pattern=CODE_PATTERN)]
-    name: Annotated[str, Name(200), VISIBLE] = Field(
+    name: Annotated[str, Name(200, visible=True)] = Field(
         description="required, not blank; stripped; no text-direction controls or zero-width "
         "characters"
     )
-    date_of_birth: date | None = None
+    date_of_birth: BirthDate | None = None
     affected_side: Side = "left"
     diagnosis: Annotated[str, Line(500)] = ""
     notes: Annotated[str, Text(20000)] = ""
@@ -52,7 +97,9 @@ class PatientCreate(BaseModel):
     a_h: Number | None = Field(
         default=None, description=_A_H_DESCRIPTION, json_schema_extra=_A_H_RANGE
     )
-    overrides: dict[str, Any] = Field(default_factory=dict, description=_OVERRIDES_DESCRIPTION)
+    overrides: dict[str, Any] = Field(
+        default_factory=dict, description=_OVERRIDES_DESCRIPTION, json_schema_extra=OVERRIDES_SCHEMA
+    )
 
     _birth = field_validator("date_of_birth")(_check_birth)
 
@@ -63,22 +110,35 @@ NULLABLE = frozenset({"date_of_birth", "a_h"})
 THERAPY_FIELDS = frozenset({"a_h", "stage_id", "overrides"})
 
 
+#: A change of the therapy's parameters needs a reason that is not blank, as JSON Schema.
+_REASON_NEEDED: JsonDict = {
+    "required": ["reason"],
+    "properties": {"reason": {"pattern": line_schema_pattern(500, required=True, visible=False)}},
+}
+
+
 class PatientUpdate(BaseModel):
     """A partial update: only the fields present change. ``overrides`` replaces the whole
     dict; ``a_h: null`` drops the patient's own H-DR radius."""
 
-    model_config = ConfigDict(extra="forbid")
-    code: Annotated[str, Name(32, pattern=CODE_PATTERN)] | None = None
-    name: Annotated[str, Name(200), VISIBLE] | None = None
-    date_of_birth: date | None = None
-    affected_side: Side | None = None
-    diagnosis: Annotated[str, Line(500)] | None = None
-    notes: Annotated[str, Text(20000)] | None = None
-    stage_id: Id | None = None
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"dependentSchemas": dict.fromkeys(THERAPY_FIELDS, _REASON_NEEDED)},
+    )
+    # Optional, but not nullable (null is refused below): the document shows no null.
+    code: Annotated[str, Name(32, pattern=CODE_PATTERN)] | SkipJsonSchema[None] = None
+    name: Annotated[str, Name(200, visible=True)] | SkipJsonSchema[None] = None
+    date_of_birth: BirthDate | None = None
+    affected_side: Side | SkipJsonSchema[None] = None
+    diagnosis: Annotated[str, Line(500)] | SkipJsonSchema[None] = None
+    notes: Annotated[str, Text(20000)] | SkipJsonSchema[None] = None
+    stage_id: Id | SkipJsonSchema[None] = None
     a_h: Number | None = Field(
         default=None, description=_A_H_DESCRIPTION, json_schema_extra=_A_H_RANGE
     )
-    overrides: dict[str, Any] | None = Field(default=None, description=_OVERRIDES_DESCRIPTION)
+    overrides: dict[str, Any] | SkipJsonSchema[None] = Field(
+        default=None, description=_OVERRIDES_DESCRIPTION, json_schema_extra=OVERRIDES_SCHEMA
+    )
     reason: Annotated[str, Line(500)] = Field(
         default="",
         description="why; saved in the audit trail; required with a change of a_h, stage_id "

@@ -30,6 +30,7 @@ from server.deps import (
     Therapist,
 )
 from server.errors import DomainError, not_found
+from server.media import EVENT_STREAM
 from server.patients.models import Patient
 from server.sessions import export, service
 from server.sessions.models import SessionNote, SessionState, TherapySession
@@ -599,7 +600,11 @@ def export_parquet(session_id: SessionIdPath, user: Staff, db: DB) -> Response:
 LIVE_BACKFILL_S = 20.0
 
 
-@router.get("/sessions/{session_id}/live")
+@router.get(
+    "/sessions/{session_id}/live",
+    response_class=StreamingResponse,
+    responses=EVENT_STREAM,
+)
 async def live(
     session_id: SessionIdPath, request: Request, user: Staff, db: DB
 ) -> StreamingResponse:

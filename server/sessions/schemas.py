@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from controller.protocol import Exercise
 from server.glossary import RADII, radius_description
-from server.inputs import RIG_ID_PATTERN, Id, Line, Name, StrictBool
+from server.inputs import NONBLANK_TEXT_PATTERN, RIG_ID_PATTERN, Id, Line, Name, StrictBool
 
 
 class SessionCreate(BaseModel):
@@ -82,7 +82,12 @@ class ParamChangeOut(BaseModel):
 
 class NoteIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    text: str = Field(min_length=1, max_length=4000, description="the note, plain text")
+    text: str = Field(
+        min_length=1,
+        max_length=4000,
+        description="the note, plain text (tabs and line breaks, no other control character)",
+        json_schema_extra={"pattern": NONBLANK_TEXT_PATTERN},
+    )
 
     @field_validator("text")
     @classmethod

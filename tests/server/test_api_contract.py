@@ -16,6 +16,7 @@ import re
 import uuid
 from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager
+from datetime import date, datetime
 from typing import Any
 
 import hypothesis.strategies as st
@@ -24,19 +25,24 @@ import schemathesis
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
+from prometheus_client import CONTENT_TYPE_LATEST
 from pydantic import SecretStr
 from schemathesis.checks import not_a_server_error
 from schemathesis.python.asgi import ASGIClient
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 from sqlalchemy import delete, select, update
 
 from server.app import create_app
 from server.auth.models import ApiToken, User
+from server.auth.passwords import problem_with
 from server.auth.service import create_api_token
 from server.auth.throttle_store import LoginThrottle
 from server.bootstrap import ensure_reference_data
 from server.db import Database
-from server.inputs import bad_character
+from server.inputs import MAX_ID, bad_character
+from server.patients.models import Patient
 from server.settings import Settings
+from server.stages.models import Stage
 from tests.server.conftest import SECRET, backends, build_app, fresh_postgres, signed_in
 
 METHODS = ("get", "put", "post", "patch", "delete", "head", "options")
@@ -254,6 +260,10 @@ CONFIG = schemathesis.Config.from_dict(
     }
 )
 schema = schemathesis.openapi.from_asgi("/openapi.json", DOCUMENT_APP, config=CONFIG)
+#: Hypothesis's side of the bound: the same count, no deadline, no example database.
+FUZZ_SETTINGS = settings(
+    max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), database=None
+)
 
 
 def test_the_fuzzed_document_is_the_apps(app: FastAPI) -> None:
@@ -313,12 +323,7 @@ def keep_admin(fuzzed_app: FastAPI) -> Callable[[], None]:
 
 
 @schema.parametrize()
-@settings(
-    max_examples=MAX_EXAMPLES,
-    deadline=None,
-    suppress_health_check=list(HealthCheck),
-    database=None,
-)
+@FUZZ_SETTINGS
 def test_no_server_errors(
     case: schemathesis.Case[Any], admin_api: ASGIClient, keep_admin: Callable[[], None]
 ) -> None:
@@ -366,6 +371,23 @@ def test_the_dashboard_still_answers_its_pages(anonymous: TestClient) -> None:
     """The fallback's 405 is only for paths the API has: any other GET is the page."""
     assert anonymous.get("/patients/3").status_code in (200, 503)  # 503: dashboard not built
     assert anonymous.post("/patients/3").status_code == 404
+
+
+def test_non_json_answers_are_documented_with_their_media_types(app: FastAPI) -> None:
+    """ST105 found the FHIR bundle, the live streams and the metrics undocumented."""
+    paths = app.openapi()["paths"]
+    expected = {
+        "/api/patients/{patient_id}/fhir": "application/fhir+json",
+        "/api/sessions/{session_id}/live": "text/event-stream",
+        "/api/display/{rig_id}/stream": "text/event-stream",
+        "/api/sessions/{session_id}/export.csv": "text/csv",
+        "/api/sessions/{session_id}/export-50hz.csv": "text/csv",
+        "/api/sessions/{session_id}/export.parquet": "application/vnd.apache.parquet",
+        "/api/sessions/{session_id}/report.pdf": "application/pdf",
+        "/metrics": CONTENT_TYPE_LATEST,
+    }
+    found = {p: list(paths[p]["get"]["responses"]["200"]["content"]) for p in expected}
+    assert found == {p: [media] for p, media in expected.items()}
 
 
 # --- one error shape: RFC 9457 problem details ----------------------------------------------
@@ -529,6 +551,22 @@ def test_ids_and_numbers_are_strict(admin: TestClient, value: Any) -> None:
             == 422
         )
     assert admin.patch(f"/api/users/{pid}", json={"active": 1}).status_code == 422
+
+
+@pytest.mark.parametrize("value", [0, 1.5, True, "0", "20000101"])
+def test_dates_are_iso_text_not_numbers(admin: TestClient, value: Any) -> None:
+    """``date_of_birth: 0`` was stored as 1970-01-01 and ``since=0.5`` read as half a second
+    after 1970 (Schemathesis, negative_data_rejection: ST201)."""
+    stage = admin.get("/api/stages").json()[0]["id"]
+    body = {"code": "P-1", "name": "A", "stage_id": stage, "date_of_birth": value}
+    problem = _assert_problem(admin.post("/api/patients", json=body), 422)
+    assert problem["errors"][0]["field"] == "date_of_birth"
+    assert admin.get("/api/patients").json() == []
+    since = _assert_problem(admin.get("/api/audit", params={"since": str(value)}), 422)
+    assert since["errors"][0]["field"] == "query.since"
+    fine = {**body, "date_of_birth": "1950-02-03"}
+    assert admin.post("/api/patients", json=fine).json()["date_of_birth"] == "1950-02-03"
+    assert admin.get("/api/audit", params={"since": "2026-01-01T00:00:00Z"}).status_code == 200
 
 
 def test_a_body_over_the_limit_is_refused_before_it_is_read(app: FastAPI) -> None:
@@ -726,3 +764,134 @@ def test_a_locked_database_is_a_503_problem_not_a_500(
         assert admin.post("/api/auth/tokens", json={"name": "after"}).status_code == 201
     finally:
         application.state.db.engine.dispose()
+
+
+# --- (c) Schemathesis with every check ---------------------------------------------------------
+#
+# The same generated requests and more (the coverage phase too: boundary values, every
+# undeclared method, missing required parameters), judged by every check Schemathesis 4.32
+# has, not only "no 5xx": the response's status, media type, headers and body conform to the
+# document (ST1xx), invalid requests are refused and valid ones accepted (ST201, ST202),
+# undeclared methods are 405 with an Allow that matches (ST204, ST205). An audit found 28
+# failures in 1 942 cases this way; each is fixed in the server and this run keeps them so.
+#
+# Not enabled: ``max_response_time`` (a wall-clock limit: not a contract, and flaky on a
+# loaded machine). No-ops here, by how the API is built: ``ignored_auth`` (the document
+# declares no security scheme; section (a) walks every route anonymously and as an engineer),
+# and the stateful ``use_after_free``, ``ensure_resource_availability`` and
+# ``object_level_authorization`` (they need a recorded scenario, which only the CLI's
+# stateful phase keeps).
+#
+# Rules JSON Schema cannot state (the document says them in words): a date of birth not after
+# today, ``since`` before ``until``, the password policy beyond its length (not common, not
+# repetitive or sequential, not the user's name), the current password, ids that must name an
+# existing stage or active patient, and ids written ``1.0`` (a JSON Schema integer; refused
+# as the API is strict: ``test_ids_and_numbers_are_strict``). A case that breaks one of them
+# must be refused with a 4xx problem instead of accepted: ``positive_data_acceptance`` alone
+# is not applied to it (:func:`_unstatable`).
+
+STRICT_CONFIG = schemathesis.Config.from_dict(
+    {
+        "seed": SEED,
+        "generation": {"max-examples": MAX_EXAMPLES, "database": "none", "no-shrink": True},
+        "phases": {"coverage": {"enabled": True}},
+        "checks": {"enabled": True},
+    }
+)
+strict_schema = schemathesis.openapi.from_asgi("/openapi.json", DOCUMENT_APP, config=STRICT_CONFIG)
+
+
+def _integer_fields(document: dict[str, Any]) -> frozenset[str]:
+    """The names of every body property the document types as an integer."""
+    names = set()
+    for component in document["components"]["schemas"].values():
+        for name, prop in component.get("properties", {}).items():
+            if _unbounded_integer(prop):
+                names.add(name)
+    return frozenset(names)
+
+
+INTEGER_FIELDS = _integer_fields(DOCUMENT_APP.openapi())
+NEW_PASSWORD_OPERATIONS = {("POST", "/api/users"), ("PATCH", "/api/users/{user_id}")}
+
+
+def _integral_floats(value: Any, key: str = "") -> bool:
+    if isinstance(value, dict):
+        return any(_integral_floats(v, k) for k, v in value.items())
+    if isinstance(value, list):
+        return any(_integral_floats(v, key) for v in value)
+    return isinstance(value, float) and value.is_integer() and key in INTEGER_FIELDS
+
+
+def _an_id(value: Any) -> bool:
+    """Whether ``value`` is an id the document allows (others are the schema's to refuse,
+    and PostgreSQL cannot even look them up)."""
+    return isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_ID
+
+
+def _unstatable(case: schemathesis.Case[Any], database: Database) -> str | None:
+    """Which rule beyond the document ``case`` breaks (see above), or ``None``."""
+    body = case.body if isinstance(case.body, dict) else {}
+    operation = (case.method.upper(), case.path)
+    if _integral_floats(body):
+        return "an integer written with a fraction part"
+    born = body.get("date_of_birth")
+    if isinstance(born, str) and born > date.today().isoformat():
+        return "a date of birth in the future"
+    query = case.query or {}
+    since, until = query.get("since"), query.get("until")
+    if isinstance(since, str) and isinstance(until, str):
+        try:
+            if datetime.fromisoformat(since) >= datetime.fromisoformat(until):
+                return "since not before until"
+        except ValueError:  # not ISO 8601 for Python: the server's own parser decides
+            pass
+    if operation == ("POST", "/api/auth/password"):
+        return "the current password is the admin's, which no generator knows"
+    with database.sessions() as db:
+        password = body.get("password")
+        if operation in NEW_PASSWORD_OPERATIONS and isinstance(password, str):
+            username, full_name = body.get("username", ""), body.get("full_name", "")
+            if operation[0] == "PATCH":
+                user_id = (case.path_parameters or {}).get("user_id")
+                user = db.get(User, user_id) if _an_id(user_id) else None
+                username = user.username if user else ""
+                full_name = full_name if isinstance(full_name, str) else ""
+            if problem_with(password, username=str(username), full_name=str(full_name)):
+                return "a password the policy refuses"
+        stage = body.get("stage_id")
+        if _an_id(stage) and db.get(Stage, stage) is None:
+            return "a stage that does not exist"
+        patient = body.get("patient_id")
+        if _an_id(patient):
+            row = db.get(Patient, patient)
+            if row is None or row.archived:
+                return "a patient that does not exist or is archived"
+    return None
+
+
+@strict_schema.parametrize()
+@FUZZ_SETTINGS
+def test_every_check_passes(
+    case: schemathesis.Case[Any],
+    fuzzed_app: FastAPI,
+    admin_api: ASGIClient,
+    keep_admin: Callable[[], None],
+) -> None:
+    """Every generated request, judged by every check (see above): 0 failures."""
+    try:
+        rule = _unstatable(case, fuzzed_app.state.db)
+        response = case.call(session=admin_api)
+        if rule is None:
+            case.validate_response(response, transport_kwargs={"session": admin_api})
+        else:
+            case.validate_response(
+                response,
+                excluded_checks=[positive_data_acceptance],
+                transport_kwargs={"session": admin_api},
+            )
+            assert 400 <= response.status_code < 500, (rule, response.status_code)
+            media = response.headers["content-type"]  # a list: one per header line
+            assert media == ["application/problem+json"], (rule, media)
+    finally:
+        keep_admin()

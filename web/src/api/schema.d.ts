@@ -1317,7 +1317,7 @@ export interface components {
         NoteIn: {
             /**
              * Text
-             * @description the note, plain text
+             * @description the note, plain text (tabs and line breaks, no other control character)
              */
             text: string;
         };
@@ -1508,7 +1508,10 @@ export interface components {
         PasswordChange: {
             /** Current Password */
             current_password: string;
-            /** New Password */
+            /**
+             * New Password
+             * @description at least 15 characters (the default of the password_min_length setting); not a common password, not repetitive or sequential, not the username or full name (NIST SP 800-63B; see docs/server.md)
+             */
             new_password: string;
         };
         /** PatientCreate */
@@ -1548,7 +1551,14 @@ export interface components {
              * @description other region parameters that replace the stage's: a, k1, p, h_t, beta, w_s, a_r_reading
              */
             overrides?: {
-                [key: string]: unknown;
+                a?: number;
+                /** @enum {unknown} */
+                a_r_reading?: "paper" | "exact";
+                beta?: number;
+                h_t?: number;
+                k1?: number;
+                p?: number;
+                w_s?: number;
             };
             /** Stage Id */
             stage_id: number;
@@ -1612,25 +1622,35 @@ export interface components {
              * @description the patient's own H-DR radius, m, in [0, 0.3]; null keeps the stage's
              */
             a_h?: number | null;
-            /** Affected Side */
-            affected_side?: ("left" | "right" | "both") | null;
+            /**
+             * Affected Side
+             * @enum {string}
+             */
+            affected_side?: "left" | "right" | "both";
             /** Code */
-            code?: string | null;
+            code?: string;
             /** Date Of Birth */
             date_of_birth?: string | null;
             /** Diagnosis */
-            diagnosis?: string | null;
+            diagnosis?: string;
             /** Name */
-            name?: string | null;
+            name?: string;
             /** Notes */
-            notes?: string | null;
+            notes?: string;
             /**
              * Overrides
              * @description other region parameters that replace the stage's: a, k1, p, h_t, beta, w_s, a_r_reading
              */
             overrides?: {
-                [key: string]: unknown;
-            } | null;
+                a?: number;
+                /** @enum {unknown} */
+                a_r_reading?: "paper" | "exact";
+                beta?: number;
+                h_t?: number;
+                k1?: number;
+                p?: number;
+                w_s?: number;
+            };
             /**
              * Reason
              * @description why; saved in the audit trail; required with a change of a_h, stage_id or overrides (the therapy's parameters)
@@ -1638,7 +1658,7 @@ export interface components {
              */
             reason: string;
             /** Stage Id */
-            stage_id?: number | null;
+            stage_id?: number;
         };
         /** PatientUpdated */
         PatientUpdated: {
@@ -2149,7 +2169,7 @@ export interface components {
             full_name: string;
             /**
              * Password
-             * @description NIST SP 800-63B rule; see docs/server.md
+             * @description at least 15 characters (the default of the password_min_length setting); not a common password, not repetitive or sequential, not the username or full name (NIST SP 800-63B; see docs/server.md)
              */
             password: string;
             role: components["schemas"]["Role"];
@@ -2178,7 +2198,10 @@ export interface components {
             active?: boolean | null;
             /** Full Name */
             full_name?: string | null;
-            /** Password */
+            /**
+             * Password
+             * @description at least 15 characters (the default of the password_min_length setting); not a common password, not repetitive or sequential, not the username or full name (NIST SP 800-63B; see docs/server.md)
+             */
             password?: string | null;
             role?: components["schemas"]["Role"] | null;
         };
@@ -2287,9 +2310,9 @@ export interface operations {
                 action?: string | null;
                 /** @description who acted */
                 username?: string | null;
-                /** @description rows at or after (ISO 8601) */
+                /** @description rows at or after (ISO 8601 with a time zone; before until) */
                 since?: string | null;
-                /** @description rows before (ISO 8601) */
+                /** @description rows before (ISO 8601 with a time zone; after since) */
                 until?: string | null;
                 /** @description rows older than this id (the next page: the last id) */
                 before_id?: number | null;
@@ -2909,13 +2932,13 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description Successful Response */
+            /** @description server-sent events */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": unknown;
+                    "text/event-stream": string;
                 };
             };
             /** @description the request was refused (problem details) */
@@ -3170,13 +3193,15 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description Successful Response */
+            /** @description a FHIR R4 Bundle */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": unknown;
+                    "application/fhir+json": {
+                        [key: string]: unknown;
+                    };
                 };
             };
             /** @description the request was refused (problem details) */
@@ -4064,13 +4089,13 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description Successful Response */
+            /** @description server-sent events */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": unknown;
+                    "text/event-stream": string;
                 };
             };
             /** @description the request was refused (problem details) */
@@ -4821,12 +4846,14 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description Successful Response */
+            /** @description Prometheus text format */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
-                content?: never;
+                content: {
+                    "text/plain; version=1.0.0; charset=utf-8": string;
+                };
             };
             /** @description the request was refused (problem details) */
             "4XX": {
