@@ -6,6 +6,7 @@ from server.auth.throttle_store import LoginThrottle
 from server.bridge.requests import BusRequest
 from server.db import Base
 from server.display.stored import DisplayPairing
+from server.insight.models import LatestWhatIf
 from server.patients.models import Patient
 from server.rigs.models import Rig
 from server.sessions.models import (
@@ -23,6 +24,7 @@ __all__ = [
     "Base",
     "BusRequest",
     "DisplayPairing",
+    "LatestWhatIf",
     "LoginSession",
     "LoginThrottle",
     "Patient",

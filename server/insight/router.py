@@ -8,7 +8,6 @@ cannot be replayed or a parameter out of bounds); a replay that overruns its bud
 from __future__ import annotations
 
 import re
-import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Annotated, Any
@@ -16,12 +15,15 @@ from typing import Annotated, Any
 from fastapi import APIRouter, FastAPI, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from controller.law import LawParams
+from server.db import utcnow
 from server.deps import DB, AppSettings, PathId, SessionIdPath, Staff, Therapist
 from server.errors import DomainError, not_found
 from server.inputs import Id, Line, Number
 from server.insight import forensics
+from server.insight.models import LatestWhatIf
 from server.insight.simdata import law_params
 from server.media import JSON_OBJECT, only
 from server.patients.models import Patient
@@ -88,17 +90,12 @@ def _replay_params(db: DB, row: TherapySession, body: WhatIfIn) -> LawParams:
     return law_params(base)
 
 
-#: The latest what-if per (user, session): what "adopt" refers to.
-_LATEST: dict[tuple[str, str], dict[str, Any]] = {}
-_LATEST_LOCK = threading.Lock()
-_LATEST_MAX = 256
-
-
-def _remember(user: str, session_id: str, result: dict[str, Any]) -> None:
-    with _LATEST_LOCK:
-        _LATEST[(user, session_id)] = result
-        while len(_LATEST) > _LATEST_MAX:
-            _LATEST.pop(next(iter(_LATEST)))
+def _remember(db: Session, user: str, session_id: str, a_h: float, reason: str) -> None:
+    """Keep ``user``'s latest what-if on the session (what "adopt" refers to) in the
+    database, so that any API replica can adopt it."""
+    db.merge(
+        LatestWhatIf(username=user, session_id=session_id, a_h=a_h, reason=reason, at=utcnow())
+    )
 
 
 @router.post("/sessions/{session_id}/what-if")
@@ -147,7 +144,7 @@ def what_if(
         "body": {"a_h": params.a_h},
         "reason": _adopt_reason(row.id, params.a_h, out),
     }
-    _remember(user.username, row.id, out)
+    _remember(db, user.username, row.id, params.a_h, str(out["adopt"]["reason"]))
     return out
 
 
@@ -175,9 +172,8 @@ def adopt(session_id: SessionIdPath, body: AdoptIn, user: Therapist, db: DB) -> 
     from server.patients import service as patients
 
     row = _session(db, session_id)
-    with _LATEST_LOCK:
-        latest = _LATEST.get((user.username, row.id))
-    if latest is None or abs(float(latest["params"]["a_h"]) - body.a_h) > 1e-9:
+    latest = db.get(LatestWhatIf, (user.username, row.id))
+    if latest is None or abs(latest.a_h - body.a_h) > 1e-9:
         raise DomainError(
             409, f"no what-if with a_h = {body.a_h:g} m on this session by you; run it first"
         )
@@ -186,7 +182,7 @@ def adopt(session_id: SessionIdPath, body: AdoptIn, user: Therapist, db: DB) -> 
         raise DomainError(
             409, "the patient has a running session; change a_h on the patient's page"
         )
-    reason = str(latest["adopt"]["reason"])
+    reason = latest.reason
     if body.reason:
         reason = f"{reason}; {body.reason}"
     update = patients.update_patient(db, user, patient, {"a_h": body.a_h}, reason[:500])

@@ -16,14 +16,17 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from server.app import create_app
+from server.audit.models import AuditEntry
 from server.auth.throttle_store import LoginThrottle, StoredBackoff
 from server.db import Database
 from server.display import capability
 from server.display.stored import RECHECK_S, StoredPairings
 from server.errors import DomainError
+from server.insight.models import LatestWhatIf
 from server.rigs.models import Rig
 from server.settings import Settings
 from tests.server.conftest import PASSWORD, SECRET, build_app, migrate, signed_in
+from tests.server.insight_sessions import EDGE_RIDER, add_patient, store_session
 from tests.server.test_display import _events, _serve
 from tests.waiting import wait_for
 
@@ -227,3 +230,29 @@ def test_a_screen_paired_through_one_replica_claims_streams_and_is_unpaired_thro
         for server, thread in ((server_a, thread_a), (server_b, thread_b)):
             server.should_exit = True
             thread.join(timeout=15.0)
+
+
+def test_a_what_if_run_through_one_replica_is_adopted_through_the_other(
+    replicas: tuple[FastAPI, FastAPI],
+) -> None:
+    """ "Adopt" refers to the user's latest what-if on the session, which is in the database
+    (``what_if_latest``), not in the replica that ran it: a what-if through A is adopted
+    through B with A's prediction as the reason; B still refuses an a_h nobody tried."""
+    a, b = replicas
+    pid = add_patient(a.state.db)
+    sid = store_session(a.state.db, pid, EDGE_RIDER, a_h=0.02, duration=10.0)
+    url = f"/api/sessions/{sid}/what-if"
+    with signed_in(a, "tina") as tina_a, signed_in(b, "tina") as tina_b:
+        ran = tina_a.post(url, json={"a_h": 0.03})
+        assert ran.status_code == 200, ran.text
+        with b.state.db.sessions() as db:  # what B knows of it is the database's row
+            latest = db.get(LatestWhatIf, ("tina", sid))
+            assert latest is not None and latest.a_h == pytest.approx(0.03)
+            assert latest.reason == ran.json()["adopt"]["reason"]
+        assert tina_b.post(f"{url}/adopt", json={"a_h": 0.025}).status_code == 409  # canary
+        adopted = tina_b.post(f"{url}/adopt", json={"a_h": 0.03})
+        assert adopted.status_code == 200, adopted.text
+        assert tina_a.get(f"/api/patients/{pid}").json()["a_h"] == pytest.approx(0.03)
+    with a.state.db.sessions() as db:
+        entry = db.scalars(select(AuditEntry).where(AuditEntry.action == "parameter_changed")).one()
+    assert entry.reason == ran.json()["adopt"]["reason"]
