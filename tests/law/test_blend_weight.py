@@ -25,7 +25,7 @@ def test_smoothstep_by_hand() -> None:
     assert dds == pytest.approx(5.625, abs=1e-15)  # 60 · 0.25 · 0.75 · 0.5
     assert smoothstep(0.75) == pytest.approx((1.0 - 0.103515625, 1.0546875, -5.625), abs=1e-15)
     assert smoothstep(0.0) == smoothstep(-3.0) == (0.0, 0.0, 0.0)
-    assert smoothstep(1.0) == smoothstep(7.0) == (1.0, 0.0, 0.0)
+    assert smoothstep(1.0) == smoothstep(1.5) == smoothstep(7.0) == (1.0, 0.0, 0.0)
 
 
 def test_smoothstep_refuses_a_non_finite_u_by_its_name() -> None:
@@ -93,3 +93,9 @@ def test_a_huge_finite_square_is_far_beyond_a_t_not_an_error() -> None:
     assert gate_z(1e100, PARAMS) == (0.0, 0.0)
     with pytest.raises(ParameterError):
         weight_z(1e151, PARAMS)
+
+
+def test_the_weight_and_the_gate_name_z_when_it_is_not_finite() -> None:
+    for f in (weight_z, gate_z):
+        with pytest.raises(ParameterError, match=r"^z = nan"):
+            f(math.nan, PARAMS)
