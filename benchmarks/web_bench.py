@@ -7,7 +7,9 @@ root: ``python benchmarks/web_bench.py [--only review] [--live-seconds 60] [--js
   simulator and stored as the bridge stores it): time from navigation to the page ready
   (metrics, path and charts drawn).
 - **live charts**: a session on a simulated rig over Zenoh on loopback, the live page open
-  for ``--live-seconds``: frames drawn per second and the JS heap over time; then the
+  for ``--live-seconds`` in each of four phases of the 3D view (hidden as the page starts;
+  shown and in view; shown but scrolled out of view, so paused; hidden by its switch):
+  animation frames and chart redraws per second and the JS heap; then the
   emergency stop pressed on that page: time from the click to the rig latched in ``estop``
   (browser → server → Zenoh → rig, all on this machine).
 
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
 import tempfile
 import threading
@@ -187,7 +190,7 @@ def _timed(page: Any, url: str, ready: str, runs: int) -> list[float]:
 def _rig(endpoint: str, tmp: Path) -> Iterator[Any]:
     """A simulated rig listening on ``endpoint`` (Zenoh on loopback)."""
     from controller.law.presets import SIM_DEFAULT
-    from controller.runtime.core import RuntimeLimits
+    from controller.runtime.limits import RuntimeLimits
     from controller.runtime.node import RigNode, simulated_rig
 
     node = RigNode(
@@ -234,11 +237,40 @@ def _estop_ms(page: Any, core: Any) -> float:
     return latched[0] - float(page.evaluate("window.__clickAt"))
 
 
+def _sample(page: Any, cdp: Any, seconds: float) -> list[dict[str, Any]]:
+    """``seconds`` of the live page: animation frames (``__rehabFrames``) and chart redraws
+    (``__rehabRedraws``: new data set on the charts) per second, JS heap and DOM nodes, in six
+    samples."""
+    samples = []
+    t0 = time.monotonic()
+    count = "[window.__rehabFrames ?? 0, window.__rehabRedraws ?? 0]"
+    last_frames, last_redraws = page.evaluate(count)
+    last_t = t0
+    while time.monotonic() - t0 < seconds:
+        time.sleep(min(5.0, seconds / 6))
+        now = time.monotonic()
+        frames, redraws = page.evaluate(count)
+        metrics = {m["name"]: m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]}
+        samples.append(
+            {
+                "t_s": round(now - t0, 1),
+                "fps": round((frames - last_frames) / (now - last_t), 1),
+                "redraws_per_s": round((redraws - last_redraws) / (now - last_t), 1),
+                "js_heap_mb": round(metrics["JSHeapUsedSize"] / 2**20, 2),
+                "dom_nodes": int(metrics["Nodes"]),
+            }
+        )
+        last_frames, last_redraws, last_t = frames, redraws, now
+    return samples
+
+
 def _live(
     page: Any, context: Any, base: str, seconds: float, core: Any
-) -> tuple[list[dict[str, Any]], float]:
-    """Frames per second and JS heap of the live page of a session on the simulated rig,
-    then the emergency stop's latency (ms) from that page."""
+) -> tuple[dict[str, list[dict[str, Any]]], float]:
+    """Frames and chart redraws per second and JS heap of the live page of a session on the
+    simulated rig, ``seconds`` in each of four phases of the 3D view (hidden as the page
+    starts, shown and in view, shown but scrolled out of view so paused, hidden again by its
+    switch), then the emergency stop's latency (ms) from that page."""
     import httpx
 
     with httpx.Client(base_url=base, timeout=10.0) as c:
@@ -258,26 +290,24 @@ def _live(
         page.get_by_test_id("rig-state").wait_for()
         cdp = context.new_cdp_session(page)
         cdp.send("Performance.enable")
-        samples = []
-        t0 = time.monotonic()
-        last_frames = int(page.evaluate("window.__rehabFrames ?? 0"))
-        last_t = t0
-        while time.monotonic() - t0 < seconds:
-            time.sleep(min(5.0, seconds / 6))
-            now = time.monotonic()
-            frames = int(page.evaluate("window.__rehabFrames ?? 0"))
-            metrics = {m["name"]: m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]}
-            samples.append(
-                {
-                    "t_s": round(now - t0, 1),
-                    "fps": round((frames - last_frames) / (now - last_t), 1),
-                    "js_heap_mb": round(metrics["JSHeapUsedSize"] / 2**20, 2),
-                    "dom_nodes": int(metrics["Nodes"]),
-                }
-            )
-            last_frames, last_t = frames, now
+        phases: dict[str, list[dict[str, Any]]] = {}
+        phases["view hidden (start)"] = _sample(page, cdp, seconds)
+        page.get_by_test_id("viewer-toggle").click()
+        page.locator(".viewer-slot").scroll_into_view_if_needed()
+        frame = page.frame_locator("[data-testid=viewer-frame]")
+        frame.locator("canvas").first.wait_for(state="attached", timeout=180_000)
+        frame.get_by_text("rig-live").first.wait_for(timeout=180_000)
+        phases["view shown, in view"] = _sample(page, cdp, seconds)
+        page.evaluate("window.scrollTo(0, 0)")
+        page.get_by_test_id("viewer-paused").wait_for()
+        phases["view shown, scrolled out (paused)"] = _sample(page, cdp, seconds)
+        page.locator(".viewer-slot").scroll_into_view_if_needed()
+        page.get_by_test_id("viewer-frame").wait_for()
+        page.get_by_test_id("viewer-toggle").click()
+        page.get_by_test_id("viewer-hidden").wait_for()
+        phases["view hidden by its switch"] = _sample(page, cdp, seconds)
         estop = _estop_ms(page, core)
-    return samples, estop
+    return phases, estop
 
 
 def main() -> None:
@@ -343,6 +373,7 @@ def main() -> None:
             browser.close()
             server.should_exit = True
             thread.join(timeout=15)
+    figures["load_average"] = [round(x, 1) for x in os.getloadavg()]
     if args.json:
         print(json.dumps(figures, indent=2))
         return
@@ -364,13 +395,17 @@ def main() -> None:
         for r in rv["requests"]:
             print(f"    {r['start_ms']:5d} ms +{r['ms']:4d} ms {r['kB']:5d} kB  {r['path']}")
     if "live" in figures:
-        print("live page:  t (s)   fps   JS heap (MB)   DOM nodes")
-        for s in figures["live"]:
+        print("live page, per phase of the 3D view (means of its samples)")
+        for phase, samples in figures["live"].items():
+            fps = sum(x["fps"] for x in samples) / len(samples)
+            redraws = sum(x["redraws_per_s"] for x in samples) / len(samples)
+            each = ", ".join(f"{x['fps']:.0f}/{x['redraws_per_s']:.0f}" for x in samples)
             print(
-                f"          {s['t_s']:6.1f} {s['fps']:5.1f}   {s['js_heap_mb']:8.2f}"
-                f"      {s['dom_nodes']}"
+                f"  {phase:36s} {fps:5.1f} fps  {redraws:5.1f} chart redraws/s  "
+                f"(fps/redraws per sample: {each}; heap {samples[-1]['js_heap_mb']:.1f} MB)"
             )
         print(f"emergency stop: click -> rig latched {figures['estop_click_to_rig_ms']:.1f} ms")
+    print(f"load average at the end (1, 5, 15 min): {figures['load_average']}")
 
 
 if __name__ == "__main__":

@@ -51,6 +51,28 @@ export function ViewerFrame({ src, title, startHidden = false }: { src: string; 
       .then((r) => setAvailable(r.ok))
       .catch(() => setAvailable(false));
   }, [src, shown]);
+  // Paused while out of sight: the frame is unmounted when its slot leaves the viewport or
+  // the tab is hidden (its WebSocket closes, viser's client stops drawing; the page shares
+  // this page's main thread, being same-origin), and mounted again when it comes back
+  // (viser's client reconnects and gets the whole scene). See docs/viewer.md.
+  const slot = useRef<HTMLDivElement>(null);
+  const [inSight, setInSight] = useState(false);
+  const [tabShown, setTabShown] = useState(() => document.visibilityState === "visible");
+  useEffect(() => {
+    const seen = () => setTabShown(document.visibilityState === "visible");
+    document.addEventListener("visibilitychange", seen);
+    return () => document.removeEventListener("visibilitychange", seen);
+  }, []);
+  useEffect(() => {
+    const el = slot.current;
+    if (!el) return;
+    const watch = new IntersectionObserver((entries) => {
+      for (const e of entries) setInSight(e.isIntersecting);
+    });
+    watch.observe(el);
+    return () => watch.disconnect();
+  }, [shown, available]);
+  const live = inSight && tabShown;
   const toggle = () => {
     localStorage.setItem(VIEWER_PREF, shown ? "off" : "on");
     setShown(!shown);
@@ -65,17 +87,25 @@ export function ViewerFrame({ src, title, startHidden = false }: { src: string; 
   if (!available) return <p class="placeholder" data-testid="viewer-placeholder">The 3D view is not available on this server.</p>;
   return (
     <div>
-      <iframe
-        ref={frame}
-        class="viewer"
-        src={src}
-        title={title}
-        data-testid="viewer-frame"
-        onLoad={(e) => {
-          const win = e.currentTarget.contentWindow; // same origin: the page's Alt+E works in the view too
-          if (win) bindEstopKey(win);
-        }}
-      />
+      <div ref={slot} class="viewer-slot">
+        {live ? (
+          <iframe
+            ref={frame}
+            class="viewer"
+            src={src}
+            title={title}
+            data-testid="viewer-frame"
+            onLoad={(e) => {
+              const win = e.currentTarget.contentWindow; // same origin: the page's Alt+E works in the view too
+              if (win) bindEstopKey(win);
+            }}
+          />
+        ) : (
+          <div class="viewer viewer-paused muted" data-testid="viewer-paused">
+            3D view paused while out of sight
+          </div>
+        )}
+      </div>
       {software && (
         <p class="muted viewer-note" data-testid="viewer-software">
           This device draws the 3D view in software (no graphics acceleration): it may be slow. Hide it if the page lags.
@@ -187,6 +217,8 @@ function Live({ session }: { session: SessionDetail }) {
         p1?.setData([t as unknown as number[], fh as unknown as number[], fa as unknown as number[]], false);
         const total = ring.counts.reduce((a, b) => a + b, 0) || 1;
         p2?.setData([[0, 1, 2, 3], ring.counts.map((c) => (100 * c) / total)]);
+        const redraws = window as unknown as { __rehabRedraws?: number };
+        redraws.__rehabRedraws = (redraws.__rehabRedraws ?? 0) + 1;
         arrivedAt = now;
         arrivedT = t[n - 1];
         const probe = window as unknown as { __rehabLiveT?: number[]; __rehabLiveCounts?: number[] };
