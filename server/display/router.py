@@ -7,7 +7,7 @@ import asyncio
 import json
 import time
 from collections.abc import AsyncIterator
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import StreamingResponse
@@ -20,7 +20,7 @@ from server.display.capability import HEADER, Pairings, verify
 from server.display.progress import Progress
 from server.display.stored import StoredPairings
 from server.errors import DomainError
-from server.inputs import TEXT_SCHEMA_PATTERN
+from server.inputs import TEXT_SCHEMA_PATTERN, Line
 from server.media import EVENT_STREAM
 from server.rigs.models import Rig
 from server.sessions.models import TherapySession
@@ -40,7 +40,8 @@ HEARTBEAT_S = 0.5
 
 
 class PairIn(BaseModel):
-    reason: str = Field(default="", max_length=500)
+    model_config = ConfigDict(extra="forbid")
+    reason: Annotated[str, Line(500)] = ""
 
 
 class PairOut(BaseModel):
