@@ -66,7 +66,7 @@ from controller.protocol.messages import (
 )
 from controller.runtime.braking import Brake
 from controller.runtime.exercise import ExercisePlan, check_exercise
-from controller.runtime.fade import SMOOTHSTEP_SLOPE, Blend
+from controller.runtime.fade import SMOOTHSTEP_SLOPE, Blend, smoothstep
 from controller.runtime.frames import FrameRing, SessionJournal
 from controller.runtime.limits import RuntimeLimits
 from controller.runtime.recorder import Recorder
@@ -780,7 +780,7 @@ class ControlCore:
         blend = self._blend
         if blend is not None:
             u = min(1.0, (self.ticks - blend.start_tick) / blend.ticks)
-            lam = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+            lam = smoothstep(u)
             tau = tau + (1.0 - lam) * blend.offset
             if u >= 1.0:
                 self._blend = None
