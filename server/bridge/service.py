@@ -759,6 +759,7 @@ class Bridge:
             status = live.status if live is not None else None
             view = RigView(status.session_id, status.state, status.seq) if status else None
             outcome = self.tracker.claim(
+                rig,
                 event.session_id,
                 Claim(event.seq, ("event", event)),
                 ahead,
@@ -766,7 +767,10 @@ class Bridge:
                 self._unsettled(event.session_id),
             )
             if outcome.action is not Action.NONE:
-                if outcome.action is Action.REFUSE_AHEAD:
+                if outcome.action is Action.REFUSE_FOREIGN:
+                    self.counters.unknown_session += 1
+                    self._refused(rig, "unknown-session", f"{event.kind} of another rig's session")
+                elif outcome.action is Action.REFUSE_AHEAD:
                     self._refused(rig, "seq-ahead", f"{event.kind} at seq {event.seq}")
                 elif outcome.action is not Action.HOLD:
                     self._carry_out(rig, event.session_id, outcome, status)
@@ -953,7 +957,7 @@ class Bridge:
         seq = track.stop_seq if track.stop_seq is not None else track.max_seen
         claim = Claim(seq, ("samples", seq))
         unsettled = self._unsettled(track.session_id)
-        outcome = self.tracker.claim(track.session_id, claim, False, view, unsettled)
+        outcome = self.tracker.claim(track.rig_id, track.session_id, claim, False, view, unsettled)
         if outcome.action is Action.NONE:  # not followed (cannot happen): as before
             outcome = Outcome(Action.APPLY, [Claim(seq, ("samples", seq))])
         if outcome.action is Action.HOLD:  # the next status of the rig says (and why)

@@ -13,6 +13,8 @@ The rules, all here:
   not enough: it may be forged);
 * a claim ahead of the rig's own sequence (:class:`server.bridge.guard.SequenceClock`) is
   refused at once (``seq-ahead``);
+* a claim about a session of another rig is refused at once (``unknown-session``): a rig
+  speaks for its own sessions only, and its status says nothing about another's;
 * a rig silent (no status, no telemetry) for longer than the grace ends its sessions,
   ``aborted``; a liveliness token is no sign of life;
 * a session the server has ended that the rig's status still runs, after the end the server
@@ -49,6 +51,7 @@ class Phase(StrEnum):
 class Signal(StrEnum):
     """What reached the server, classified against the rig's own sequence and status."""
 
+    CLAIM_FOREIGN = "claim about a session of another rig"
     CLAIM_AHEAD = "claim ahead of the rig's sequence"
     CLAIM_CONTRADICTED = "claim the rig's latest status contradicts"
     CLAIM_UNCONFIRMED = "claim newer than the rig's latest status"
@@ -64,6 +67,7 @@ class Action(StrEnum):
     NONE = "none"
     HOLD = "hold the claim until the rig's status says"
     APPLY = "apply the held claims (and this one)"
+    REFUSE_FOREIGN = "refuse: unknown-session"
     REFUSE_AHEAD = "refuse: seq-ahead"
     REFUSE_CONTRADICTED = "refuse: event-contradicts-status"
     ABORT_LOST = "abort: lost contact"
@@ -102,7 +106,7 @@ TRANSITIONS: dict[tuple[Phase, Signal], tuple[Phase, Action]] = {
     (P.DISPUTED, S.STATUS_RUNS): (P.DISPUTED, A.STOP_RIG),  # asked again (rate-limited)
     (P.DISPUTED, S.STATUS_OTHER): (P.ENDED, A.APPLY),
     (P.DISPUTED, S.LOST): (P.ENDED, A.NONE),
-}
+} | {(phase, S.CLAIM_FOREIGN): (phase, A.REFUSE_FOREIGN) for phase in P}
 
 
 def step(phase: Phase, signal: Signal) -> tuple[Phase, Action]:
@@ -216,17 +220,22 @@ class SessionTracker:
 
     def claim(
         self,
+        rig_id: str,
         session_id: str,
         claim: Claim,
         ahead: bool,
         view: RigView | None,
         unsettled: bool = False,
     ) -> Outcome:
-        """An end reported for a followed session (unknown: ``NONE``, the caller decides)."""
+        """An end reported by ``rig_id`` for a followed session (unknown: ``NONE``, the
+        caller decides); ``view`` is ``rig_id``'s newest status."""
         t = self.sessions.get(session_id)
         if t is None:
             return Outcome(Action.NONE, [claim])
-        signal = classify_claim(session_id, claim.seq, ahead, view, unsettled)
+        if t.rig_id != rig_id:
+            signal = Signal.CLAIM_FOREIGN
+        else:
+            signal = classify_claim(session_id, claim.seq, ahead, view, unsettled)
         action = self._step(t, signal)
         if action is Action.HOLD:
             t.held.append(claim)

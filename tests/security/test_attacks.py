@@ -264,6 +264,10 @@ def test_a_forged_session_end_does_not_end_the_session(clinic: Clinic) -> None:
         detail="completed",
         snapshot={"last_seq": c.rig.core.seq},
     )
+    # As on a loaded server, whose last status from rig-A running the session is older
+    # than SETTLE_S: the forged end must be refused for being rig-B's word about rig-A's
+    # session, not because rig-A happened to speak just before (the flake CI once found).
+    c.client.app.state.bridge._ran.clear()  # type: ignore[attr-defined]
     c.attacker.put(A.event, encode(event))
     c.attacker.put(RigKeys("rig-B").event, encode(event))  # its own key, another's session
     _attacker_canary(c)  # handled after both, by the same worker, in order

@@ -65,6 +65,8 @@ TABLE = [
     (P.DISPUTED, S.CLAIM_CONFIRMED, P.DISPUTED, A.APPLY),
     (P.DISPUTED, S.LOST, P.ENDED, A.NONE),
     (P.DISPUTED, S.SERVER_ENDED, P.DISPUTED, A.NONE),
+    # Whatever the phase, a rig's claim about another rig's session is refused at once.
+    *[(phase, S.CLAIM_FOREIGN, phase, A.REFUSE_FOREIGN) for phase in P],
 ]
 
 
@@ -83,8 +85,8 @@ def test_no_transition_closes_stops_or_fails_a_session_the_rig_runs() -> None:
     """What the rig's status says it runs is never ended by a claim: a claim ahead, one
     its status contradicts or one it has not answered yet changes nothing but a hold."""
     for phase in (P.RUNNING, P.CLAIMED):
-        for signal in (S.CLAIM_AHEAD, S.CLAIM_CONTRADICTED, S.CLAIM_UNCONFIRMED, S.STATUS_RUNS,
-                       S.STATUS_RUNS_BEFORE):  # fmt: skip
+        for signal in (S.CLAIM_FOREIGN, S.CLAIM_AHEAD, S.CLAIM_CONTRADICTED,
+                       S.CLAIM_UNCONFIRMED, S.STATUS_RUNS, S.STATUS_RUNS_BEFORE):  # fmt: skip
             after, action = step(phase, signal)
             assert after in (P.RUNNING, P.CLAIMED) and action is not A.APPLY
 
@@ -111,7 +113,7 @@ def test_a_forged_end_is_held_then_refused_by_the_next_status() -> None:
     t = SessionTracker()
     t.follow("s1", "rig-1")
     forged = Claim(1000, ("event", "forged end"))
-    out = t.claim("s1", forged, False, RigView("s1", "running", 990))
+    out = t.claim("rig-1", "s1", forged, False, RigView("s1", "running", 990))
     assert out.action is A.HOLD and t.phase("s1") is P.CLAIMED
     assert t.status("rig-1", RigView("s1", "running", 1020)) == []  # built before it
     [(sid, out)] = t.status("rig-1", RigView("s1", "running", 1200))
@@ -123,8 +125,8 @@ def test_a_real_stop_is_held_then_applied_with_the_status_that_shows_it() -> Non
     t = SessionTracker()
     t.follow("s1", "rig-1")
     first, second = Claim(1000, ("samples", 1000)), Claim(1001, ("event", "safety stop"))
-    assert t.claim("s1", second, False, RigView("s1", "running", 990)).action is A.HOLD
-    assert t.claim("s1", first, False, RigView("s1", "running", 990)).action is A.HOLD
+    assert t.claim("rig-1", "s1", second, False, RigView("s1", "running", 990)).action is A.HOLD
+    assert t.claim("rig-1", "s1", first, False, RigView("s1", "running", 990)).action is A.HOLD
     assert t.status("rig-2", RigView("s1", "stopped", 1100)) == []  # another rig's status
     [(_, out)] = t.status("rig-1", RigView("s1", "stopped", 1100))
     assert out.action is A.APPLY and out.claims == [first, second]  # in sample order
@@ -149,7 +151,7 @@ def test_a_silent_rig_ends_its_session_and_unknown_sessions_are_the_callers() ->
     t = SessionTracker()
     t.follow("s1", "rig-1")
     assert t.lost("s1").action is A.ABORT_LOST and t.phase("s1") is P.ENDED
-    assert t.claim("nope", Claim(1), False, None).action is A.NONE
+    assert t.claim("rig-1", "nope", Claim(1), False, None).action is A.NONE
     assert t.lost("nope").action is A.NONE
 
 
@@ -160,14 +162,45 @@ def test_not_running_is_believed_only_once_the_statuses_that_run_it_have_settled
     t.follow("s1", "rig-1")
     claim = Claim(1000, ("event", "forged end"))
     stopped = RigView("", "idle", 1100)
-    assert t.claim("s1", claim, False, stopped, unsettled=True).action is A.HOLD
+    assert t.claim("rig-1", "s1", claim, False, stopped, unsettled=True).action is A.HOLD
     assert t.status("rig-1", stopped, lambda _: True) == []  # still unsettled: held
     assert t.claimed_rigs() == {"rig-1"}
     [(_, out)] = t.status("rig-1", RigView("s1", "running", 1200), lambda _: True)
     assert out.action is A.REFUSE_CONTRADICTED and t.claimed_rigs() == set()
     # A real end: the statuses that run it stop coming; once settled, it is applied.
-    assert t.claim("s1", Claim(1300), False, stopped, unsettled=True).action is A.HOLD
+    assert t.claim("rig-1", "s1", Claim(1300), False, stopped, unsettled=True).action is A.HOLD
     [(_, out)] = t.status("rig-1", stopped, lambda _: False)
     assert out.action is A.APPLY
     assert classify_claim("s1", 1, False, stopped, unsettled=True) is S.CLAIM_UNCONFIRMED
     assert classify_status("s1", stopped, 1, unsettled=True) is S.STATUS_RUNS_BEFORE
+
+
+@given(st.sampled_from(list(P)), seqs, st.booleans(), st.booleans())
+def test_a_rig_cannot_end_another_rigs_session(
+    phase: Phase, seq: int, ahead: bool, unsettled: bool
+) -> None:
+    """The failure CI found: rig-B (a stolen certificate) reports rig-A's session ended
+    on its own key. Judged against rig-B's status, which does not run rig-A's session, the
+    end read as confirmed whenever rig-A's last status was more than SETTLE_S old (a loaded
+    server). A claim is judged only for the rig that runs the session; another's is refused,
+    in every phase, and leaves the phase and the held claims as they were."""
+    t = SessionTracker()
+    t.follow("s1", "rig-A")
+    held = Claim(seq, ("samples", seq))
+    if phase is P.CLAIMED:
+        t.claim("rig-A", "s1", held, False, RigView("s1", "running", seq))
+    elif phase is not P.RUNNING:
+        t.ended("s1", seq)
+        if phase is P.DISPUTED:
+            t.status("rig-A", RigView("s1", "running", seq + RACE + 1))
+    assert t.phase("s1") is phase
+    forged = Claim(seq, ("event", "forged end"))
+    rig_b = RigView("", "idle", seq)  # rig-B's own status: it runs nothing
+    out = t.claim("rig-B", "s1", forged, ahead, rig_b, unsettled)
+    assert out.action is A.REFUSE_FOREIGN and out.claims == [forged]
+    assert t.phase("s1") is phase
+    assert t.sessions["s1"].held == ([held] if phase is P.CLAIMED else [])
+    # The same claim from the rig that runs the session, its status agreeing, is applied.
+    rig_a = RigView("", "idle", seq)
+    if not ahead and phase is not P.CLAIMED:
+        assert t.claim("rig-A", "s1", forged, False, rig_a).action is A.APPLY
