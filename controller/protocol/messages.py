@@ -321,6 +321,23 @@ class Status(Message):
         tuple[Annotated[float, Field(gt=0.0, le=5.0)], Annotated[float, Field(gt=0.0, le=5.0)]]
         | None
     ) = Field(default=None, description="the arm's link lengths l1, l2, m (base at the origin)")
+    kinematics: Literal["two-link", "xy"] = Field(
+        default="two-link",
+        description="'two-link': a planar arm (its links in arm); 'xy': a Cartesian gantry "
+        "(its hand's reach in workspace)",
+    )
+    workspace: (
+        tuple[
+            Annotated[float, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE)],
+            Annotated[float, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE)],
+            Annotated[float, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE)],
+            Annotated[float, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE)],
+        ]
+        | None
+    ) = Field(
+        default=None,
+        description="an xy gantry's reach of the hand, x_lo, x_hi, y_lo, y_hi, m (base frame)",
+    )
 
 
 class ReplayRequest(Message):
