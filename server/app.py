@@ -37,6 +37,7 @@ from server.errors import (
     validation_message,
 )
 from server.ops.guard import RequestGuard
+from server.ports import BridgePort
 from server.settings import Settings, get_settings
 from server.static import precompressed
 
@@ -58,7 +59,8 @@ def create_app(settings: Settings | None = None, *, bridge: bool | None = None) 
         if use_bridge:
             from server.bridge.service import Bridge
 
-            app.state.bridge = Bridge(settings, db).start()
+            port: BridgePort = Bridge(settings, db).start()  # mypy: it implements the port
+            app.state.bridge = port
         try:
             yield
         finally:

@@ -22,6 +22,7 @@ from server.display.stored import StoredPairings
 from server.errors import DomainError
 from server.inputs import TEXT_SCHEMA_PATTERN, Line
 from server.media import EVENT_STREAM
+from server.ports import bridge_of
 from server.rigs.models import Rig
 from server.sessions.models import TherapySession
 from server.sessions.router import state_of_flags
@@ -89,7 +90,7 @@ def pairings_of(request: Request) -> Pairings:
 
 
 def _rig_known(request: Request, db: DB, rig_id: str) -> None:
-    bridge = request.app.state.bridge
+    bridge = bridge_of(request)
     heard = bridge is not None and rig_id in bridge.live
     if not heard and db.get(Rig, rig_id) is None:
         raise DomainError(404, f"no rig {rig_id!r} is known to this server")
@@ -260,7 +261,7 @@ async def _events(
     request: Request, pairings: Pairings, pairing: str, expires: float, rig_id: str
 ) -> AsyncIterator[str]:
     """The screen's stream: only what it draws, ending when the pairing does."""
-    bridge = request.app.state.bridge
+    bridge = bridge_of(request)
     follow: _Follow | None = None
     sampled: tuple[int, str] | None = None  # (seq, rig state) of the newest sample sent
     last_sent = 0.0
@@ -279,7 +280,7 @@ async def _events(
         if sampled is not None and (status is None or status.seq <= sampled[0]):
             state = sampled[1]
         session_id = status.session_id if status is not None else ""
-        if follow is not None and session_id != follow.session_id:
+        if bridge is not None and follow is not None and session_id != follow.session_id:
             samples = bridge.live_samples(rig_id, follow.progress.last_seq, follow.session_id)
             follow.progress.feed(samples)
             yield _data(follow.summary())
@@ -294,7 +295,7 @@ async def _events(
             name, stored = await run_in_threadpool(_session_facts, request, session_id)
             follow = _Follow(session_id, status, name, stored)
         out: dict[str, Any] = {"type": "frame", "state": state, "session": follow is not None}
-        if follow is not None and status is not None:
+        if bridge is not None and follow is not None and status is not None:
             scene = follow.scene(status)
             if scene is not None:
                 yield _data(scene)

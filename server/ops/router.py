@@ -11,6 +11,7 @@ from sqlalchemy import text
 from server.errors import DomainError
 from server.media import TEXT, only
 from server.ops.metrics import exposition
+from server.ports import bridge_of
 
 router = APIRouter(tags=["operations"])
 
@@ -31,7 +32,7 @@ def readyz(request: Request) -> dict[str, object]:
             conn.execute(text("SELECT 1"))
     except Exception as exc:
         raise DomainError(503, f"database unavailable: {type(exc).__name__}") from exc
-    bridge = request.app.state.bridge
+    bridge = bridge_of(request)
     if request.app.state.settings.zenoh_enabled and (bridge is None or not bridge.running):
         raise DomainError(503, "zenoh bridge not running")
     storage_error = str(getattr(bridge, "storage_error", "") or "")
@@ -52,5 +53,5 @@ def metrics(request: Request) -> Response:
     start = time.perf_counter()
     with request.app.state.db.engine.connect() as conn:
         conn.execute(text("SELECT 1"))
-    body = exposition(time.perf_counter() - start, request.app.state.bridge)
+    body = exposition(time.perf_counter() - start, bridge_of(request))
     return Response(body, media_type=CONTENT_TYPE_LATEST)

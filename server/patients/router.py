@@ -24,6 +24,7 @@ from server.patients.schemas import (
     RecommendationAnswer,
     RecommendationOut,
 )
+from server.ports import bridge_of
 from server.sessions.models import TherapySession
 from server.stages.schemas import RadiiOut
 from server.stages.service import region_params, region_radii
@@ -113,7 +114,7 @@ def _send_live_config(
     refusal or silence raises a 409 so the request's unit of work rolls the change back."""
     if session is None:
         return LiveConfig(sent=False, accepted=None, reason="no running session")
-    bridge = getattr(request.app.state, "bridge", None)
+    bridge = bridge_of(request)
     if bridge is None or not getattr(bridge, "running", True):
         text = "rig bridge not running; saved, applies from the next session"
         return LiveConfig(sent=False, accepted=None, reason=text)

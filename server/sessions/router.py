@@ -32,6 +32,7 @@ from server.deps import (
 from server.errors import DomainError, not_found
 from server.media import EVENT_STREAM
 from server.patients.models import Patient
+from server.ports import BridgePort, bridge_of
 from server.sessions import export, service
 from server.sessions.models import SessionNote, SessionState, TherapySession
 from server.sessions.progress import counts as counts_in_progress
@@ -50,8 +51,8 @@ from server.sessions.schemas import (
 router = APIRouter(prefix="/api", tags=["sessions"])
 
 
-def _bridge(request: Request) -> Any:
-    bridge = request.app.state.bridge
+def _bridge(request: Request) -> BridgePort:
+    bridge = bridge_of(request)
     if bridge is None or not bridge.running:
         raise DomainError(
             409, "the Zenoh bridge is not running: sessions need a rig on the network"
@@ -143,7 +144,7 @@ def _check_rig(request: Request, db: DB, rig_id: str) -> None:
     the reason, before anything is created."""
     from server.rigs.models import Rig
 
-    bridge = request.app.state.bridge
+    bridge = bridge_of(request)
     heard = bridge is not None and rig_id in bridge.live
     if not heard and db.get(Rig, rig_id) is None:
         raise DomainError(
@@ -234,7 +235,7 @@ def start_session(
     return _out(row, user)
 
 
-def _answers(bridge: Any, rig_id: str, session_id: str, running: bool = False) -> bool:
+def _answers(bridge: BridgePort | None, rig_id: str, session_id: str, running: bool = False) -> bool:
     """The rig's latest status is recent and still names this session (and runs it)."""
     import time
 
@@ -274,7 +275,7 @@ def _command(
     """
     from server.db import utcnow
 
-    bridge = request.app.state.bridge
+    bridge = bridge_of(request)
     if session is None and kind in ("stop", "estop"):
         session = _running_on(db, rig_id)
     db.commit()  # end the read transaction: nothing is held while waiting on the rig
@@ -349,7 +350,7 @@ def stop_session(
     The rig is the authority: while its status runs the session, the stop is sent whatever
     the server's record says (a session the server closed early)."""
     row = _session(db, session_id)
-    runs = _answers(request.app.state.bridge, row.rig_id, row.id, running=True)
+    runs = _answers(bridge_of(request), row.rig_id, row.id, running=True)
     if row.state != SessionState.RUNNING.value and not runs:
         raise DomainError(409, f"session is {row.state}, not running")
     return _command(request, db, user, row.rig_id, "stop", row, _why(body))
@@ -615,7 +616,7 @@ async def live(
     so that a page opened mid-session shows the whole session's time in each region."""
     row = _session(db, session_id)
     rig_id = row.rig_id
-    bridge = request.app.state.bridge
+    bridge = bridge_of(request)
     stored = service.summary_samples(db, session_id)
     so_far = {
         "counts": np.bincount(stored["region"], minlength=4)[:4].tolist(),

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from controller.law import LawParams, radii
 from server.patients.models import Patient
 from server.patients.service import effective_params
+from server.ports import ConfigPort
 from server.rigs.models import Rig
 from server.sessions.models import TherapySession
 
@@ -491,6 +492,12 @@ class FakeBridge:
         pass
 
 
+def _install(app: FastAPI, bridge: ConfigPort) -> None:
+    """``bridge`` as the application's bridge: mypy checks that the fake implements the
+    part of the bridge's port it stands in for (server.ports)."""
+    app.state.bridge = bridge
+
+
 def _running_session(app: FastAPI, patient_id: int, state: str = "running") -> str:
     session_id = str(uuid.uuid4())
     with app.state.db.sessions() as db:
@@ -513,7 +520,7 @@ def _running_session(app: FastAPI, patient_id: int, state: str = "running") -> s
 
 def test_no_live_session_means_nothing_sent(app: FastAPI, therapist: TestClient) -> None:
     bridge = FakeBridge(Answer(True, "applied"))
-    app.state.bridge = bridge
+    _install(app, bridge)
     created = _create(therapist)
     _running_session(app, created["id"], state="completed")
     response = therapist.patch(
@@ -527,7 +534,7 @@ def test_no_live_session_means_nothing_sent(app: FastAPI, therapist: TestClient)
 
 def test_a_running_session_gets_the_new_parameters(app: FastAPI, therapist: TestClient) -> None:
     bridge = FakeBridge(Answer(True, "applied at the next cycle"), app=app)
-    app.state.bridge = bridge
+    _install(app, bridge)
     created = _create(therapist, overrides={"k1": 4200})
     session_id = _running_session(app, created["id"])
     renamed = therapist.patch(f"/api/patients/{created['id']}", json={"notes": "calm"})
@@ -555,7 +562,7 @@ def test_a_running_session_gets_the_new_parameters(app: FastAPI, therapist: Test
 
 def test_a_refusal_or_silence_of_the_rig_is_reported(app: FastAPI, therapist: TestClient) -> None:
     bridge = FakeBridge(Answer(False, "hand outside H-DR"))
-    app.state.bridge = bridge
+    _install(app, bridge)
     created = _create(therapist)
     _running_session(app, created["id"])
     refused = therapist.patch(
@@ -602,7 +609,7 @@ def test_a_bridge_in_trouble_does_not_lose_the_change(
     bridge = FakeBridge(
         Answer(True, "applied"), running=trouble != "stopped", broken=trouble == "broken"
     )
-    app.state.bridge = bridge
+    _install(app, bridge)
     created = _create(therapist)
     _running_session(app, created["id"])
     response = therapist.patch(
