@@ -129,13 +129,37 @@ def pack(
     pset = parameter_set if parameter_set is not None else arm.plausible_set()
     if len(pset.low) != N_STATE:
         raise ValueError(f"the parameter set has {len(pset.low)} entries; expected {N_STATE}")
+    out = pack_layout(
+        params, (arm.l1, arm.l2, arm.gravity), pset, cap_band=cap_band, friction=friction
+    )
+    assert out.shape == (N_PARAMS_PACKED,)
+    return out
+
+
+def pack_layout(
+    params: LawParams,
+    geometry: tuple[float, float, float],
+    pset: ParameterSet,
+    *,
+    cap_band: float,
+    friction: JointFriction | None,
+    extra: tuple[float, ...] = (),
+) -> NDArray[np.float64]:
+    """The packed layout (``P_*``) of any 2-joint kinematics: the law's entries, the arm's
+    three geometry slots ``P_LINK1, P_LINK2, P_GRAV`` (what a kinematics makes of them is its
+    own), the set ``pset`` (at most ``N_STATE`` entries, padded with 0; no cone without an
+    inertia margin), the cap band, the friction fed forward, then ``extra`` entries."""
+    n = len(pset.low)
+    if n > N_STATE:
+        raise ValueError(f"the parameter set has {n} entries; at most {N_STATE}")
     if friction is not None and friction.n != 2:
         raise ValueError(f"the friction model has {friction.n} joints; expected 2")
     if params.target != "clock":
         raise ValueError("the compiled 2-DOF path implements target='clock' only")
     c = params._derived
     k_s, tau = params.gains_for(2)
-    gains = params.adaptation_for(5)
+    pad = (0.0,) * (N_STATE - n)
+    gains = (*params.adaptation_for(n), *pad)
     edges = cap_band_radii(params, cap_band)
     cap = (edges[0], edges[-1]) if edges else (-1.0, -1.0)  # outer edges of the cap band
     values = [
@@ -158,21 +182,20 @@ def pack(
         c.a_g,
         cap[0],
         cap[1],
-        arm.l1,
-        arm.l2,
-        arm.gravity,
+        *geometry,
         *pset.low,
+        *pad,
         *pset.high,
+        *pad,
         -1.0 if pset.inertia_margin is None else pset.inertia_margin,
         pset.deadzone,
         cap_band,
         *(friction.viscous if friction is not None else (0.0, 0.0)),
         *(friction.coulomb if friction is not None else (0.0, 0.0)),
         friction.v_eps if friction is not None else 0.0,
+        *extra,
     ]
-    out = np.array(values, dtype=np.float64)
-    assert out.shape == (N_PARAMS_PACKED,)
-    return out
+    return np.array(values, dtype=np.float64)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -247,6 +270,187 @@ def _sector_force(
     cb, sb = math.cos(beta), math.sin(beta)
     mag = f_norm * math.cos(gamma - beta) ** 2
     return (cb * e0x + sb * px) * mag, (cb * e0y + sb * py) * mag, 1
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _task(
+    P: NDArray[np.float64], inp: NDArray[np.float64], x0: float, x1: float, xd0: float, xd1: float
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """The task-space part of the law, any kinematics: from the hand's position ``x`` (m)
+    and velocity ``ẋ`` (m/s) and the exercise in ``inp``: ``Δx`` (m), ``z = ‖Δx‖²`` (m²),
+    the weight ``w``, ``κ`` (N/m) and ``y = ẋ_d − α κ δx`` with ``ẏ`` (task
+    space; the caller maps them to the joints)."""
+    xs0, xs1 = inp[IN_XS], inp[IN_XS + 1]
+    xt0, xt1 = inp[IN_XSD], inp[IN_XSD + 1]
+    xtt0, xtt1 = inp[IN_XSDD], inp[IN_XSDD + 1]
+    # Weight; the target x_d = x_des(τ) moves at w·x_des'(τ).
+    dx0, dx1 = x0 - xs0, x1 - xs1
+    z = dx0 * dx0 + dx1 * dx1
+    a_r, a_t = P[P_AR], P[P_AT]
+    w, w_z, _ = _falling(z, a_r * a_r, a_t * a_t)
+    vd0, vd1 = w * xt0, w * xt1
+    ded0, ded1 = xd0 - vd0, xd1 - vd1
+    zd = 2.0 * (dx0 * ded0 + dx1 * ded1)
+    wd = w_z * zd
+    ad0 = wd * xt0 + w * w * xtt0
+    ad1 = wd * xt1 + w * w * xtt1
+    # Applied stiffness κ = gate(‖Δx‖)·k_c(‖δx‖), with δx = Δx.
+    k_c, k_c_z = _applied_stiffness(z, P)
+    a_g = P[P_AG]
+    gate, gate_dz, _ = _falling(z, a_g * a_g, a_t * a_t)
+    kappa = gate * k_c
+    kappa_d = (gate_dz * k_c + gate * k_c_z) * zd
+    alpha = P[P_ALPHA]
+    y0 = vd0 - alpha * kappa * dx0
+    y1 = vd1 - alpha * kappa * dx1
+    yd0 = ad0 - alpha * (kappa_d * dx0 + kappa * ded0)
+    yd1 = ad1 - alpha * (kappa_d * dx1 + kappa * ded1)
+    return dx0, dx1, z, w, kappa, y0, y1, yd0, yd1
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _interaction(
+    P: NDArray[np.float64], inp: NDArray[np.float64], z: float, sx0: float, sx1: float
+) -> tuple[float, int, float, float, int, float, float, bool]:
+    """Region and interaction, any kinematics: for ``z = ‖Δx‖²`` (m²), the task-space
+    sliding vector ``s_x`` (m/s) and the human force in ``inp``: ``r`` (m), the region's
+    code, the allowed force (N), the sector's code and the capped ``C_x = f_a − f_h`` (N)
+    with whether the cap acted."""
+    r = math.sqrt(z)
+    a_h, a_r, a_t = P[P_AH], P[P_AR], P[P_AT]
+    if r <= a_h:
+        region = 0
+    elif r <= a_r:
+        region = 1
+    elif r < a_t:
+        region = 2
+    else:
+        region = 3
+    fhx, fhy = inp[IN_FH], inp[IN_FH + 1]
+    if region >= 2:
+        fa0, fa1, sector = 0.0, 0.0, 2
+    else:
+        cx0, cx1, sector = _sector_force(fhx, fhy, sx0, sx1, P[P_BETA])
+        sn = math.sqrt(sx0 * sx0 + sx1 * sx1)
+        ws = P[P_WS]
+        mus = 1.0 if sn >= ws else math.sin(0.5 * math.pi * sn / ws) ** 2
+        mux = 1.0 if r <= a_h else math.sin(0.5 * math.pi * (a_r - r) / (a_r - a_h)) ** 2
+        fa0, fa1 = mus * mux * cx0, mus * mux * cx1
+    if fhx == 0.0 and fhy == 0.0:
+        sector = 0
+    c0, c1 = fa0 - fhx, fa1 - fhy
+    cn = math.sqrt(c0 * c0 + c1 * c1)
+    fsat = cn > P[P_FLIM]
+    if fsat:
+        c0 *= P[P_FLIM] / cn
+        c1 *= P[P_FLIM] / cn
+    return r, region, fa0, fa1, sector, c0, c1, fsat
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _write_out(
+    out: NDArray[np.float64],
+    tau0: float,
+    tau1: float,
+    region: int,
+    sector: int,
+    kappa: float,
+    w: float,
+    sv0: float,
+    sv1: float,
+    sx0: float,
+    sx1: float,
+    dx0: float,
+    dx1: float,
+    fa0: float,
+    fa1: float,
+    tsat: bool,
+    fsat: bool,
+    qdr0: float,
+    qdr1: float,
+    qddr0: float,
+    qddr1: float,
+    x0: float,
+    x1: float,
+    xd0: float,
+    xd1: float,
+    r: float,
+) -> None:
+    """A step's results into ``out`` (``OUT_*``), any kinematics."""
+    out[OUT_TAU] = tau0
+    out[OUT_TAU + 1] = tau1
+    out[OUT_REGION] = region
+    out[OUT_SECTOR] = sector
+    out[OUT_KAPPA] = kappa
+    out[OUT_W] = w
+    out[OUT_S] = sv0
+    out[OUT_S + 1] = sv1
+    out[OUT_SX] = sx0
+    out[OUT_SX + 1] = sx1
+    out[OUT_DX] = dx0
+    out[OUT_DX + 1] = dx1
+    out[OUT_DELTA] = dx0
+    out[OUT_DELTA + 1] = dx1
+    out[OUT_FALLOWED] = fa0
+    out[OUT_FALLOWED + 1] = fa1
+    out[OUT_GUARD] = 0.0
+    out[OUT_TSAT] = 1.0 if tsat else 0.0
+    out[OUT_FSAT] = 1.0 if fsat else 0.0
+    out[OUT_QDR] = qdr0
+    out[OUT_QDR + 1] = qdr1
+    out[OUT_QDDR] = qddr0
+    out[OUT_QDDR + 1] = qddr1
+    out[OUT_X] = x0
+    out[OUT_X + 1] = x1
+    out[OUT_XD] = xd0
+    out[OUT_XD + 1] = xd1
+    out[OUT_DET] = 1.0
+    out[OUT_R] = r
+    out[OUT_FAULT] = FAULT_NONE
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _feed_friction(
+    P: NDArray[np.float64], tau0: float, tau1: float, qdr0: float, qdr1: float
+) -> tuple[float, float]:
+    """``τ + F̂(q̇_r)``: the rig's friction fed forward at the reference velocity (none
+    when ``P_FEPS = 0``)."""
+    feps = P[P_FEPS]
+    if feps > 0.0:
+        tau0 += P[P_FV] * qdr0 + P[P_FC] * math.tanh(qdr0 / feps)
+        tau1 += P[P_FV + 1] * qdr1 + P[P_FC + 1] * math.tanh(qdr1 / feps)
+    return tau0, tau1
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _clip(P: NDArray[np.float64], tau0: float, tau1: float) -> tuple[float, float, bool]:
+    """The torque clipped at the law's per-joint limits, and whether it was."""
+    lim0, lim1 = P[P_TAU1], P[P_TAU2]
+    tsat = abs(tau0) > lim0 or abs(tau1) > lim1
+    return min(lim0, max(-lim0, tau0)), min(lim1, max(-lim1, tau1)), tsat
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _finite_joints(inp: NDArray[np.float64], state: NDArray[np.float64]) -> bool:
+    """``q``, ``q̇`` and ``θ̂`` all finite (what a stop's damping needs)."""
+    for i in range(4):
+        if not math.isfinite(inp[i]):
+            return False
+    for i in range(state.shape[0]):  # noqa: SIM110 (numba compiles loops, not generators)
+        if not math.isfinite(state[i]):
+            return False
+    return True
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _cancelled(P: NDArray[np.float64], inp: NDArray[np.float64]) -> tuple[float, float]:
+    """``−f_h`` capped at the force limit (N): a stop's cancellation of the human force."""
+    f0, f1 = -inp[IN_FH], -inp[IN_FH + 1]
+    fn = math.sqrt(f0 * f0 + f1 * f1)
+    if fn > P[P_FLIM]:
+        f0 *= P[P_FLIM] / fn
+        f1 *= P[P_FLIM] / fn
+    return f0, f1
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -368,7 +572,7 @@ def _finite_inputs(inp: NDArray[np.float64], state: NDArray[np.float64], dt: flo
     for i in range(N_IN):
         if not math.isfinite(inp[i]):
             return False
-    for i in range(N_STATE):  # noqa: SIM110 (numba compiles loops, not generators)
+    for i in range(state.shape[0]):  # noqa: SIM110 (numba compiles loops, not generators)
         if not math.isfinite(state[i]):
             return False
     return True
@@ -405,31 +609,7 @@ def step2(
     jd10, jd11 = -l1 * s1 * w1 - l2 * s12 * w12, -l2 * s12 * w12
     xd0 = j00 * w1 + j01 * w2
     xd1 = j10 * w1 + j11 * w2
-    xs0, xs1 = inp[IN_XS], inp[IN_XS + 1]
-    xt0, xt1 = inp[IN_XSD], inp[IN_XSD + 1]
-    xtt0, xtt1 = inp[IN_XSDD], inp[IN_XSDD + 1]
-    # Weight; the target x_d = x_des(τ) moves at w·x_des'(τ).
-    dx0, dx1 = x0 - xs0, x1 - xs1
-    z = dx0 * dx0 + dx1 * dx1
-    a_r, a_t = P[P_AR], P[P_AT]
-    w, w_z, _ = _falling(z, a_r * a_r, a_t * a_t)
-    vd0, vd1 = w * xt0, w * xt1
-    ded0, ded1 = xd0 - vd0, xd1 - vd1
-    zd = 2.0 * (dx0 * ded0 + dx1 * ded1)
-    wd = w_z * zd
-    ad0 = wd * xt0 + w * w * xtt0
-    ad1 = wd * xt1 + w * w * xtt1
-    # Applied stiffness κ = gate(‖Δx‖)·k_c(‖δx‖), with δx = Δx.
-    k_c, k_c_z = _applied_stiffness(z, P)
-    a_g = P[P_AG]
-    gate, gate_dz, _ = _falling(z, a_g * a_g, a_t * a_t)
-    kappa = gate * k_c
-    kappa_d = (gate_dz * k_c + gate * k_c_z) * zd
-    alpha = P[P_ALPHA]
-    y0 = vd0 - alpha * kappa * dx0
-    y1 = vd1 - alpha * kappa * dx1
-    yd0 = ad0 - alpha * (kappa_d * dx0 + kappa * ded0)
-    yd1 = ad1 - alpha * (kappa_d * dx1 + kappa * ded1)
+    dx0, dx1, z, w, kappa, y0, y1, yd0, yd1 = _task(P, inp, x0, x1, xd0, xd1)
     det_j = j00 * j11 - j01 * j10
     if det_j == 0.0:  # a kinematic singularity: q̇_r is undefined
         _fault(out, FAULT_NUMERIC)
@@ -444,34 +624,7 @@ def step2(
     sx0 = j00 * sv0 + j01 * sv1
     sx1 = j10 * sv0 + j11 * sv1
     # Region and interaction.
-    r = math.sqrt(z)
-    a_h = P[P_AH]
-    if r <= a_h:
-        region = 0
-    elif r <= a_r:
-        region = 1
-    elif r < a_t:
-        region = 2
-    else:
-        region = 3
-    fhx, fhy = inp[IN_FH], inp[IN_FH + 1]
-    if region >= 2:
-        fa0, fa1, sector = 0.0, 0.0, 2
-    else:
-        cx0, cx1, sector = _sector_force(fhx, fhy, sx0, sx1, P[P_BETA])
-        sn = math.sqrt(sx0 * sx0 + sx1 * sx1)
-        ws = P[P_WS]
-        mus = 1.0 if sn >= ws else math.sin(0.5 * math.pi * sn / ws) ** 2
-        mux = 1.0 if r <= a_h else math.sin(0.5 * math.pi * (a_r - r) / (a_r - a_h)) ** 2
-        fa0, fa1 = mus * mux * cx0, mus * mux * cx1
-    if fhx == 0.0 and fhy == 0.0:
-        sector = 0
-    c0, c1_ = fa0 - fhx, fa1 - fhy
-    cn = math.sqrt(c0 * c0 + c1_ * c1_)
-    fsat = cn > P[P_FLIM]
-    if fsat:
-        c0 *= P[P_FLIM] / cn
-        c1_ *= P[P_FLIM] / cn
+    r, region, fa0, fa1, sector, c0, c1_, fsat = _interaction(P, inp, z, sx0, sx1)
     # Regressor Y(q, q̇, q̇_r, q̈_r).
     y00 = qddr0
     y01 = qddr1
@@ -488,15 +641,9 @@ def step2(
     g1 = kappa * dx1
     tau0 = -(j00 * g0 + j10 * g1) - P[P_KS1] * sv0 + yt0 + (j00 * c0 + j10 * c1_)
     tau1 = -(j01 * g0 + j11 * g1) - P[P_KS2] * sv1 + yt1 + (j01 * c0 + j11 * c1_)
-    feps = P[P_FEPS]
-    if feps > 0.0:  # the rig's friction, fed forward at q̇_r
-        tau0 += P[P_FV] * qdr0 + P[P_FC] * math.tanh(qdr0 / feps)
-        tau1 += P[P_FV + 1] * qdr1 + P[P_FC + 1] * math.tanh(qdr1 / feps)
+    tau0, tau1 = _feed_friction(P, tau0, tau1, qdr0, qdr1)
     raw = tau0 + tau1 + qddr0 + qddr1 + kappa  # NaN or inf here would be hidden by the clip
-    lim0, lim1 = P[P_TAU1], P[P_TAU2]
-    tsat = abs(tau0) > lim0 or abs(tau1) > lim1
-    tau0 = min(lim0, max(-lim0, tau0))
-    tau1 = min(lim1, max(-lim1, tau1))
+    tau0, tau1, tsat = _clip(P, tau0, tau1)
     # θ̂ ← Proj_Ω(θ̂ − dt L Yᵀ s), no adaptation inside the dead-zone of ‖K_s s‖.
     ks0, ks1 = P[P_KS1] * sv0, P[P_KS2] * sv1
     adapt = 0.0 if ks0 * ks0 + ks1 * ks1 <= P[P_DEADZONE] * P[P_DEADZONE] else dt
@@ -511,36 +658,10 @@ def step2(
     ok, n0, n1, n2, n3, n4 = _project(P, n0, n1, n2, n3, n4)
     if ok:
         th[0], th[1], th[2], th[3], th[4] = n0, n1, n2, n3, n4
-    out[OUT_TAU] = tau0
-    out[OUT_TAU + 1] = tau1
-    out[OUT_REGION] = region
-    out[OUT_SECTOR] = sector
-    out[OUT_KAPPA] = kappa
-    out[OUT_W] = w
-    out[OUT_S] = sv0
-    out[OUT_S + 1] = sv1
-    out[OUT_SX] = sx0
-    out[OUT_SX + 1] = sx1
-    out[OUT_DX] = dx0
-    out[OUT_DX + 1] = dx1
-    out[OUT_DELTA] = dx0
-    out[OUT_DELTA + 1] = dx1
-    out[OUT_FALLOWED] = fa0
-    out[OUT_FALLOWED + 1] = fa1
-    out[OUT_GUARD] = 0.0
-    out[OUT_TSAT] = 1.0 if tsat else 0.0
-    out[OUT_FSAT] = 1.0 if fsat else 0.0
-    out[OUT_QDR] = qdr0
-    out[OUT_QDR + 1] = qdr1
-    out[OUT_QDDR] = qddr0
-    out[OUT_QDDR + 1] = qddr1
-    out[OUT_X] = x0
-    out[OUT_X + 1] = x1
-    out[OUT_XD] = xd0
-    out[OUT_XD + 1] = xd1
-    out[OUT_DET] = 1.0
-    out[OUT_R] = r
-    out[OUT_FAULT] = FAULT_NONE
+    _write_out(
+        out, tau0, tau1, region, sector, kappa, w, sv0, sv1, sx0, sx1, dx0, dx1, fa0, fa1,
+        tsat, fsat, qdr0, qdr1, qddr0, qddr1, x0, x1, xd0, xd1, r,
+    )  # fmt: skip
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -552,12 +673,8 @@ def damping2(
 
     Never non-finite: zero torque when ``q``, ``q̇`` or ``θ̂`` is not finite (nothing to damp
     with), and no cancellation when ``f_h`` is not finite."""
-    for i in range(4):
-        if not math.isfinite(inp[i]):
-            return 0.0, 0.0
-    for i in range(N_STATE):
-        if not math.isfinite(state[i]):
-            return 0.0, 0.0
+    if not _finite_joints(inp, state):
+        return 0.0, 0.0
     l1, l2, grav = P[P_LINK1], P[P_LINK2], P[P_GRAV]
     q1, q2 = inp[IN_Q], inp[IN_Q + 1]
     s1, c1 = math.sin(q1), math.cos(q1)
@@ -565,12 +682,8 @@ def damping2(
     tau0 = -P[P_KS1] * inp[IN_QD] + grav * (c1 * state[3] + c12 * state[4])
     tau1 = -P[P_KS2] * inp[IN_QD + 1] + grav * c12 * state[4]
     if cancel and math.isfinite(inp[IN_FH]) and math.isfinite(inp[IN_FH + 1]):
-        f0, f1 = -inp[IN_FH], -inp[IN_FH + 1]
-        fn = math.sqrt(f0 * f0 + f1 * f1)
-        if fn > P[P_FLIM]:
-            f0 *= P[P_FLIM] / fn
-            f1 *= P[P_FLIM] / fn
+        f0, f1 = _cancelled(P, inp)
         tau0 += (-l1 * s1 - l2 * s12) * f0 + (l1 * c1 + l2 * c12) * f1
         tau1 += -l2 * s12 * f0 + l2 * c12 * f1
-    lim0, lim1 = P[P_TAU1], P[P_TAU2]
-    return min(lim0, max(-lim0, tau0)), min(lim1, max(-lim1, tau1))
+    tau0, tau1, _ = _clip(P, tau0, tau1)
+    return tau0, tau1
