@@ -1,4 +1,5 @@
-"""Rigs as seen on Zenoh: online or offline, last seen, loop health, the arm's geometry."""
+"""Rigs as seen on Zenoh: online or offline, last seen, loop health, the reach of the hand
+(a two-link arm's annulus or an xy gantry's rectangle)."""
 
 from __future__ import annotations
 
@@ -19,33 +20,82 @@ from server.sessions.models import SessionEvent, TherapySession
 router = APIRouter(prefix="/api", tags=["rigs"])
 
 
-#: Clearance a path keeps from the edges of the reachable annulus (m), as the rigs check it
-#: (``controller.sim.trajectories.validate``).
+#: Clearance a path keeps from the edges of the reachable workspace (m), as the rigs check it
+#: (``controller.paths.trajectories.validate``).
 PATH_MARGIN_M = 0.02
 
 
-class RigGeometry(BaseModel):
-    """The planar arm of a rig in its base frame (m): a path must lie in the annulus
-    ``reach_min_m + margin_m ≤ ‖x − base_m‖ ≤ reach_max_m − margin_m``."""
+class Rectangle(BaseModel):
+    """An axis-aligned rectangle in the base frame (m)."""
 
-    l1_m: float = Field(description="shoulder-to-elbow link length, m")
-    l2_m: float = Field(description="elbow-to-handle link length, m")
+    model_config = ConfigDict(extra="forbid")
+    x_lo_m: float = Field(description="least x, m")
+    x_hi_m: float = Field(description="greatest x, m")
+    y_lo_m: float = Field(description="least y, m")
+    y_hi_m: float = Field(description="greatest y, m")
+
+
+class RigGeometry(BaseModel):
+    """Where a rig's hand reaches, in its base frame (m), and how a path must lie in it.
+
+    ``two-link``: a planar arm; a path lies in the annulus
+    ``reach_min_m + margin_m ≤ ‖x − base_m‖ ≤ reach_max_m − margin_m``.
+    ``xy``: a Cartesian gantry (no links: the link fields are null); a path lies in
+    ``workspace_m`` shrunk by ``margin_m`` on every side."""
+
+    model_config = ConfigDict(extra="forbid")
+    kinematics: Literal["two-link", "xy"] = Field(
+        default="two-link",
+        description="'two-link': a planar arm (links, annulus); 'xy': a Cartesian gantry "
+        "(its rectangle in workspace_m)",
+    )
+    l1_m: float | None = Field(description="shoulder-to-elbow link length, m (null: xy)")
+    l2_m: float | None = Field(description="elbow-to-handle link length, m (null: xy)")
     base_m: list[float] = Field(
-        min_length=2, max_length=2, description="the shoulder joint (x, y) in the base frame, m"
+        min_length=2,
+        max_length=2,
+        description="the shoulder joint (x, y) in the base frame, m (xy: the frame's origin)",
     )
-    reach_min_m: float = Field(description="inner radius of the reachable annulus, |l1 − l2|")
-    reach_max_m: float = Field(description="outer radius of the reachable annulus, l1 + l2")
-    margin_m: float = Field(description="clearance a path keeps from both edges, m")
+    reach_min_m: float | None = Field(
+        description="inner radius of the reachable annulus, |l1 − l2|, m (null: xy)"
+    )
+    reach_max_m: float | None = Field(
+        description="outer radius of the reachable annulus, l1 + l2, m (null: xy)"
+    )
+    workspace_m: Rectangle | None = Field(
+        default=None,
+        description="an xy gantry's reach of the hand, m (null: two-link, or an xy rig that "
+        "does not report it)",
+    )
+    margin_m: float = Field(description="clearance a path keeps from every edge, m")
     source: Literal["rig", "nominal"] = Field(
-        description="'rig': reported by the rig; 'nominal': the product's nominal arm, used "
-        "while the rig's status does not carry its links"
+        description="'rig': reported by the rig; 'nominal': its status does not carry it (a "
+        "two-link rig: the product's nominal arm; an xy rig: no rectangle, the rig alone "
+        "checks a path)"
     )
+
+
+def _rectangle(workspace: Any) -> Rectangle | None:
+    """A reported ``(x_lo, x_hi, y_lo, y_hi)`` (m) as a :class:`Rectangle`, if it is one."""
+    if not (isinstance(workspace, tuple | list) and len(workspace) == 4):
+        return None
+    x_lo, x_hi, y_lo, y_hi = (float(v) for v in workspace)
+    if not (x_lo < x_hi and y_lo < y_hi):
+        return None
+    return Rectangle(x_lo_m=x_lo, x_hi_m=x_hi, y_lo_m=y_lo, y_hi_m=y_hi)
 
 
 def geometry_of(status: Any) -> RigGeometry:
-    """The arm a rig reports in its status, else the product's nominal arm."""
+    """The kinematics and reach a rig reports in its status, else the product's nominal arm."""
     from controller.arm.planar2 import TwoLinkParams
 
+    if status is not None and getattr(status, "kinematics", "two-link") == "xy":
+        box = _rectangle(getattr(status, "workspace", None))
+        return RigGeometry(
+            kinematics="xy", l1_m=None, l2_m=None, base_m=[0.0, 0.0], reach_min_m=None,
+            reach_max_m=None, workspace_m=box, margin_m=PATH_MARGIN_M,
+            source="rig" if box is not None else "nominal",
+        )  # fmt: skip
     arm = getattr(status, "arm", None) if status is not None else None
     source: Literal["rig", "nominal"] = "rig"
     if not (isinstance(arm, tuple | list) and len(arm) == 2 and min(arm) > 0):

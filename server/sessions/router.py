@@ -33,6 +33,7 @@ from server.errors import DomainError, not_found
 from server.media import EVENT_STREAM
 from server.patients.models import Patient
 from server.ports import BridgePort, bridge_of
+from server.rigs.reach import check_reach
 from server.sessions import export, service
 from server.sessions.models import SessionNote, SessionState, TherapySession
 from server.sessions.progress import counts as counts_in_progress
@@ -117,6 +118,7 @@ def create_session(body: SessionCreate, request: Request, user: Therapist, db: D
         raise DomainError(422, f"patient {body.patient_id} does not exist or is archived")
     _check_rig(request, db, body.rig_id)
     params = effective_params(patient)
+    check_reach(bridge_of(request), body.rig_id, body.exercise, radii(params).a_t)
     row = service.create_session(
         db, patient, body.rig_id, body.exercise, params.to_dict(), user.username
     )
