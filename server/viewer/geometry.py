@@ -1,5 +1,6 @@
 """Pure geometry for the 3D view (numpy only, no I/O): the exercise's path, tubes around it,
-discs and circles, the arm's links. Lengths in metres; the motion plane is ``z = 0``."""
+discs and circles, the arm's links, an xy gantry's rectangle. Lengths in metres; the motion
+plane is ``z = 0``."""
 
 from __future__ import annotations
 
@@ -111,6 +112,13 @@ def circle_segments(
         1,
     )
     return np.stack([ring[:-1], ring[1:]], axis=1)
+
+
+def rectangle_segments(box: tuple[float, float, float, float], z: float = 0.0) -> F64:
+    """The rectangle ``(x_lo, x_hi, y_lo, y_hi)`` (m) as its 4 sides (4, 2, 3) at height ``z``."""
+    x_lo, x_hi, y_lo, y_hi = box
+    corners = np.array([[x_lo, y_lo], [x_hi, y_lo], [x_hi, y_hi], [x_lo, y_hi]], np.float64)
+    return polyline_segments(corners, closed=True, z=z)
 
 
 def polyline_segments(points: F64, closed: bool, z: float = 0.0) -> F64:

@@ -213,9 +213,17 @@ class LiveView(View):
             except Exception:
                 log.exception("viewer of %s failed on an update", self.rig)
 
+    def _set_reach(self, status: Any, arm: tuple[float, float]) -> None:
+        """What the rig's status says it is: an xy gantry (its rectangle, no arm) or a
+        two-link arm of links ``arm`` (m; its latest state's, or the default)."""
+        if status is not None and getattr(status, "kinematics", "two-link") == "xy":
+            self.scene.set_gantry(status.workspace)
+        else:
+            self.scene.set_arm(*arm)
+
     def _show(self, state: LiveState) -> None:
         scene = self.scene
-        scene.set_arm(*state.arm)
+        self._set_reach(self._status(), state.arm)
         scene.set_geometry(
             None if scene.exercise is not None else self._exercise(),
             (state.a_h, state.a_r, state.a_t),
@@ -256,14 +264,14 @@ class LiveView(View):
             if status.exercise is not None:
                 self.scene.set_geometry(status.exercise, values)
             if not fresh:
-                self.scene.set_arm(*DEFAULT_ARM)
+                self._set_reach(status, DEFAULT_ARM)
                 samples = self.bridge.live_samples(self.rig)
                 if samples.size:
                     self._last_sample = sample_of(
                         samples[-1], time.time(), status.state, status.session_id
                     )
                     self.scene.show(self._last_sample)
-        elif self.scene.arm is None:
+        elif self.scene.kinematics is None:
             self.scene.set_arm(*DEFAULT_ARM)
         s = self._last_sample
         self.scene.set_panel(

@@ -1,8 +1,9 @@
 """One rig's 3D scene in viser: path, region tubes, workspace, table, desired point with its
-region discs, the hand coloured by region with a fading trail, the arm, force arrows and a
-small panel. Drawn on a viser scene/GUI pair (the server's, shared by every live viewer, or
-one client's, for a replay). Updates are cheap: moving nodes and replacing small arrays;
-the tubes are rebuilt only when the path or a radius changes."""
+region discs, the hand coloured by region with a fading trail, the arm (a two-link rig) or
+the rails and carriages (an xy gantry), force arrows and a small panel. Drawn on a viser
+scene/GUI pair (the server's, shared by every live viewer, or one client's, for a replay).
+Updates are cheap: moving nodes and replacing small arrays; the tubes are rebuilt only when
+the path or a radius changes."""
 
 from __future__ import annotations
 
@@ -22,6 +23,19 @@ TABLE_Z = -0.12  # m, the table plane below the motion plane
 TABLE_COLOUR = (222, 216, 204)
 ARM_COLOUR = (90, 96, 110)
 LINK_RADIUS = 0.011  # m
+WORKSPACE_COLOUR = (120, 120, 130)  # the reach's outline: the annulus's rings or a rectangle
+# An xy gantry: two fixed rails along x beside its rectangle, the beam (the x carriage)
+# across them at the hand's x, the y carriage under the hand (m; below the motion plane, so
+# the tubes and the hand stay in sight from above).
+RAIL_GAP = 0.04  # m from the rectangle's edge to a rail's axis
+RAIL_OVERHANG = 0.04  # m of rail past each end of the rectangle
+RAIL_SECTION = 0.02  # m, a rail's width and height
+RAIL_Z = -0.03
+BEAM_WIDTH = 0.03
+BEAM_Z = -0.015
+CARRIAGE = (0.06, 0.05, 0.012)  # m
+BEAM_COLOUR = (120, 128, 145)
+CARRIAGE_COLOUR = (40, 44, 52)
 FORCE_SCALE = 0.01  # m of arrow per N (1 cm = 1 N)
 HUMAN_ARROW = (40, 110, 220)
 ALLOWED_ARROW = (110, 60, 160)
@@ -124,6 +138,13 @@ class RigScene:
         self.exercise: Exercise | None = None
         self.radii: tuple[float, float, float] | None = None
         self.arm: tuple[float, float] | None = None
+        #: An xy gantry's rectangle (x_lo, x_hi, y_lo, y_hi, m) as drawn; ``kinematics`` says
+        #: which of the arm and the gantry is drawn (``None`` before either).
+        self.gantry: tuple[float, float, float, float] | None = None
+        self.kinematics: str | None = None
+        self._reach_nodes: list[Any] = []  # the outline, base, rails, beam, carriage
+        self._beam: Any = None
+        self._carriage: Any = None
         self.tube_builds = 0
         self.samples_shown = 0
         self._trail: deque[tuple[float, float, float, int]] = deque()
@@ -215,19 +236,32 @@ class RigScene:
             "force · tubes: green H-DR, amber R-DR, red S-SR boundary"
         )
 
+    def _clear_reach(self) -> None:
+        """Remove the drawn reach (annulus and base, or rectangle, rails and carriages)."""
+        for handle in self._reach_nodes:
+            handle.remove()
+        self._reach_nodes = []
+        self._beam = self._carriage = None
+        self.arm = self.gantry = None
+
     def set_arm(self, l1: float, l2: float) -> None:
-        """The arm's link lengths (m): the workspace boundary rings follow."""
+        """A two-link arm's link lengths (m): the arm and the workspace boundary rings."""
         arm = (round(l1, 4), round(l2, 4))
-        if arm == self.arm or not (l1 > 0 and l2 > 0):
+        if (arm == self.arm and self.kinematics == "two-link") or not (l1 > 0 and l2 > 0):
             return
-        self.arm = arm
+        self._clear_reach()
+        self.arm, self.kinematics = arm, "two-link"
         outer = g.circle_segments(l1 + l2, z=0.0)
         inner = g.circle_segments(abs(l1 - l2), z=0.0) if abs(l1 - l2) > 1e-3 else None
         rings = outer if inner is None else np.concatenate([outer, inner])
-        self.scene.add_line_segments(
-            "/workspace", rings, (120, 120, 130), thickness=1.5, thickness_units="screen"
-        )
-        self.scene.add_icosphere("/arm/base", radius=0.02, color=(40, 44, 52), cast_shadow=False)
+        self._reach_nodes = [
+            self.scene.add_line_segments(
+                "/workspace", rings, WORKSPACE_COLOUR, thickness=1.5, thickness_units="screen"
+            ),
+            self.scene.add_icosphere(
+                "/arm/base", radius=0.02, color=(40, 44, 52), cast_shadow=False
+            ),
+        ]
         # Links as opaque cylinders along each link frame's x (12 sides): world-unit fat
         # lines take a second, blended pass in viser's client.
         along_x = (math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)  # z → x
@@ -244,6 +278,50 @@ class RigScene:
                 receive_shadow=False,
             )
         self._fore.position = (l1, 0.0, 0.0)
+        self._upper.visible = True
+
+    def set_gantry(self, workspace: tuple[float, float, float, float] | None) -> None:
+        """An xy gantry: no arm; its reach of the hand ``(x_lo, x_hi, y_lo, y_hi)`` (m) as a
+        rectangle, two rails along x beside it, the beam across them and the y carriage,
+        which follow the hand (``None``: a gantry that does not say its reach, none drawn)."""
+        box = None if workspace is None else tuple(round(float(v), 4) for v in workspace)
+        if box is not None and not (box[0] < box[1] and box[2] < box[3]):
+            box = None
+        if self.kinematics == "xy" and box == self.gantry:
+            return
+        self._clear_reach()
+        self.kinematics = "xy"
+        self._upper.visible = False  # the arm's links and elbow
+        if box is None:
+            return
+        x_lo, x_hi, y_lo, y_hi = box
+        self.gantry = (x_lo, x_hi, y_lo, y_hi)
+        s, cx, cy = self.scene, 0.5 * (x_lo + x_hi), 0.5 * (y_lo + y_hi)
+        plain = {"cast_shadow": False, "receive_shadow": False}
+        rail = (x_hi - x_lo + 2 * RAIL_OVERHANG, RAIL_SECTION, RAIL_SECTION)
+        self._reach_nodes = [
+            s.add_line_segments(
+                "/workspace",
+                g.rectangle_segments(self.gantry),
+                WORKSPACE_COLOUR,
+                thickness=1.5,
+                thickness_units="screen",
+            ),
+            *(
+                s.add_box(
+                    f"/gantry/rail-{name}", ARM_COLOUR, rail, position=(cx, y, RAIL_Z), **plain
+                )
+                for name, y in (("near", y_lo - RAIL_GAP), ("far", y_hi + RAIL_GAP))
+            ),
+        ]
+        beam = (BEAM_WIDTH, y_hi - y_lo + 2 * RAIL_GAP, RAIL_SECTION)
+        self._beam = s.add_box(
+            "/gantry/beam", BEAM_COLOUR, beam, position=(cx, cy, BEAM_Z), **plain
+        )
+        self._carriage = s.add_box(
+            "/gantry/carriage", CARRIAGE_COLOUR, CARRIAGE, position=(cx, cy, BEAM_Z), **plain
+        )
+        self._reach_nodes += [self._beam, self._carriage]
 
     # ------------------------------------------------------------------ tubes
 
@@ -324,7 +402,7 @@ class RigScene:
     # ------------------------------------------------------------------ moving parts
 
     def show(self, sample: ViewSample) -> None:
-        """Draw one instant: hand, desired point and discs, trail, arm, arrows."""
+        """Draw one instant: hand, desired point and discs, trail, arm or carriages, arrows."""
         with self._lock:
             self._desired.position = _lift(sample.x_des)
             self._hand.position = _lift(sample.x, 0.0)
@@ -335,6 +413,10 @@ class RigScene:
             if self.arm is not None:
                 self._upper.wxyz = _about_z(_q(sample.q[0], QUANTUM_RAD))
                 self._fore.wxyz = _about_z(_q(sample.q[1], QUANTUM_RAD))
+            elif self._beam is not None and self.gantry is not None:
+                hx, hy = _lift(sample.x)[:2]
+                self._beam.position = (hx, 0.5 * (self.gantry[2] + self.gantry[3]), BEAM_Z)
+                self._carriage.position = (hx, hy, BEAM_Z)
             x = np.array(_lift(sample.x, 0.02))
             fh = np.array(_lift(sample.f_h, 0.0, FORCE_SCALE))
             fa = np.array(_lift(sample.f_allowed, 0.0, FORCE_SCALE))
