@@ -85,13 +85,13 @@ def timing(minutes: float) -> dict[str, Any]:
 
 
 def quality(seconds: float) -> list[dict[str, Any]]:
+    from controller.analysis.metrics import session_metrics
     from controller.law.presets import STAGE_PRESETS
     from controller.protocol.messages import Exercise
     from controller.sim import patients as pt
     from controller.sim.scenarios import simulate
-    from server.insight.simdata import samples_from_sim
+    from controller.sim.telemetry import samples_from_sim
     from server.insight.whatif import compare, fit_patient
-    from server.sessions.metrics import session_metrics
     from tests.server.insight_sessions import EDGE_RIDER
 
     patients: dict[str, pt.PatientModel] = {

@@ -40,7 +40,7 @@ STOP_CAUSES: dict[str, str] = {
     "other": "stop",
 }
 
-#: A session's metrics (``server.sessions.metrics.session_metrics``): key (dotted into
+#: A session's metrics (``controller.analysis.metrics.session_metrics``): key (dotted into
 #: ``time_fraction``) → (label, what it means in one line).
 METRICS: dict[str, tuple[str, str]] = {
     "duration_s": ("Duration", "how long the session ran"),

@@ -1,4 +1,7 @@
-"""Figures of merit of a simulated run, computed from its log alone."""
+"""Figures of merit of a simulated run, computed from its log alone: those a stored session
+has too (time per region, errors) by the one analytics layer
+(:func:`controller.analysis.metrics.session_metrics`, over the run as telemetry samples),
+the simulator's own (``V``, sectors, saturations, the stop) from the log."""
 
 from __future__ import annotations
 
@@ -7,11 +10,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.analysis.metrics import session_metrics
 from controller.law import Region, Sector, potential
 from controller.law.regions import radii
 from controller.sim import loop as L
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import SimResult
+from controller.sim.telemetry import samples_from_sim
 
 
 def lyapunov_series(result: SimResult) -> NDArray[np.float64]:
@@ -61,7 +66,6 @@ def metrics(result: SimResult) -> dict[str, Any]:
     n = log.shape[0]
     region = log[:, L.C_REGION].astype(int)
     sector = log[:, L.C_SECTOR].astype(int)
-    err = log[:, L.C_R]
     fh = np.hypot(log[:, L.C_FH], log[:, L.C_FH + 1])
     restoring = log[:, L.C_KAPPA] * np.hypot(log[:, L.C_DL], log[:, L.C_DL + 1])
     speed = np.hypot(log[:, L.C_XD], log[:, L.C_XD + 1])
@@ -76,13 +80,14 @@ def metrics(result: SimResult) -> dict[str, Any]:
     stopped = log[:, L.C_STOPPED] != 0
     stop_index = int(np.argmax(stopped)) if np.any(stopped) else None
     r = radii(result.params)
+    shared = session_metrics(samples_from_sim(result))
     return {
         "scenario": result.scenario,
         "duration_s": n * result.dt,
         "radii_m": r.as_dict(),
-        "time_fraction": {reg.value: float(np.mean(region == reg.code)) for reg in Region},
-        "rms_error_m": float(np.sqrt(np.mean(err**2))),
-        "max_error_m": float(np.max(err)),
+        "time_fraction": shared["time_fraction"],
+        "rms_error_m": shared["rms_error_m"],
+        "max_error_m": shared["max_error_m"],
         "rms_path_distance_m": float(np.sqrt(np.mean(path_distance(result) ** 2))),
         "max_human_force_N": float(np.max(fh)),
         "max_restoring_force_N": float(np.max(restoring)),

@@ -27,10 +27,10 @@ import numpy as np
 from numpy.typing import NDArray
 from sqlalchemy.orm import Session
 
+from controller.analysis.metrics import REGION_NAMES
 from controller.law import ParameterError, radii
 from server.insight.simdata import law_params
 from server.sessions import service
-from server.sessions.metrics import REGION_NAMES
 from server.sessions.models import TherapySession
 
 __all__ = [

@@ -39,13 +39,13 @@ from reportlab.platypus import (  # type: ignore[import-untyped]
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from controller.analysis.metrics import REGION_NAMES
 from controller.law import ParameterError, radii
 from server import glossary
 from server.auth.models import User
 from server.insight import forensics
 from server.insight.simdata import law_params
 from server.sessions import service
-from server.sessions.metrics import REGION_NAMES
 from server.sessions.models import TherapySession
 
 __all__ = ["METRIC_MEANINGS", "session_report"]

@@ -37,6 +37,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.analysis.metrics import session_metrics
 from controller.law import LawParams
 from controller.paths.trajectories import Trajectory, TrajectorySample
 from controller.protocol.messages import Exercise
@@ -44,8 +45,7 @@ from controller.protocol.telemetry import FLAG_ESTOP, FLAG_SESSION, FLAG_STOPPED
 from controller.sim import patients as pt
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import TRUE_ARM, simulate
-from server.insight.simdata import samples_from_sim
-from server.sessions.metrics import REGION_NAMES, sparc
+from controller.sim.telemetry import samples_from_sim
 
 __all__ = [
     "BINS",
@@ -725,6 +725,13 @@ def replay(fit: Fit, params: LawParams, *, seed: int = 0) -> NDArray[np.void]:
     return samples_from_sim(result, t0=fit.recording.t_start)
 
 
+#: The figures of :func:`~controller.analysis.metrics.session_metrics` a what-if compares.
+WINDOW_KEYS = (
+    "time_fraction", "rms_error_m", "max_error_m", "work_patient_J", "smoothness_sparc",
+    "duration_s",
+)  # fmt: skip
+
+
 def _stop_time(samples: NDArray[np.void]) -> tuple[float | None, bool]:
     """Seconds from the first sample to the first stopped one (``None``: none), and whether
     that stop was an emergency stop (pressed by a person, not the rig's own safety stop)."""
@@ -738,44 +745,23 @@ def _stop_time(samples: NDArray[np.void]) -> tuple[float | None, bool]:
 
 def window_metrics(samples: NDArray[np.void]) -> dict[str, Any]:
     """The metrics a what-if compares, from samples at a uniform rate (the stored 50 Hz
-    summaries, or the replay logged at 50 Hz): ``time_fraction`` per region (fractions of
-    the samples), ``rms_error_m`` and ``max_error_m`` (m, distance to the desired point),
-    ``work_patient_J`` (J, ``Σ ½(f_i + f_{i+1})·Δx`` of the allowed force),
-    ``smoothness_sparc`` (SPARC of the hand speed), ``duration_s``, ``stopped_at_s`` (s
-    after the first sample to the first stop of either kind, or ``None``), ``safety_stop``
-    (the rig stopped on its own: the band, a limit or a fault) and ``emergency_stop`` (a
-    person pressed the emergency stop first: no band could have avoided it, and a replay,
-    which has no one to press it, never predicts one)."""
-    n = int(samples.size)
-    t = np.asarray(samples["t"], dtype=np.float64)
-    x = np.asarray(samples["x"], dtype=np.float64)
-    error = np.hypot(*(x - np.asarray(samples["x_des"], dtype=np.float64)).T) if n else np.zeros(0)
-    region = np.asarray(samples["region"], dtype=np.int64)
-    fractions = {
-        name: float(np.count_nonzero(region == code)) / n if n else 0.0
-        for code, name in enumerate(REGION_NAMES)
-    }
-    fa = np.asarray(samples["f_allowed"], dtype=np.float64)
-    work = float(np.sum(0.5 * (fa[:-1] + fa[1:]) * np.diff(x, axis=0))) if n > 1 else 0.0
-    smooth = None
-    if n > 2:
-        dt = float(np.median(np.diff(t)))
-        if dt > 0:
-            v = np.gradient(x, t, axis=0)
-            smooth = sparc(np.hypot(v[:, 0], v[:, 1]), 1.0 / dt)
+    summaries, or the replay logged at 50 Hz), computed by the one analytics layer
+    (:func:`controller.analysis.metrics.session_metrics`, with the same rules as a stored
+    session's): ``time_fraction`` per region, ``rms_error_m`` and ``max_error_m`` (m,
+    distance to the desired point), ``work_patient_J`` (J, of the allowed force),
+    ``smoothness_sparc`` (SPARC of the hand speed), ``duration_s``; and what the replay is
+    compared on besides, ``stopped_at_s`` (s after the first sample to the first stop of
+    either kind, or ``None``), ``safety_stop`` (the rig stopped on its own: the band, a
+    limit or a fault) and ``emergency_stop`` (a person pressed the emergency stop first: no
+    band could have avoided it, and a replay, which has no one to press it, never predicts
+    one)."""
+    m = session_metrics(samples)
     stopped, pressed = _stop_time(samples)
-    out = {
-        "time_fraction": fractions,
-        "rms_error_m": float(np.sqrt(np.mean(error * error))) if n else None,
-        "max_error_m": float(np.max(error)) if n else None,
-        "work_patient_J": work,
-        "smoothness_sparc": smooth,
-        "duration_s": float(t[-1] - t[0]) if n > 1 else 0.0,
+    return {key: m[key] for key in WINDOW_KEYS} | {
         "safety_stop": stopped is not None and not pressed,
         "emergency_stop": pressed,
         "stopped_at_s": stopped,
     }
-    return out
 
 
 def recorded_metrics(fit: Fit) -> dict[str, Any]:

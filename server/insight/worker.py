@@ -389,8 +389,9 @@ def warm(database_url: str | None = None) -> dict[str, Any]:
     from controller.protocol.messages import Exercise
     from controller.sim import patients as pt
     from controller.sim.scenarios import simulate
+    from controller.sim.telemetry import samples_from_sim
     from server.db import Database
-    from server.insight.simdata import law_params, samples_from_sim
+    from server.insight.simdata import law_params
     from server.insight.whatif import compare, fit_patient
     from server.sessions.models import TelemetryChunk, TherapySession
     from server.sessions.store import read_summary, summarise

@@ -1,6 +1,6 @@
 """Assist-as-needed progression of the free band ``a_h`` from past sessions' metrics.
 
-Pure functions over the dicts :func:`server.sessions.metrics.session_metrics` returns,
+Pure functions over the dicts :func:`controller.analysis.metrics.session_metrics` returns,
 one per session, oldest first. An entry may be the metrics themselves with extra keys, or
 a session record with the metrics under ``"metrics"``; extra keys read here are ``state``
 (the session's :class:`~server.sessions.models.SessionState` value), ``id``, ``a_h``

@@ -349,7 +349,7 @@ def stored_span(db: Session, session_id: str) -> tuple[int, int | None, int | No
 
 def finalise_session(db: Session, session_id: str, missing: Sequence[Interval] = ()) -> None:
     """Compute and store the metrics of an ended session from its stored samples."""
-    from server.sessions.metrics import session_metrics
+    from controller.analysis.metrics import session_metrics
 
     row = db.get(TherapySession, session_id)
     if row is None:

@@ -295,7 +295,7 @@ def test_the_servers_geometry_does_not_import_the_runtime() -> None:
     import sys
 
     code = (
-        "import sys, server.sessions.metrics, server.viewer.geometry as g\n"
+        "import sys, controller.analysis.metrics, server.viewer.geometry as g\n"
         "from controller.protocol import Exercise\n"
         "g.path_points(Exercise())\n"
         "bad = sorted(m for m in sys.modules if m.startswith('controller.runtime'))\n"

@@ -18,8 +18,8 @@ from controller.protocol.messages import Exercise
 from controller.protocol.telemetry import FLAG_ESTOP
 from controller.sim import patients as pt
 from controller.sim.scenarios import simulate
+from controller.sim.telemetry import samples_from_sim, stop_index
 from server.db import Database, utcnow
-from server.insight.simdata import samples_from_sim, stop_index
 from server.patients.models import Patient
 from server.sessions import service
 from server.sessions.models import SessionEvent, SessionState, TelemetryChunk

@@ -12,13 +12,13 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
+from controller.analysis.metrics import session_metrics
 from controller.law.presets import STAGE_PRESETS
 from controller.protocol.messages import Exercise
 from controller.sim.scenarios import simulate
+from controller.sim.telemetry import samples_from_sim
 from server.insight import worker
-from server.insight.simdata import samples_from_sim
 from server.insight.whatif import compare, fit_patient
-from server.sessions.metrics import session_metrics
 from tests.server.insight_jobs import loaded_job, slow_job, spin_job
 from tests.server.insight_sessions import EDGE_RIDER, add_patient, add_rig, store_session
 

@@ -1,4 +1,4 @@
-"""Tests of server.sessions.metrics on synthetic sessions whose answers are known exactly."""
+"""Tests of controller.analysis.metrics on synthetic sessions whose answers are known exactly."""
 
 from __future__ import annotations
 
@@ -12,6 +12,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
+from controller.analysis.metrics import (
+    REGION_NAMES,
+    _jacobian_velocity,
+    session_metrics,
+    sparc,
+)
 from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
 from controller.law import Region
 from controller.protocol.messages import Exercise
@@ -20,12 +26,6 @@ from controller.protocol.telemetry import (
     FLAG_SESSION,
     FLAG_STOPPED,
     SAMPLE_DTYPE,
-)
-from server.sessions.metrics import (
-    REGION_NAMES,
-    _jacobian_velocity,
-    session_metrics,
-    sparc,
 )
 
 FloatArray = NDArray[np.floating[Any]]
@@ -538,3 +538,25 @@ def test_one_emergency_stop_is_one_stop_with_its_power_off_report(
     m = session_metrics(samples, events=events)
     assert m["safety_stops"] == 1
     assert m["stop_reasons"] == [e["detail"] for e in events]
+
+
+def test_the_stored_summaries_give_the_same_figures_but_the_robots_work(
+    circle_session: tuple[NDArray[np.void], list[dict[str, Any]]],
+) -> None:
+    """One analytics layer for full-rate samples and the 50 Hz summaries (what-if): the
+    summary fields alone give every figure but the robot's work, which is None."""
+    samples, events = circle_session
+    summary_fields = ("seq", "t", "x", "x_des", "f_h", "f_allowed", "region", "sector", "k_p",
+                      "flags")  # fmt: skip
+    summaries = np.zeros(samples.size, dtype=[(n, samples.dtype[n]) for n in summary_fields])
+    for name in summary_fields:
+        summaries[name] = samples[name]
+    full = session_metrics(samples, events=events)
+    short = session_metrics(summaries, events=events)
+    assert full["work_robot_J"] is not None and short["work_robot_J"] is None
+    robot = {"work_robot_J", "work_robot_positive_J", "work_robot_negative_J"}
+    assert {k: v for k, v in short.items() if k not in robot} == {
+        k: v for k, v in full.items() if k not in robot
+    }
+    with pytest.raises(ValueError, match="q and qd with an arm"):
+        session_metrics(summaries, arm=TwoLinkParams())

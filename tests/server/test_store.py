@@ -18,13 +18,13 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from numpy.typing import NDArray
 
+from controller.analysis.metrics import session_metrics
 from controller.arm.planar2 import TwoLinkParams
 from controller.protocol import telemetry as tm
 from controller.protocol.telemetry import COLUMNS, SAMPLE_DTYPE
 from server.bridge.ingest import SessionTrack, merge, subtract
 from server.db import Database
 from server.sessions import export
-from server.sessions.metrics import session_metrics
 from server.sessions.service import load_samples
 from server.sessions.store import (
     CODEC,

@@ -48,7 +48,7 @@ from controller.arm.planar2 import TwoLinkParams
 from controller.law import REGION_NAMES
 from controller.paths.trajectories import build_trajectory
 from controller.protocol.messages import Exercise
-from controller.protocol.telemetry import FLAG_ESTOP, FLAG_SESSION, FLAG_STOPPED, SAMPLE_DTYPE
+from controller.protocol.telemetry import FLAG_ESTOP, FLAG_SESSION, FLAG_STOPPED
 
 __all__ = [
     "GAP_FACTOR",
@@ -56,6 +56,7 @@ __all__ = [
     "PATH_START_TOLERANCE_M",
     "PUSH_THRESHOLD_N",
     "REGION_NAMES",
+    "REQUIRED_FIELDS",
     "SECTOR_NAMES",
     "SPARC_AMPLITUDE_THRESHOLD",
     "SPARC_MAX_CUTOFF_HZ",
@@ -90,6 +91,10 @@ _LAP_POINTS = 1 << 16
 _STOP_KINDS = ("safety_stop", "emergency_stop")
 _FAULT_KINDS = ("fault",)
 _FLOAT_FIELDS = ("t", "q", "qd", "x", "x_des", "f_h", "f_allowed", "tau", "k_p", "w")
+#: The fields every figure but the robot's work needs: a stored session's 50 Hz summaries
+#: (``server.sessions.store.SUMMARY_DTYPE``) have them; without ``tau`` and ``qd`` the
+#: robot's work is ``None``.
+REQUIRED_FIELDS = ("t", "x", "x_des", "f_h", "f_allowed", "region", "sector", "flags")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -310,7 +315,9 @@ def session_metrics(
     ----------
     samples
         The session's telemetry, a structured array of
-        :data:`controller.protocol.telemetry.SAMPLE_DTYPE`, in recording order.
+        :data:`controller.protocol.telemetry.SAMPLE_DTYPE`, in recording order (or with at
+        least :data:`REQUIRED_FIELDS`, as the stored 50 Hz summaries: the robot's work is
+        then ``None``).
     exercise
         The exercise the rig ran (an :class:`~controller.protocol.messages.Exercise` or
         its dict); needed for ``repetitions_completed``.
@@ -337,7 +344,8 @@ def session_metrics(
         ``work_patient_J`` (J) — ``∫ f_allowedᵀ ẋ dt``, the work of the force the law let
         act on the patient (the patient's useful work); ``work_patient_raw_J`` (J) —
         ``∫ f_hᵀ ẋ dt`` with the measured human force.
-        ``work_robot_J`` (J) — ``∫ τᵀ q̇ dt``, the mechanical work of the motors;
+        ``work_robot_J`` (J) — ``∫ τᵀ q̇ dt``, the mechanical work of the motors (``None``
+        without ``tau`` and ``qd``);
         ``work_robot_positive_J`` / ``work_robot_negative_J`` (J) — the integrals of
         ``max(τᵀq̇, 0)`` and ``min(τᵀq̇, 0)`` (they add up to ``work_robot_J``).
         ``sector_fraction`` — ``{"kept", "projected", "cancelled"} →`` fraction of the
@@ -358,8 +366,12 @@ def session_metrics(
         ``repetitions_completed`` (int) — laps of the desired point, see
         :func:`_repetitions`; ``None`` without an exercise.
     """
-    if samples.dtype.names is None or not set(SAMPLE_DTYPE.names or ()) <= set(samples.dtype.names):
-        raise ValueError("samples must be a structured array of SAMPLE_DTYPE")
+    names = set(samples.dtype.names or ())
+    if not set(REQUIRED_FIELDS) <= names or (arm is not None and not {"q", "qd"} <= names):
+        raise ValueError(
+            "samples must be a structured array with the fields of SAMPLE_DTYPE (or at least "
+            f"{', '.join(REQUIRED_FIELDS)}; q and qd with an arm)"
+        )
     if exercise is not None and not isinstance(exercise, Exercise):
         exercise = Exercise.model_validate(dict(exercise))
     with np.errstate(all="ignore"):  # non-finite values are dealt with explicitly
@@ -374,18 +386,18 @@ def _session_metrics(
 ) -> dict[str, Any]:
     n = int(samples.shape[0])
 
+    names = set(samples.dtype.names or ())
     t = _column(samples, "t")
-    q, qd = _column(samples, "q"), _column(samples, "qd")
     x, x_des = _column(samples, "x"), _column(samples, "x_des")
     f_h, f_allowed = _column(samples, "f_h"), _column(samples, "f_allowed")
-    tau = _column(samples, "tau")
+    robot = {"q", "qd", "tau"} <= names
     region = np.ascontiguousarray(samples["region"])  # u1 codes
     sector = np.ascontiguousarray(samples["sector"])  # u1 codes
     flags = np.ascontiguousarray(samples["flags"])  # u2 bits
     timing = _Timing(t)
 
     bad = np.zeros(n, dtype=bool)
-    for name in _FLOAT_FIELDS:
+    for name in (f for f in _FLOAT_FIELDS if f in names):
         finite = np.isfinite(samples[name])
         bad |= ~finite.all(axis=tuple(range(1, finite.ndim))) if finite.ndim > 1 else ~finite
     nonfinite = int(np.count_nonzero(bad))
@@ -406,7 +418,7 @@ def _session_metrics(
 
     # hand velocity, work
     if arm is not None:
-        velocity = _jacobian_velocity(q, qd, arm)
+        velocity = _jacobian_velocity(_column(samples, "q"), _column(samples, "qd"), arm)
         work_patient = _trapezoid(np.sum(f_allowed * velocity, axis=1), timing.h)
         work_patient_raw = _trapezoid(np.sum(f_h * velocity, axis=1), timing.h)
     else:
@@ -414,10 +426,12 @@ def _session_metrics(
         dx = np.diff(x, axis=0)
         work_patient = _sum(np.sum(0.5 * (f_allowed[:-1] + f_allowed[1:]) * dx, axis=1))
         work_patient_raw = _sum(np.sum(0.5 * (f_h[:-1] + f_h[1:]) * dx, axis=1))
-    robot_power = np.sum(tau * qd, axis=1)
-    work_robot = _trapezoid(robot_power, timing.h)
-    work_robot_positive = _trapezoid(np.maximum(robot_power, 0.0), timing.h)
-    work_robot_negative = _trapezoid(np.minimum(robot_power, 0.0), timing.h)
+    work_robot = work_robot_positive = work_robot_negative = None
+    if robot:
+        robot_power = np.sum(_column(samples, "tau") * _column(samples, "qd"), axis=1)
+        work_robot = _trapezoid(robot_power, timing.h)
+        work_robot_positive = _trapezoid(np.maximum(robot_power, 0.0), timing.h)
+        work_robot_negative = _trapezoid(np.minimum(robot_power, 0.0), timing.h)
 
     # interaction sectors while the patient pushes
     pushing = _norm(f_h) > PUSH_THRESHOLD_N
