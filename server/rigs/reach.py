@@ -34,17 +34,18 @@ def check_reach(bridge: BridgePort | None, rig_id: str, exercise: Exercise, a_t:
 def path_problem(exercise: Exercise, geometry: RigGeometry, a_t: float) -> str:
     """What keeps ``exercise`` off the rig of ``geometry`` for a patient whose TS-SR radius is
     ``a_t`` (m), or ``""``. A two-link arm: ``controller.protocol.exercise_problem`` with the
-    rig's links (what the rig runs). An xy gantry: :func:`box_problem` — the path stays
-    ``margin_m + a_t`` inside the rectangle; an xy rig that does not report its rectangle is
-    left to the rig's own check."""
+    rig's links (what the rig runs: the path ``margin_m`` inside the annulus, its singular
+    edges ``a_t + margin_m`` away). An xy gantry: :func:`box_problem`, the path ``margin_m``
+    inside the rectangle (its edges are travel limits, not singularities: ``a_t`` does not
+    widen them); an xy rig that does not report its rectangle is left to the rig's check."""
     if geometry.kinematics == "two-link":
         assert geometry.l1_m is not None and geometry.l2_m is not None
         return exercise_problem(exercise, l1=geometry.l1_m, l2=geometry.l2_m, a_t=a_t)
     if geometry.workspace_m is None:
         return ""
-    # TODO(issue 21): once controller.protocol.exercise_problem takes a box workspace (the
-    # runtime's side of issue 21), call it here instead, as for the arm.
-    return box_problem(exercise, geometry.workspace_m, geometry.margin_m + a_t)
+    # Issue 21: once controller.protocol.exercise_problem takes the box (the runtime's side,
+    # ``workspace=``), call it here instead, as for the arm; box_problem then goes.
+    return box_problem(exercise, geometry.workspace_m, geometry.margin_m)
 
 
 def box_problem(exercise: Exercise, box: Rectangle, clearance: float) -> str:

@@ -1,12 +1,12 @@
 """An xy gantry rig (issue 21) as the server sees it, through a real Zenoh bridge on loopback
 and a real database: ``GET /api/rigs`` gives its kinematics and rectangle (no links), and a
-new session's path is checked against that rectangle, with the patient's ``a_t``."""
+new session's path is checked against that rectangle less the rig's margin."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any
 from types import SimpleNamespace
+from typing import Any
 
 import pytest
 from fastapi import FastAPI
@@ -93,20 +93,22 @@ def test_a_new_sessions_path_is_checked_against_the_rigs_rectangle(tina: TestCli
     patient = {"code": "XY-1", "name": "Xavier", "stage_id": stage["id"]}
     pid = tina.post("/api/patients", json=patient).json()["id"]
     a_t = tina.get(f"/api/patients/{pid}").json()["effective"]["radii"]["a_t"]
-    assert a_t > 0.01
-    # Right edge at x = 0.25 m less the margin less half of a_t: inside the nominal arm's
-    # annulus (0.78 m) and inside the rectangle less the margin alone, but not less a_t too.
+    # Right edge 5 mm past x = 0.25 m less the margin: inside the nominal arm's annulus
+    # (0.78 m), outside the gantry's rectangle.
     r = 0.05
-    cx = WORKSPACE[1] - PATH_MARGIN_M - 0.5 * a_t - r
-    wide: dict[str, Any] = {"kind": "circle", "center": [cx, 0.45], "size": [r, r]}
+    edge = WORKSPACE[1] - PATH_MARGIN_M
+    wide: dict[str, Any] = {"kind": "circle", "center": [edge + 0.005 - r, 0.45], "size": [r, r]}
     Exercise(**wide)  # the path alone is valid: only the rig's rectangle refuses it
     refused = _create(tina, pid, wide)
     assert refused.status_code == 422, refused.text
     detail = refused.json()["detail"]
     assert "gantry's reach" in detail and "rectangle" in detail
-    assert f"{0.5 * a_t:.4f} m outside" in detail
+    assert "0.0050 m outside" in detail
     assert tina.get("/api/sessions").json() == []  # nothing was created
-    inside = {"kind": "circle", "center": [0.0, 0.45], "size": [r, r]}
+    # 5 mm inside it, closer to the edge than the patient's a_t: accepted (the rectangle's
+    # edges are travel limits, not singularities; the rig checks the same, margin only).
+    assert a_t > 0.01
+    inside = {"kind": "circle", "center": [edge - 0.005 - r, 0.45], "size": [r, r]}
     assert _create(tina, pid, inside).status_code == 201
 
 
@@ -129,12 +131,11 @@ def test_geometry_of_an_xy_status() -> None:
     cx=st.floats(-0.3, 0.3),
     cy=st.floats(0.2, 0.7),
     r=st.floats(0.01, 0.2),
-    a_t=st.floats(0.0, 0.08),
+    clearance=st.floats(0.0, 0.1),
 )
 def test_a_circle_fits_the_box_exactly_when_its_bounding_square_does(
-    cx: float, cy: float, r: float, a_t: float
+    cx: float, cy: float, r: float, clearance: float
 ) -> None:
-    clearance = PATH_MARGIN_M + a_t
     room = min(
         cx - r - (BOX.x_lo_m + clearance), BOX.x_hi_m - clearance - (cx + r),
         cy - r - (BOX.y_lo_m + clearance), BOX.y_hi_m - clearance - (cy + r),
