@@ -1,10 +1,11 @@
 import { describe, expect, it } from "vitest";
 import { checkExercise, inPageWords, pathPoints, peakSpeedCmS, type ExerciseForm, type Fields } from "./exercise";
+import type { Reach } from "./reach";
 
 const circle: ExerciseForm = { kind: "circle", center: [0, 0.45], size: [0.1, 0.1], angle: 0, period: 8, repetitions: null, duration: null };
 const fields: Fields = { size0: "10", size1: "10", cx: "0", cy: "45", angle: "0", period: "8", repetitions: "10", minutes: "5" };
 /** The product's rig: two 0.40 m links, reachable from 0.08 to 0.78 m (what the page draws). */
-const ring = { base: [0, 0] as [number, number], lo: 0.08, hi: 0.78 };
+const ring: Reach = { kind: "ring", base: [0, 0], inner: 0, outer: 0.8, lo: 0.08, hi: 0.78 };
 
 describe("the path", () => {
   it("closes a circle of the given radius around its centre", () => {

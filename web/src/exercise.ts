@@ -2,6 +2,7 @@
 // fields' checks against the limits the server and the rig apply, and a refusal in the
 // page's words. Pure functions (no Preact), unit-tested in exercise.test.ts.
 import { EXERCISE_LIMITS } from "./api/constants";
+import { farthestOutside, keepWords, reachWords, type Reach } from "./reach";
 
 export type ExerciseForm = {
   kind: "circle" | "ellipse" | "line" | "figure8";
@@ -68,20 +69,10 @@ export function peakSpeedCmS(ex: ExerciseForm): number {
   return ((2 * Math.PI) / ex.period) * most * 100;
 }
 
-/** The farthest any point of the path lies outside the ring [lo, hi] m around `base` (m; ≤ 0 inside). */
-export function outsideRing(ex: ExerciseForm, base: [number, number], lo: number, hi: number): number {
-  let worst = -Infinity;
-  for (const [x, y] of pathPoints(ex, 720)) {
-    const r = Math.hypot(x - base[0], y - base[1]);
-    worst = Math.max(worst, r - hi, lo - r);
-  }
-  return worst;
-}
-
 const within = (v: number | null, [lo, hi]: readonly [number, number]) => v !== null && v >= lo && v <= hi;
 
 /** The exercise the fields describe (m, rad, s) and what is wrong with them, in the page's units. */
-export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limit, ring: { base: [number, number]; lo: number; hi: number }): { exercise: ExerciseForm | null; problems: Problem[] } {
+export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limit, reach: Reach): { exercise: ExerciseForm | null; problems: Problem[] } {
   const problems: Problem[] = [];
   const sizeName = kind === "circle" ? "Radius" : kind === "line" ? "Half-length" : kind === "ellipse" ? "Semi-axis x" : "Width";
   const twoSizes = kind === "ellipse" || kind === "figure8";
@@ -121,9 +112,8 @@ export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limi
     repetitions: limit === "repetitions" ? reps : null,
     duration: limit === "duration" && minutes !== null ? minutes * 60 : null,
   };
-  const out = outsideRing(exercise, ring.base, ring.lo, ring.hi);
-  if (out > 0)
-    problems.push({ field: "path", text: `Part of the path is ${(out * 100).toFixed(1)} cm outside the green ring (${(ring.lo * 100).toFixed(0)} to ${(ring.hi * 100).toFixed(0)} cm from the base): move the centre or make the path smaller.` });
+  const out = farthestOutside(reach, pathPoints(exercise, 720));
+  if (out > 0) problems.push({ field: "path", text: `Part of the path is ${(out * 100).toFixed(1)} cm outside ${reachWords(reach)}: move the centre or make the path smaller.` });
   const speed = peakSpeedCmS(exercise);
   if (speed > MAX_SPEED_CM_S)
     problems.push({ field: "path", text: `Too fast: the hand would move at up to ${speed.toFixed(0)} cm/s; the rig allows ${MAX_SPEED_CM_S} cm/s. Make the path smaller or the seconds per repetition at least ${Math.ceil((exercise.period * speed) / MAX_SPEED_CM_S * 10) / 10}.` });
@@ -132,16 +122,18 @@ export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limi
 
 const cmOf = (m: string) => `${(Number(m) * 100).toFixed(1)} cm`;
 
-/** A refusal from the server or the rig in the page's words: cm, cm/s, the green ring. */
-export function inPageWords(message: string, ring: { lo: number; hi: number }): string {
-  const green = `Keep the whole path in the green ring, ${(ring.lo * 100).toFixed(0)} to ${(ring.hi * 100).toFixed(0)} cm from the base.`;
+/** A refusal from the server or the rig in the page's words: cm, cm/s, the green ring or rectangle. */
+export function inPageWords(message: string, reach: Reach): string {
+  const green = keepWords(reach);
   const rig = message.match(/^rig (\S+) refused the configuration: (.*)$/s);
   const who = rig ? `${rig[1]} refused the exercise: ` : "";
   let m = (rig ? rig[2] : message).replace(/^exercise: /, "").replace(/Value error, /g, "");
   const out = m.match(/leaves the workspace .*?point \((-?[\d.]+), (-?[\d.]+)\) m is ([\d.]+) m from the base/);
   const near = m.match(/comes within ([\d.]+) m of the (outer|inner|base)/);
+  const box = m.match(/leaves the gantry's reach .*?point \((-?[\d.]+), (-?[\d.]+)\) m is ([\d.]+) m outside/);
   const fast = m.match(/peak speed ([\d.e+-]+) m\/s exceeds ([\d.e+-]+) m\/s/);
   if (out) m = `the path leaves what the arm can reach: the point (${cmOf(out[1])}, ${cmOf(out[2])}) is ${cmOf(out[3])} from the base. ${green}`;
+  else if (box) m = `the path leaves what the gantry can reach: the point (${cmOf(box[1])}, ${cmOf(box[2])}) is ${cmOf(box[3])} outside the green rectangle. ${green}`;
   else if (near) m = `the path comes within ${cmOf(near[1])} of where the arm is ${near[2] === "outer" ? "fully stretched" : "folded"}. ${green}`;
   else if (fast) m = `too fast: the hand would move at up to ${(Number(fast[1]) * 100).toFixed(0)} cm/s; the rig allows ${(Number(fast[2]) * 100).toFixed(0)} cm/s. Make the path smaller or the seconds per repetition longer.`;
   else if (/^period = /.test(m)) m = `seconds per repetition must be from ${PERIOD_S[0]} to ${PERIOD_S[1]}.`;

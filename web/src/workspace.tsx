@@ -1,5 +1,8 @@
-// The exercise drawn to scale inside the rig's reachable workspace (SVG, metres → px).
+// The exercise drawn to scale inside the rig's reachable workspace (SVG, metres → px): a
+// two-link arm's annulus around its base, or an xy gantry's rectangle with its rails, beam
+// and carriage (no arm links).
 import { pathPoints, type ExerciseForm } from "./exercise";
+import { farthestOutside, gantryParts, reachOf, reachWords, type Reach } from "./reach";
 
 export type { ExerciseForm };
 
@@ -40,25 +43,16 @@ function byColour(
 
 export function Workspace({
   exercise,
-  reach = 0.8,
-  inner = 0,
+  area = reachOf(undefined, 0),
   trace,
   regionRadii,
   testId,
   fit = false,
   desired,
-  base = [0, 0],
-  clearance = 0,
 }: {
   exercise: ExerciseForm;
-  /** Outer radius of the arm's reachable annulus, l1 + l2 (m). */
-  reach?: number;
-  /** Inner radius of the reachable annulus, |l1 − l2| (m). */
-  inner?: number;
-  /** The arm's shoulder joint in the base frame (m). */
-  base?: [number, number];
-  /** Distance a path keeps from both edges of the annulus (m): the rig's margin plus a_t. */
-  clearance?: number;
+  /** Where the rig reaches and the path must stay (reach.ts): the nominal arm by default. */
+  area?: Reach;
   /** Coloured hand trace: points (m) and a colour per segment. */
   trace?: { points: [number, number][]; colours: string[] };
   /** Circles around a desired point: [x, y, radius, colour]. */
@@ -84,46 +78,56 @@ export function Workspace({
       ys.push(y - r, y + r);
     }
   }
-  const [bx, by] = base;
-  let minX = Math.min(...(fit ? xs : [bx - reach, ...xs])) - margin;
-  let maxX = Math.max(...(fit ? xs : [bx + reach, ...xs])) + margin;
-  let minY = Math.min(...(fit ? ys : [by - 0.1, ...ys])) - margin;
-  let maxY = Math.max(...(fit ? ys : [by + reach, ...ys])) + margin;
+  // The whole reach in view (not when zoomed): the annulus and its base, or the gantry's rails.
+  const extentX: number[] = [];
+  const extentY: number[] = [];
+  if (!fit && area.kind === "ring") {
+    extentX.push(area.base[0] - area.outer, area.base[0] + area.outer);
+    extentY.push(area.base[1] - 0.1, area.base[1] + area.outer);
+  } else if (!fit && area.kind === "box") {
+    extentX.push(area.box.x[0] - 0.06, area.box.x[1] + 0.06);
+    extentY.push(area.box.y[0] - 0.11, area.box.y[1] + 0.1); // the scale bar under the lower rail, a name over the upper
+  }
+  let minX = Math.min(...extentX, ...xs) - margin;
+  let maxX = Math.max(...extentX, ...xs) + margin;
+  let minY = Math.min(...extentY, ...ys) - margin;
+  let maxY = Math.max(...extentY, ...ys) + margin;
   if (fit && maxX - minX < 0.3) [minX, maxX] = [(minX + maxX) / 2 - 0.15, (minX + maxX) / 2 + 0.15];
   if (fit && maxY - minY < 0.3) [minY, maxY] = [(minY + maxY) / 2 - 0.15, (minY + maxY) / 2 + 0.15];
   const w = maxX - minX;
   const h = maxY - minY;
   const tx = (x: number) => x - minX;
   const ty = (y: number) => maxY - y;
+  /** A rectangle [x, y, width, height] (m, y its lower edge) as SVG attributes. */
+  const rectAt = ([x, y, rw, rh]: [number, number, number, number]) => ({ x: tx(x), y: ty(y + rh), width: rw, height: rh });
   const d = pts.map((p, i) => `${i ? "L" : "M"}${tx(p[0]).toFixed(4)},${ty(p[1]).toFixed(4)}`).join("");
-  const lo = inner + clearance;
-  const hi = reach - clearance;
-  const outOfReach = !fit && pts.some((p) => Math.hypot(p[0] - bx, p[1] - by) > hi || Math.hypot(p[0] - bx, p[1] - by) < lo);
+  const outOfReach = !fit && farthestOutside(area, pts) > 0;
   const grid: number[] = [];
   for (let v = Math.ceil(minX * 10) / 10; v <= maxX; v += 0.1) grid.push(v);
   const gridY: number[] = [];
   for (let v = Math.ceil(minY * 10) / 10; v <= maxY; v += 0.1) gridY.push(v);
   return (
     <figure class="workspace" data-testid={testId}>
-      <svg viewBox={`0 0 ${w} ${h}`} role="img" aria-label={`the exercise path inside the rig's reach of ${(reach * 100).toFixed(0)} cm`} data-reach-cm={(reach * 100).toFixed(1)}>
+      <svg viewBox={`0 0 ${w} ${h}`} role="img" aria-label={`the exercise path inside ${reachWords(area)}`} data-reach={area.kind} data-reach-cm={area.kind === "ring" ? (area.outer * 100).toFixed(1) : undefined}>
         {(fit ? [] : grid).map((v) => (
           <line key={`x${v}`} x1={tx(v)} x2={tx(v)} y1={0} y2={h} stroke="#eef0f3" stroke-width={0.002} />
         ))}
         {(fit ? [] : gridY).map((v) => (
           <line key={`y${v}`} y1={ty(v)} y2={ty(v)} x1={0} x2={w} stroke="#eef0f3" stroke-width={0.002} />
         ))}
-        {!fit && (
+        {!fit && area.kind === "ring" && (
           // The whole workspace (not when zoomed to a session's path: an arc of it only confuses).
-          <g>
-            <circle cx={tx(bx)} cy={ty(by)} r={reach} fill="#eef2f7" stroke="#9aa5b1" stroke-width={0.003} data-testid="reach-outer" />
-            {clearance > 0 && hi > lo && <circle cx={tx(bx)} cy={ty(by)} r={(hi + lo) / 2} fill="none" stroke="#dcefe3" stroke-width={hi - lo} data-testid="reach-usable" />}
-            {inner > 0 && <circle cx={tx(bx)} cy={ty(by)} r={inner} fill="#fff" stroke="#9aa5b1" stroke-width={0.003} />}
-            <rect x={tx(bx - 0.03)} y={ty(by) - 0.015} width={0.06} height={0.03} fill="#4b5563" />
-            <text x={tx(bx) + 0.04} y={ty(by) + 0.015} font-size={0.045} fill="#4b5563">
+          <g data-testid="reach-ring">
+            <circle cx={tx(area.base[0])} cy={ty(area.base[1])} r={area.outer} fill="#eef2f7" stroke="#9aa5b1" stroke-width={0.003} data-testid="reach-outer" />
+            {area.hi > area.lo && <circle cx={tx(area.base[0])} cy={ty(area.base[1])} r={(area.hi + area.lo) / 2} fill="none" stroke="#dcefe3" stroke-width={area.hi - area.lo} data-testid="reach-usable" />}
+            {area.inner > 0 && <circle cx={tx(area.base[0])} cy={ty(area.base[1])} r={area.inner} fill="#fff" stroke="#9aa5b1" stroke-width={0.003} />}
+            <rect x={tx(area.base[0] - 0.03)} y={ty(area.base[1]) - 0.015} width={0.06} height={0.03} fill="#4b5563" />
+            <text x={tx(area.base[0]) + 0.04} y={ty(area.base[1]) + 0.015} font-size={0.045} fill="#4b5563">
               rig base
             </text>
           </g>
         )}
+        {!fit && area.kind === "box" && <Gantry area={area} rectAt={rectAt} tx={tx} ty={ty} />}
         {regionRadii?.map(([x, y, r, c], i) => (
           <circle key={i} cx={tx(x)} cy={ty(y)} r={r} fill="none" stroke={c} stroke-width={0.003 * sw} />
         ))}
@@ -139,9 +143,35 @@ export function Workspace({
       </svg>
       {outOfReach && (
         <p class="error" role="alert">
-          Part of this path is outside the green ring the path must stay in ({(lo * 100).toFixed(0)} to {(hi * 100).toFixed(0)} cm from the base): the rig will refuse it.
+          Part of this path is outside {reachWords(area)}, where the path must stay: the rig will refuse it.
         </p>
       )}
     </figure>
+  );
+}
+
+type Rect = [number, number, number, number];
+
+/** An xy gantry (m → SVG): its rectangle, the usable part in green, the two rails along x
+ * beside it, the beam across them and the carriage at the rectangle's centre. */
+function Gantry({ area, rectAt, tx, ty }: { area: Extract<Reach, { kind: "box" }>; rectAt: (r: Rect) => Record<string, number>; tx: (x: number) => number; ty: (y: number) => number }) {
+  const { box, usable } = area;
+  const centre: [number, number] = [(box.x[0] + box.x[1]) / 2, (box.y[0] + box.y[1]) / 2];
+  const parts = gantryParts(box, centre);
+  const whole: Rect = [box.x[0], box.y[0], box.x[1] - box.x[0], box.y[1] - box.y[0]];
+  const green: Rect = [usable.x[0], usable.y[0], usable.x[1] - usable.x[0], usable.y[1] - usable.y[0]];
+  return (
+    <g data-testid="reach-box">
+      {parts.rails.map((r, i) => (
+        <rect key={i} {...rectAt(r)} fill="#9aa5b1" data-testid="gantry-rail" />
+      ))}
+      <rect {...rectAt(whole)} fill="#eef2f7" stroke="#9aa5b1" stroke-width={0.003} data-testid="reach-outer" />
+      {usable.x[1] > usable.x[0] && usable.y[1] > usable.y[0] && <rect {...rectAt(green)} fill="#dcefe3" data-testid="reach-usable" />}
+      <rect {...rectAt(parts.beam)} fill="#b8c0cc" opacity={0.7} data-testid="gantry-beam" />
+      <rect {...rectAt(parts.carriage)} fill="none" stroke="#4b5563" stroke-width={0.004} data-testid="gantry-carriage" />
+      <text x={tx(box.x[0] - 0.04)} y={ty(box.y[1] + 0.07)} font-size={0.035} fill="#4b5563">
+        xy gantry
+      </text>
+    </g>
   );
 }

@@ -1811,6 +1811,32 @@ export interface components {
                 [key: string]: unknown;
             };
         };
+        /**
+         * Rectangle
+         * @description An axis-aligned rectangle in the base frame (m).
+         */
+        Rectangle: {
+            /**
+             * X Hi M
+             * @description greatest x, m
+             */
+            x_hi_m: number;
+            /**
+             * X Lo M
+             * @description least x, m
+             */
+            x_lo_m: number;
+            /**
+             * Y Hi M
+             * @description greatest y, m
+             */
+            y_hi_m: number;
+            /**
+             * Y Lo M
+             * @description least y, m
+             */
+            y_lo_m: number;
+        };
         /** RegionsOut */
         RegionsOut: {
             /**
@@ -1843,46 +1869,59 @@ export interface components {
         };
         /**
          * RigGeometry
-         * @description The planar arm of a rig in its base frame (m): a path must lie in the annulus
+         * @description Where a rig's hand reaches, in its base frame (m), and how a path must lie in it.
+         *
+         *     ``two-link``: a planar arm; a path lies in the annulus
          *     ``reach_min_m + margin_m ≤ ‖x − base_m‖ ≤ reach_max_m − margin_m``.
+         *     ``xy``: a Cartesian gantry (no links: the link fields are null); a path lies in
+         *     ``workspace_m`` shrunk by ``margin_m`` on every side.
          */
         RigGeometry: {
             /**
              * Base M
-             * @description the shoulder joint (x, y) in the base frame, m
+             * @description the shoulder joint (x, y) in the base frame, m (xy: the frame's origin)
              */
             base_m: number[];
             /**
-             * L1 M
-             * @description shoulder-to-elbow link length, m
+             * Kinematics
+             * @description 'two-link': a planar arm (links, annulus); 'xy': a Cartesian gantry (its rectangle in workspace_m)
+             * @default two-link
+             * @enum {string}
              */
-            l1_m: number;
+            kinematics: "two-link" | "xy";
+            /**
+             * L1 M
+             * @description shoulder-to-elbow link length, m (null: xy)
+             */
+            l1_m: number | null;
             /**
              * L2 M
-             * @description elbow-to-handle link length, m
+             * @description elbow-to-handle link length, m (null: xy)
              */
-            l2_m: number;
+            l2_m: number | null;
             /**
              * Margin M
-             * @description clearance a path keeps from both edges, m
+             * @description clearance a path keeps from every edge, m
              */
             margin_m: number;
             /**
              * Reach Max M
-             * @description outer radius of the reachable annulus, l1 + l2
+             * @description outer radius of the reachable annulus, l1 + l2, m (null: xy)
              */
-            reach_max_m: number;
+            reach_max_m: number | null;
             /**
              * Reach Min M
-             * @description inner radius of the reachable annulus, |l1 − l2|
+             * @description inner radius of the reachable annulus, |l1 − l2|, m (null: xy)
              */
-            reach_min_m: number;
+            reach_min_m: number | null;
             /**
              * Source
-             * @description 'rig': reported by the rig; 'nominal': the product's nominal arm, used while the rig's status does not carry its links
+             * @description 'rig': reported by the rig; 'nominal': its status does not carry it (a two-link rig: the product's nominal arm; an xy rig: no rectangle, the rig alone checks a path)
              * @enum {string}
              */
             source: "rig" | "nominal";
+            /** @description an xy gantry's reach of the hand, m (null: two-link, or an xy rig that does not report it) */
+            workspace_m?: components["schemas"]["Rectangle"] | null;
         };
         /** RigOut */
         RigOut: {

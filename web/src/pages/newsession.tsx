@@ -7,6 +7,7 @@ import { navigate } from "../router";
 import { ErrorBox, Loading, busyWords, inView, useLoad } from "../ui";
 import { Workspace, type ExerciseForm } from "../workspace";
 import { DURATION_S, MAX_SPEED_CM_S, PERIOD_S, REPETITIONS, checkExercise, inPageWords, peakSpeedCmS, type Fields, type Limit } from "../exercise";
+import { reachOf } from "../reach";
 import { cm } from "../regions";
 
 
@@ -25,16 +26,13 @@ export function NewSession({ patientId }: { patientId: number }) {
   const free = online.filter((r) => r.state !== "running" && !r.session_id);
   const chosen = rigId || free[0]?.id || "";
   const set = (patch: Partial<Fields>) => setFields({ ...fields, ...patch });
-  // The chosen rig's arm from /api/rigs (the nominal arm when the rig does not report its own).
+  // The chosen rig's reach from /api/rigs (the nominal arm when the rig does not report its
+  // own): the ring (the rig's margin plus the patient's a_t from its edges) or the rectangle
+  // (the margin from its edges) a path must stay in.
   const geometry = online.find((r) => r.id === chosen)?.geometry ?? rigs[0]?.geometry;
   const p = patient.value;
-  const reach = geometry?.reach_max_m ?? 0.8;
-  const inner = geometry?.reach_min_m ?? 0;
-  const base = (geometry?.base_m as [number, number] | undefined) ?? [0, 0];
-  const clearance = (geometry?.margin_m ?? 0.02) + (p?.effective.radii.a_t ?? 0);
-  // The ring a path must stay in: the rig's margin from both edges plus the patient's a_t.
-  const ring = { base, lo: inner + clearance, hi: reach - clearance };
-  const { exercise: ex, problems } = checkExercise(kind, fields, limit, ring);
+  const area = reachOf(geometry, p?.effective.radii.a_t ?? 0);
+  const { exercise: ex, problems } = checkExercise(kind, fields, limit, area);
   const problem = (field: keyof Fields) => problems.find((q) => q.field === field)?.text;
 
   const create = async (start: boolean) => {
@@ -100,7 +98,7 @@ export function NewSession({ patientId }: { patientId: number }) {
   // Why Start is off, in words: no free rig, then each problem of the exercise.
   const reasons = [...(chosen ? [] : [online.length ? "Every online rig is busy: wait for it or pick another." : "No rig is online."]), ...problems.map((q) => q.text)];
   const blocked = reasons.length > 0;
-  const refusal = error ? (error instanceof Error ? inPageWords(error.message, ring) : String(error)) : "";
+  const refusal = error ? (error instanceof Error ? inPageWords(error.message, area) : String(error)) : "";
 
   return (
     <main>
@@ -167,10 +165,7 @@ export function NewSession({ patientId }: { patientId: number }) {
           {ex ? (
             <Workspace
               exercise={{ ...ex, size: kind === "circle" ? [ex.size[0], ex.size[0]] : ex.size }}
-              reach={reach}
-              inner={inner}
-              base={base}
-              clearance={clearance}
+              area={area}
               testId="exercise-drawing"
             />
           ) : (
@@ -179,10 +174,22 @@ export function NewSession({ patientId }: { patientId: number }) {
             </p>
           )}
           <p class="muted" data-testid="workspace-legend">
-            Grey: what the arm reaches{geometry ? ` (links ${cm(geometry.l1_m, 0)} + ${cm(geometry.l2_m, 0)})` : ""}, up to {cm(reach, 0)} from the base. Green: where
-            the path must stay for this patient ({cm(inner + clearance, 0)} to {cm(reach - clearance, 0)}: {cm(geometry?.margin_m ?? 0.02, 0)} from the edges plus the
-            safety band a_t {cm(p.effective.radii.a_t)}). Grid lines every 10 cm.
-            {(!geometry || geometry.source === "nominal") && " The rig does not report its arm yet: this is the product's nominal arm."}
+            {area.kind === "ring" && (
+              <>
+                Grey: what the arm reaches{geometry?.l1_m && geometry.l2_m ? ` (links ${cm(geometry.l1_m, 0)} + ${cm(geometry.l2_m, 0)})` : ""}, up to {cm(area.outer, 0)} from the base. Green: where
+                the path must stay for this patient ({cm(area.lo, 0)} to {cm(area.hi, 0)}: {cm(geometry?.margin_m ?? 0.02, 0)} from the edges plus the
+                safety band a_t {cm(p.effective.radii.a_t)}). Grid lines every 10 cm.
+                {(!geometry || geometry.source === "nominal") && " The rig does not report its arm yet: this is the product's nominal arm."}
+              </>
+            )}
+            {area.kind === "box" && (
+              <>
+                Grey: what the gantry's handle reaches (x {cm(area.box.x[0], 0)} to {cm(area.box.x[1], 0)}, y {cm(area.box.y[0], 0)} to {cm(area.box.y[1], 0)}), with its two rails and
+                the beam and carriage that carry the handle. Green: where the path must stay for this patient (x {cm(area.usable.x[0], 0)} to {cm(area.usable.x[1], 0)}, y{" "}
+                {cm(area.usable.y[0], 0)} to {cm(area.usable.y[1], 0)}: {cm(geometry?.margin_m ?? 0.02, 0)} inside its edges). Grid lines every 10 cm.
+              </>
+            )}
+            {area.kind === "unreported" && "This xy gantry does not report its workspace yet: the path cannot be checked here, the rig checks it when the session starts. Grid lines every 10 cm."}
           </p>
         </section>
       </div>
