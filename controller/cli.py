@@ -287,8 +287,13 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from controller.runtime.limits import RuntimeLimits
-    from controller.runtime.node import RigNode, simulated_rig
+    from controller.runtime.node import (
+        RigNode,
+        default_law,
+        default_limits,
+        simulated_rig,
+        simulated_xy_rig,
+    )
 
     if args.sim == bool(args.hardware):
         print(
@@ -297,7 +302,12 @@ def _cmd_controller(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    params = SIM_DEFAULT.replace(**{"a_h": 0.03, **_law_overrides(args)})
+    if args.hardware and args.kinematics is not None:
+        print(
+            "rehab controller: --kinematics is for --sim; a rig file states its own",
+            file=sys.stderr,
+        )
+        return 2
     setup = None
     rig: Any
     if args.hardware:
@@ -337,14 +347,18 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         )
     else:
         args.rig = args.rig or "rig-1"
-        rig = simulated_rig(args.patient, seed=args.seed, rate_hz=args.rate)
-        limits = RuntimeLimits(
+        make_rig = simulated_xy_rig if args.kinematics == "xy" else simulated_rig
+        rig = make_rig(args.patient, seed=args.seed, rate_hz=args.rate)
+        limits = default_limits(
+            rig,
             link_policy=args.link_policy,
             link_grace_s=args.link_grace,
             overrun_streak=args.overrun_streak,
             watchdog_s=args.watchdog,
             start_needs_config=True,  # a start only for the session the server configured
         )
+    # the clinical preset with a 3 cm free region, for the rig's kinematics
+    params = default_law(rig).replace(**_law_overrides(args))
     listen = [args.listen] if args.listen else []
     connect = [args.connect] if args.connect else []
     if not listen and not connect:
@@ -377,7 +391,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         print(f"rehab controller: {exc}", file=sys.stderr)
         return 2
     kind = (
-        f"simulated, patient {args.patient}"
+        f"simulated {'XY gantry' if args.kinematics == 'xy' else '2-link arm'}, "
+        f"patient {args.patient}"
         if setup is None
         else f"hardware {args.hardware}"
         + (f" (HIL bench, patient {args.patient})" if args.simulate_hardware else "")
@@ -505,6 +520,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("controller", help="run one rig's controller and stream it over Zenoh")
     p.add_argument("--rig", default=None, help="rig id (A-Z a-z 0-9 _ . -; default rig-1)")
     p.add_argument("--sim", action="store_true", help="drive the simulated rig")
+    p.add_argument(
+        "--kinematics",
+        choices=("two-link", "xy"),
+        default=None,
+        help="with --sim: the simulated 2-link arm (default) or XY gantry",
+    )
     p.add_argument("--hardware", default=None, help="drive the rig of this rig file (TOML)")
     p.add_argument(
         "--simulate-hardware",

@@ -47,9 +47,17 @@ def damping_rho(K_s: Sequence[float], dt: float, mass: Sequence[float]) -> float
     """``ρ = dt · max_q λmax(M(q)⁻¹ diag(K_s))`` (dimensionless) for a 2-link arm whose mass
     matrix is ``[[θ₁ + 2θ₃c, θ₂ + θ₃c], [θ₂ + θ₃c, θ₂]]`` (``mass = (θ₁, θ₂, θ₃)``, kg·m²,
     ``c = cos q₂``), over every elbow angle; ``dt`` in s, ``K_s`` in N·m·s/rad per joint
-    (one value: both). ``inf`` when the mass matrix is not positive definite."""
+    (one value: both). ``inf`` when the mass matrix is not positive definite.
+
+    ``mass = (m_x, m_y)`` (two values, kg) is an XY gantry's constant diagonal inertia
+    (``K_s`` then in N·s/m): ``ρ = dt · max(K_x / m_x, K_y / m_y)``."""
     k0 = float(K_s[0])
     k1 = float(K_s[1] if len(K_s) > 1 else K_s[0])
+    if len(mass) == 2:
+        m_x, m_y = (float(v) for v in mass)
+        if not (math.isfinite(m_x) and math.isfinite(m_y) and m_x > 0.0 and m_y > 0.0):
+            return math.inf
+        return dt * max(k0 / m_x, k1 / m_y)
     t1, t2, t3 = (float(v) for v in mass[:3])
     worst = 0.0
     for i in range(_ELBOW_SAMPLES):
@@ -68,7 +76,8 @@ def damping_rho(K_s: Sequence[float], dt: float, mass: Sequence[float]) -> float
 
 def loop_problems(params: LawParams, dt: float, mass: Sequence[float]) -> list[str]:
     """Why ``params`` would not be stable in a loop of period ``dt`` (s) on an arm of
-    nominal mass terms ``mass`` (see :func:`damping_rho`), in words; empty when accepted."""
+    nominal mass terms ``mass`` (a gantry's masses; see :func:`damping_rho`), in words;
+    empty when accepted."""
     problems: list[str] = []
     if not (math.isfinite(dt) and dt > 0.0):
         return [f"the control period {dt!r} s must be finite and > 0"]
@@ -78,8 +87,9 @@ def loop_problems(params: LawParams, dt: float, mass: Sequence[float]) -> list[s
         scale = DAMPING_RHO_MAX / rho if math.isfinite(rho) and rho > 0.0 else 0.0
         most = ", ".join(f"{k * scale:.3g}" for k in params.K_s)
         given = ", ".join(f"{k:g}" for k in params.K_s)
+        unit = "N·s/m" if len(mass) == 2 else "N·m·s/rad"
         problems.append(
-            f"K_s = ({given}) N·m·s/rad is unstable at {rate} on this arm (each tick's damping "
+            f"K_s = ({given}) {unit} is unstable at {rate} on this arm (each tick's damping "
             f"would overshoot: ρ = {rho:.2f} > {DAMPING_RHO_MAX:g}): at most ({most})"
         )
     least = W_S_PER_PERIOD * dt

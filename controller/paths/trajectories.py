@@ -575,6 +575,53 @@ class FigureEight(Trajectory):
 # --------------------------------------------------------------------------- feasibility
 
 
+def _validation_samples(traj: Trajectory) -> tuple[NDArray[np.float64], ...]:
+    """Times (s), points (m) and phases (rad) :func:`validate` and :func:`validate_box`
+    check: 4000 per period over the ramp (at most 40000) and one full period after it."""
+    # the ramp retraces part of the same path, so its sample count may safely be capped
+    n_ramp = min(math.ceil(_VALIDATE_SAMPLES * traj.ramp / traj.period), 10 * _VALIDATE_SAMPLES)
+    t = np.linspace(0.0, traj.ramp + traj.period, n_ramp + _VALIDATE_SAMPLES + 1)
+    return t, traj.sample(t).x, traj.phase(t)[0]
+
+
+def validate_box(
+    traj: Trajectory, *, box: tuple[float, float, float, float], margin: float = 0.02
+) -> None:
+    """Check that a path is feasible for a Cartesian gantry whose hand reaches the rectangle
+    ``box = (x_lo, x_hi, y_lo, y_hi)`` (m): every point (sampled as :func:`validate`
+    does) at least ``margin`` (m, >= 0) inside it. A gantry has no singularity.
+
+    Raises
+    ------
+    TrajectoryError
+        If a point leaves the rectangle shrunk by ``margin`` ("leaves the workspace"), or
+        the shrunk rectangle is empty.
+    """
+    if not isinstance(traj, Trajectory):
+        raise TrajectoryError(f"validate_box() needs a Trajectory; got {type(traj).__name__}")
+    margin = _non_negative("validate_box", "margin", margin)
+    x_lo, x_hi, y_lo, y_hi = (float(v) for v in box)
+    if not all(math.isfinite(v) for v in (x_lo, x_hi, y_lo, y_hi)):
+        raise TrajectoryError(f"the gantry's workspace {box!r} must be finite")
+    lo = np.array([x_lo + margin, y_lo + margin])
+    hi = np.array([x_hi - margin, y_hi - margin])
+    reach = (
+        f"x in [{lo[0]:.4f}, {hi[0]:.4f}] m, y in [{lo[1]:.4f}, {hi[1]:.4f}] m "
+        f"(margin = {margin:.4g} m)"
+    )
+    if np.any(lo >= hi):
+        raise TrajectoryError(f"the gantry's reachable workspace is empty: {reach}")
+    t, x, phi = _validation_samples(traj)
+    excess = np.max(np.maximum(x - hi, lo - x), axis=1)
+    i = int(np.argmax(excess))
+    if excess[i] > 0.0:
+        raise TrajectoryError(
+            f"trajectory {traj.name!r} leaves the workspace at t = {t[i]:.3f} s (phase "
+            f"{math.fmod(phi[i], 2.0 * math.pi):.3f} rad): point ({x[i, 0]:.4f}, "
+            f"{x[i, 1]:.4f}) m is {excess[i]:.4f} m outside the gantry's reach {reach}"
+        )
+
+
 def validate(traj: Trajectory, *, l1: float, l2: float, a_t: float, margin: float = 0.02) -> None:
     """Check that a path is feasible for a 2-link planar arm with its base at the origin.
 
@@ -613,11 +660,7 @@ def validate(traj: Trajectory, *, l1: float, l2: float, a_t: float, margin: floa
     if r_lo >= r_hi:
         raise TrajectoryError(f"the reachable workspace is empty for {arm}")
 
-    # the ramp retraces part of the same path, so its sample count may safely be capped
-    n_ramp = min(math.ceil(_VALIDATE_SAMPLES * traj.ramp / traj.period), 10 * _VALIDATE_SAMPLES)
-    t = np.linspace(0.0, traj.ramp + traj.period, n_ramp + _VALIDATE_SAMPLES + 1)
-    x = traj.sample(t).x
-    phi = traj.phase(t)[0]
+    t, x, phi = _validation_samples(traj)
     r = np.hypot(x[:, 0], x[:, 1])
 
     def where(i: int) -> str:

@@ -23,6 +23,7 @@ from controller.paths.trajectories import (
     Trajectory,
     TrajectoryError,
     validate,
+    validate_box,
 )
 
 SCHEMA_VERSION: Literal[1] = 1
@@ -139,11 +140,14 @@ def exercise_problem(
     l2: float = WORKSPACE.l2,
     a_t: float = 0.0,
     max_speed: float = MAX_PATH_SPEED,
+    workspace: tuple[float, float, float, float] | None = None,
 ) -> str:
     """What makes ``ex`` impossible on an arm of links ``l1, l2`` (m) with a TS-SR radius
-    ``a_t`` (m), or ``""``. Checks the values themselves (for objects built without
-    validation), the session's length, the path's workspace and singularities, and its
-    peak speed (m/s)."""
+    ``a_t`` (m), or ``""``; with ``workspace = (x_lo, x_hi, y_lo, y_hi)`` (m) on an xy
+    gantry whose hand reaches that rectangle instead (``l1, l2`` unused; the path 2 cm
+    inside it, :func:`~controller.paths.trajectories.validate_box`). Checks the values
+    themselves (for objects built without validation), the session's length, the path's
+    workspace and singularities, and its peak speed (m/s)."""
     values = (*ex.center, *ex.size, ex.angle, ex.period)
     if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
         return "center, size, angle and period must be finite numbers"
@@ -174,7 +178,8 @@ def exercise_problem(
     center = (float(ex.center[0]), float(ex.center[1]))
     size = (float(ex.size[0]), float(ex.size[1]))
     geometry = (ex.kind, center, size, float(ex.angle), float(ex.period))
-    return _path_problem(geometry, float(l1), float(l2), float(a_t), float(max_speed))
+    box = None if workspace is None else tuple(float(v) for v in workspace)
+    return _path_problem(geometry, float(l1), float(l2), float(a_t), float(max_speed), box)
 
 
 @functools.lru_cache(maxsize=256)
@@ -184,6 +189,7 @@ def _path_problem(
     l2: float,
     a_t: float,
     max_speed: float,
+    box: tuple[float, ...] | None = None,
 ) -> str:
     """The path part of :func:`exercise_problem` (the dense sampling, a few ms), cached:
     every status message carries the rig's exercise."""
@@ -191,7 +197,10 @@ def _path_problem(
     ex = Exercise.model_construct(kind=kind, center=center, size=size, angle=angle, period=period)
     try:
         path = ex.path()
-        validate(path, l1=l1, l2=l2, a_t=a_t)
+        if box is None:
+            validate(path, l1=l1, l2=l2, a_t=a_t)
+        else:
+            validate_box(path, box=(box[0], box[1], box[2], box[3]))
         speed = path.max_speed()
     except TrajectoryError as exc:
         return str(exc)

@@ -19,14 +19,24 @@ ESTOP_REST_S = 0.02
 
 class Brake:
     """One rig's stop braking. ``limits`` as the runtime enforces them, ``dt`` the loop
-    period (s), ``theta_nominal`` the nominal arm's mass terms ``(θ1, θ2, θ3)`` (kg·m²)."""
+    period (s), ``theta_nominal`` the nominal arm's mass terms ``(θ1, θ2, θ3)`` (kg·m²);
+    an XY gantry gives its constant mass matrix ``constant_mass = (m_x, 0, m_y)`` (kg)
+    instead (``theta_nominal`` is then unused)."""
 
     def __init__(
-        self, limits: RuntimeLimits, dt: float, theta_nominal: tuple[float, float, float]
+        self,
+        limits: RuntimeLimits,
+        dt: float,
+        theta_nominal: tuple[float, float, float] | None,
+        *,
+        constant_mass: tuple[float, float, float] | None = None,
     ) -> None:
+        if (theta_nominal is None) == (constant_mass is None):
+            raise ValueError("give the arm's mass terms or a constant mass matrix, not both")
         self.limits = limits
         self.dt = dt
         self.theta_nominal = theta_nominal
+        self.constant_mass = constant_mass
         self.damping = 0.0  # N·s/m, the escalated task-space damping of a stop
         self.saturated_since = 0  # tick the damping last sat below its ceiling
         self.stop_tick = 0  # tick the stop began
@@ -47,7 +57,10 @@ class Brake:
 
     def mass(self, q1: float) -> tuple[float, float, float]:
         """The nominal arm's mass matrix at elbow angle ``q1`` (rad): ``(m00, m01, m11)``,
-        kg·m²."""
+        kg·m² (a gantry's constant one, kg)."""
+        if self.constant_mass is not None:
+            return self.constant_mass
+        assert self.theta_nominal is not None
         t1, t2, t3 = self.theta_nominal
         c2 = math.cos(q1)
         return t1 + 2.0 * t3 * c2, t2 + t3 * c2, t2

@@ -32,7 +32,6 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.arm.planar2 import TwoLinkArm
 from controller.law import LawParams, ParameterError, radii, region_of
 from controller.law.fast2dof import (
     FAULT_NONE,
@@ -49,9 +48,6 @@ from controller.law.fast2dof import (
     OUT_W,
     OUT_X,
     OUT_XD,
-    damping2,
-    pack,
-    step2,
 )
 from controller.law.loop import check_loop
 from controller.paths.trajectories import Trajectory, TrajectoryError
@@ -65,13 +61,13 @@ from controller.protocol.messages import (
     Exercise,
 )
 from controller.runtime.braking import Brake
-from controller.runtime.exercise import ExercisePlan, check_exercise
+from controller.runtime.exercise import ExercisePlan
 from controller.runtime.fade import SMOOTHSTEP_SLOPE, Blend, smoothstep
 from controller.runtime.frames import FrameRing, SessionJournal
+from controller.runtime.kinematics import kinematics_of
 from controller.runtime.limits import RuntimeLimits
 from controller.runtime.recorder import Recorder
 from controller.runtime.rig import Rig, RigReading
-from controller.runtime.session_step import session_step
 
 Vec = NDArray[np.float64]
 
@@ -147,7 +143,11 @@ class ControlCore:
         self.rig = rig
         self.dt = dt
         self.limits = limits or RuntimeLimits()
-        self.arm = TwoLinkArm(rig.arm)
+        # the rig's kinematics (a 2-link arm or an XY gantry): its compiled law, its hand
+        self.kinematics = kin = kinematics_of(rig)
+        self.arm = kin.model
+        self._step, self._damping, self._session_step = kin.step, kin.damping, kin.session_step
+        self._hand_of = kin.hand
         self.params = params
         self.packed = self._pack(params)
         self.exercise = exercise
@@ -206,11 +206,11 @@ class ControlCore:
         self._sensed: tuple[RigReading | None, tuple[float, ...]] = (None, ())
         self._last_r = 0.0
         self._hold_x: tuple[float, float] | None = None  # where a stop holds the hand, m
-        self._links = (float(rig.arm.l1), float(rig.arm.l2))  # m
-        t1, t2, t3 = self.arm.theta()[0:3].tolist()
-        self._theta_nominal = (t1, t2, t3)  # the mass terms, kg·m²
+        self._theta_nominal = kin.loop_mass  # the mass terms, kg·m² (a gantry's masses, kg)
         check_loop(params, dt, self._theta_nominal)  # stable at this rate, on this arm
-        self.brake = Brake(self.limits, dt, self._theta_nominal)  # a stop's braking
+        self.brake = Brake(  # a stop's braking
+            self.limits, dt, kin.brake_theta, constant_mass=kin.brake_mass
+        )
 
     @property
     def wake(self) -> threading.Event:
@@ -254,17 +254,13 @@ class ControlCore:
         rig's adaptation dead-zone and its measured joint friction fed forward at ``q̇_r``
         (``rig.friction`` and ``rig.adaptation_deadzone(K_s)`` when the rig states them;
         docs/control-law.md, adaptation). Without them the law adapts with projection alone."""
-        arm = self.rig.arm
         friction = getattr(self.rig, "friction", None)
         deadzone_of = getattr(self.rig, "adaptation_deadzone", None)
         deadzone = float(deadzone_of(params.gains_for(2)[0])) if callable(deadzone_of) else 0.0
-        return pack(params, arm, arm.plausible_set(deadzone=deadzone), friction=friction)
+        return self.kinematics.pack(params, deadzone, friction)
 
     def _check(self, exercise: Exercise, params: LawParams) -> Trajectory:
-        arm = self.rig.arm
-        return check_exercise(
-            exercise, l1=arm.l1, l2=arm.l2, a_t=radii(params).a_t, speed_limit=self.limits.speed
-        )
+        return self.kinematics.check(exercise, radii(params).a_t, self.limits.speed)
 
     def warm_up(self) -> None:
         """Run every compiled function once on scratch data so the first real tick does not
@@ -274,13 +270,13 @@ class ControlCore:
         inp[0:2], inp[2:4] = reading.q, reading.qd
         inp[6:8] = self.arm.fk(reading.q)
         theta = self.theta.copy()
-        step2(self.packed, inp, theta, self.dt, np.zeros(N_OUT))
-        damping2(self.packed, inp, theta, True)
+        self._step(self.packed, inp, theta, self.dt, np.zeros(N_OUT))
+        self._damping(self.packed, inp, theta, True)
         plan = ExercisePlan(self.exercise, self.trajectory, inp[6:8])
         plan.at(0.0)
         if plan.packed is not None:
             q, qd, f = reading.q, reading.qd, reading.f_h
-            session_step(
+            self._session_step(
                 self.packed, inp, theta, self.dt, np.zeros(N_OUT), plan.packed, 0.0, q, qd, f
             )
 
@@ -791,7 +787,7 @@ class ControlCore:
         plan = self.plan
         if self.state is State.RUNNING and plan is not None:
             if plan.packed is not None:  # one compiled call: desired point and law step
-                session_step(
+                self._session_step(
                     self.packed,
                     inp,
                     self.theta,
@@ -806,7 +802,7 @@ class ControlCore:
             else:  # a path of another form: sampled in Python
                 inp[0:2], inp[2:4], inp[4:6] = reading.q, reading.qd, reading.f_h
                 inp[6:12] = plan.desired(self.tau_e)
-                step2(self.packed, inp, self.theta, self.dt, out)
+                self._step(self.packed, inp, self.theta, self.dt, out)
             tau = out[0:2].copy()
             o = out.tolist()  # the checks below in plain floats
             fault = o[OUT_FAULT]
@@ -837,7 +833,7 @@ class ControlCore:
     def _hold(self, cancel: bool) -> Vec:
         """The torque with no session running (idle, stopped, emergency stop), in plain
         floats: damping plus model compensation from the compiled law, the hand's position
-        and velocity from the arm's closed-form kinematics, and a stop's extra damping.
+        and velocity from the rig's closed-form kinematics, and a stop's extra damping.
         Non-finite joint readings count as zero (nothing to damp with)."""
         inp, out = self._inp, self._out
         q0, q1, w0, w1, f0, f1 = inp[0:6].tolist()
@@ -847,14 +843,8 @@ class ControlCore:
             w0 = w1 = f0 = f1 = 0.0
             inp[0:6] = (q0, q1, 0.0, 0.0, 0.0, 0.0)
             cancel = False
-        t0, t1 = damping2(self.packed, inp, self.theta, cancel)
-        l1, l2 = self._links
-        s1, c1 = math.sin(q0), math.cos(q0)
-        s12, c12 = math.sin(q0 + q1), math.cos(q0 + q1)
-        jac = (-l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12)
-        x0, x1 = l1 * c1 + l2 * c12, l1 * s1 + l2 * s12
-        v0 = jac[0] * w0 + jac[1] * w1
-        v1 = jac[2] * w0 + jac[3] * w1
+        t0, t1 = self._damping(self.packed, inp, self.theta, cancel)
+        x0, x1, v0, v1, jac = self._hand_of(q0, q1, w0, w1)
         hold = self._hold_x
         h0, h1 = (x0, x1) if hold is None else hold
         r = math.hypot(x0 - h0, x1 - h1)

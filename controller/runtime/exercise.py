@@ -211,16 +211,24 @@ def desired_packed(P: Vec, tau: float) -> Sample6:
 
 
 def check_exercise(
-    exercise: Exercise, *, l1: float, l2: float, a_t: float, speed_limit: float | None = None
+    exercise: Exercise,
+    *,
+    l1: float = 0.0,
+    l2: float = 0.0,
+    a_t: float,
+    speed_limit: float | None = None,
+    workspace: tuple[float, float, float, float] | None = None,
 ) -> Trajectory:
-    """Validate an exercise again on the rig, for its arm (links ``l1, l2``, m), its TS-SR
-    radius ``a_t`` (m) and its hand-speed limit (m/s; the path may use at most half of it,
-    and never more than the wire's :data:`MAX_PATH_SPEED`): the values, the session's
-    length, the workspace, singularities outside TS-SR, the peak speed, and a dry run of the
-    plan (approach, path, slow-down). Returns the path; raises ``TrajectoryError`` with the
-    reason."""
+    """Validate an exercise again on the rig, for its arm (links ``l1, l2``, m; or an xy
+    gantry's ``workspace``, ``(x_lo, x_hi, y_lo, y_hi)`` m), its TS-SR radius ``a_t`` (m)
+    and its hand-speed limit (m/s; the path may use at most half of it, and never more than
+    the wire's :data:`MAX_PATH_SPEED`): the values, the session's length, the workspace,
+    singularities outside TS-SR, the peak speed, and a dry run of the plan (approach, path,
+    slow-down). Returns the path; raises ``TrajectoryError`` with the reason."""
     max_speed = MAX_PATH_SPEED if speed_limit is None else min(MAX_PATH_SPEED, 0.5 * speed_limit)
-    problem = exercise_problem(exercise, l1=l1, l2=l2, a_t=a_t, max_speed=max_speed)
+    problem = exercise_problem(
+        exercise, l1=l1, l2=l2, a_t=a_t, max_speed=max_speed, workspace=workspace
+    )
     if problem:
         raise TrajectoryError(problem)
     trajectory = build_trajectory(exercise)

@@ -301,7 +301,7 @@ class Sender(threading.Thread):
             torque_off=core.torque_off,
             params=core.params.to_dict(),
             exercise=core.exercise,
-            arm=(core.rig.arm.l1, core.rig.arm.l2),
+            **core.kinematics.status(),  # a 2-link arm's links, or a gantry's kind and reach
             loop=LoopStats(
                 rate_hz=1e9 / stats.period_ns,
                 ticks=stats.ticks,
@@ -339,7 +339,7 @@ class Sender(threading.Thread):
                 state=core.state.value,
                 wall=time.time(),
                 radii=self._radii[1],
-                arm=(core.rig.arm.l1, core.rig.arm.l2),
+                arm=core.kinematics.live_arm(),
             )
             self.link.state.put(encode(message))
         except Exception:  # a malformed sample or a closed session: skip this one

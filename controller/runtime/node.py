@@ -16,11 +16,13 @@ from controller.protocol.messages import Exercise
 from controller.protocol.pki import Identity
 from controller.runtime.core import ControlCore
 from controller.runtime.frames import reload_journals
+from controller.runtime.kinematics import kinematics_of
 from controller.runtime.limits import RuntimeLimits
 from controller.runtime.link import RigLink, Sender, zenoh_config
 from controller.runtime.loop import FixedRateLoop
-from controller.runtime.rig import Rig, SimulatedRig
+from controller.runtime.rig import Rig, SimulatedRig, SimulatedXYRig
 from controller.sim import patients as pt
+from controller.sim.gantry import GANTRY_LAW, GANTRY_WORKSPACE, GantryPlant
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import TRUE_ARM
 
@@ -47,6 +49,43 @@ def simulated_rig(
     )
 
 
+def simulated_xy_rig(
+    patient: str = "passive",
+    *,
+    seed: int = 0,
+    exercise: Exercise | None = None,
+    rate_hz: float = 1000.0,
+    plant: GantryPlant | None = None,
+) -> SimulatedXYRig:
+    """A simulated XY gantry (:class:`~controller.sim.gantry.GantryPlant`, the example rig
+    file's reach) with the named patient model."""
+    return SimulatedXYRig(
+        plant or GantryPlant(),
+        pt.make_patient(patient),
+        build_trajectory(exercise or DEFAULT_EXERCISE),
+        workspace=GANTRY_WORKSPACE,
+        dt=1.0 / rate_hz,
+        seed=seed,
+    )
+
+
+def default_limits(rig: Rig, **overrides: Any) -> RuntimeLimits:
+    """The runtime's limits for a simulated rig: a gantry's motors' peak force (N) as its
+    torque limit, the defaults otherwise; ``overrides`` as :class:`RuntimeLimits` takes."""
+    values: dict[str, Any] = {}
+    if isinstance(rig, SimulatedXYRig):
+        values["torque"] = rig.gantry.force_peak
+    values.update(overrides)
+    return RuntimeLimits(**values)
+
+
+def default_law(rig: Rig) -> LawParams:
+    """The law a rig starts with: the clinical preset with a 3 cm free region, on a gantry
+    with its sliding gains (N·s/m) and force limits (N) (:data:`GANTRY_LAW`)."""
+    base = GANTRY_LAW if kinematics_of(rig).name == "xy" else SIM_DEFAULT
+    return base.replace(a_h=0.03)
+
+
 class RigNode:
     """Runs one rig: ``with RigNode(...) as node: ...`` starts the loop and the link."""
 
@@ -70,7 +109,7 @@ class RigNode:
         self.core = ControlCore(
             rig_id,
             rig,
-            params or SIM_DEFAULT.replace(a_h=0.03),
+            params or default_law(rig),
             exercise or DEFAULT_EXERCISE,
             limits=limits,
             dt=1.0 / rate_hz,

@@ -18,8 +18,10 @@ from numpy.typing import NDArray
 
 from controller.arm.friction import JointFriction
 from controller.arm.planar2 import TwoLinkArm, TwoLinkParams
+from controller.arm.xy import XYGantry, XYParams
 from controller.paths.trajectories import Trajectory
 from controller.sim import patients as pt
+from controller.sim.gantry import NOMINAL_GANTRY, GantryPlant, gantry_rig_force, gantry_rig_step
 from controller.sim.plant import PlantParams, drive_table, hand, rig_force, rig_step
 
 Vec = NDArray[np.float64]
@@ -36,10 +38,17 @@ class RigReading(NamedTuple):
     f_h: Vec
 
 
-class Rig(Protocol):
-    """What the control loop needs from a robot."""
+#: An xy gantry's reach of the hand, ``(x_lo, x_hi, y_lo, y_hi)`` m in the base frame.
+Box = tuple[float, float, float, float]
 
-    arm: TwoLinkParams
+
+class Rig(Protocol):
+    """What the control loop needs from a robot: ``arm`` is the nominal model the law starts
+    from, a planar 2-link arm or an XY gantry (whose rig also states its ``workspace``,
+    :data:`Box`; :func:`controller.runtime.kinematics.kinematics_of`)."""
+
+    @property
+    def arm(self) -> TwoLinkParams | XYParams: ...
 
     def read(self) -> RigReading:
         """The latest sensor sample (never blocks longer than a fraction of a period)."""
@@ -74,6 +83,9 @@ class SimulatedRig:
     the next step lies in the next window, whose drive that read loads first.
     """
 
+    _force = staticmethod(rig_force)  # the compiled plant: the patient's force, a period
+    _step = staticmethod(rig_step)
+
     def __init__(
         self,
         plant: PlantParams,
@@ -100,9 +112,8 @@ class SimulatedRig:
         # velocity rad/s (2), force N (2)]
         self._noise = np.empty((0, 6))
         self._noise_i = 0
-        model = TwoLinkArm(plant.arm)
         x0 = exercise.sample(np.array([0.0])).x[0] if start is None else np.asarray(start)
-        q = model.ik(x0)
+        q = self._joints_at(x0)
         # [q rad (2), q̇ rad/s (2), noise-free f_h N (2) at step `_ready`]; _y its joint state
         self._state = np.array([q[0], q[1], 0.0, 0.0, 0.0, 0.0])
         self._y = self._state[:4]
@@ -115,6 +126,10 @@ class SimulatedRig:
         self._table, self._spastic = drive_table(pt.PatientDrive.zero(1).compiled())
         self._prefetch: dict[int, tuple[int, Vec, Vec]] = {}
         self._prefetching: threading.Thread | None = None
+
+    def _joints_at(self, x: Vec) -> Vec:
+        """The plant's joints that put the hand at ``x`` (m)."""
+        return TwoLinkArm(self.plant.arm).ik(x)
 
     @property
     def enabled(self) -> bool:
@@ -179,7 +194,7 @@ class SimulatedRig:
         y = self._state
         if self._ready != self._k:  # first read, or the first of a window
             i = self._window_index()
-            rig_force(self._packed, self._table, self._spastic, y, i)
+            self._force(self._packed, self._table, self._spastic, y, i)
             self._ready = self._k
         if self._noise_i >= len(self._noise):
             self._noise = self._noise_block()
@@ -202,7 +217,7 @@ class SimulatedRig:
         t0, t1 = (float(tau[0]), float(tau[1])) if self._enabled else (0.0, 0.0)
         k = self._k + 1
         i_next = i + 1 if k < self._window_end else -1
-        rig_step(
+        self._step(
             self._packed,
             self._table,
             self._spastic,
@@ -220,6 +235,59 @@ class SimulatedRig:
     def hand(self) -> Vec:
         """True hand position (m), for tests and demos."""
         return np.array(hand(self._packed, self._y[0], self._y[1]))
+
+
+class SimulatedXYRig(SimulatedRig):
+    """The simulated XY gantry (:class:`~controller.sim.gantry.GantryPlant`: its true
+    masses, friction, motors' peak force, sensor noise) with a simulated patient, exactly as
+    :class:`SimulatedRig` otherwise (windows of patient drive, one compiled call a write).
+    Its joints are the carriages (m, m/s), its commands motor forces (N); ``arm`` is the
+    gantry the controller believes in (``model``), ``workspace`` the hand's reach (m)."""
+
+    _force = staticmethod(gantry_rig_force)
+    _step = staticmethod(gantry_rig_step)
+
+    def __init__(
+        self,
+        plant: GantryPlant,
+        patient: pt.PatientModel,
+        exercise: Trajectory,
+        *,
+        workspace: Box,
+        model: XYParams = NOMINAL_GANTRY,
+        dt: float = 1e-3,
+        seed: int = 0,
+        window: float = 10.0,
+        start: Vec | None = None,
+    ) -> None:
+        super().__init__(
+            plant,  # type: ignore[arg-type]
+            patient,
+            exercise,
+            dt=dt,
+            seed=seed,
+            window=window,
+            start=start,
+        )
+        self.arm = model  # type: ignore[assignment]
+        self.gantry = plant
+        self.workspace = workspace
+
+    def _joints_at(self, x: Vec) -> Vec:
+        return XYGantry(self.plant.arm).ik(x)  # type: ignore[arg-type]
+
+    @property
+    def friction(self) -> JointFriction | None:
+        """The gantry's axis friction as measured (the simulated plant's, exactly)."""
+        return self.gantry.friction_model()
+
+    def adaptation_deadzone(self, k_s: tuple[float, ...]) -> float:
+        """:meth:`GantryPlant.adaptation_deadzone` (N) for sliding gains ``k_s`` (N·s/m)."""
+        return self.gantry.adaptation_deadzone(k_s)
+
+    def hand(self) -> Vec:
+        """True hand position (m)."""
+        return XYGantry(self.gantry.arm).fk(self._y[0:2].copy())
 
 
 class RigFault(RuntimeError):  # noqa: N818 (the runtime's word for it)
@@ -284,11 +352,19 @@ class HardwareRig:
     velocity estimate, frames) is done here."""
 
     def __init__(
-        self, driver: RigDriver, calibration: HardwareCalibration, arm: TwoLinkParams
+        self,
+        driver: RigDriver,
+        calibration: HardwareCalibration,
+        arm: TwoLinkParams | XYParams,
+        *,
+        workspace: Box | None = None,
     ) -> None:
+        if isinstance(arm, XYParams) and workspace is None:
+            raise ValueError("an xy gantry's rig needs its workspace (x_lo, x_hi, y_lo, y_hi)")
         self.driver = driver
         self.calibration = calibration
         self.arm = arm
+        self.workspace = workspace  # an xy gantry's reach of the hand, m
         self._enabled = False
         self._last: tuple[float, Vec] | None = None
         self._qd = np.zeros(2)

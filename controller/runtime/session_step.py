@@ -9,9 +9,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.law.fast2dof import IN_FH, IN_Q, IN_QD, IN_XS, step2
+from controller.law.fastxy import step_xy
 from controller.runtime.exercise import desired_packed
 
 Vec = NDArray[np.float64]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _load(inp: Vec, plan: Vec, tau: float, q: Vec, qd: Vec, f_h: Vec) -> None:
+    """The reading and the plan's desired point at exercise time ``tau`` into ``inp``."""
+    inp[IN_Q], inp[IN_Q + 1] = q[0], q[1]
+    inp[IN_QD], inp[IN_QD + 1] = qd[0], qd[1]
+    inp[IN_FH], inp[IN_FH + 1] = f_h[0], f_h[1]
+    x, y, v0, v1, a0, a1 = desired_packed(plan, tau)
+    inp[IN_XS], inp[IN_XS + 1], inp[IN_XS + 2], inp[IN_XS + 3] = x, y, v0, v1
+    inp[IN_XS + 4], inp[IN_XS + 5] = a0, a1
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -31,10 +43,24 @@ def session_step(
     plan's desired point at exercise time ``tau`` (s, :func:`desired_packed` of ``plan``)
     into ``inp``, then :func:`~controller.law.fast2dof.step2` of the packed law ``law``:
     writes ``out`` and advances ``theta`` (θ̂) in place, exactly as the two calls would."""
-    inp[IN_Q], inp[IN_Q + 1] = q[0], q[1]
-    inp[IN_QD], inp[IN_QD + 1] = qd[0], qd[1]
-    inp[IN_FH], inp[IN_FH + 1] = f_h[0], f_h[1]
-    x, y, v0, v1, a0, a1 = desired_packed(plan, tau)
-    inp[IN_XS], inp[IN_XS + 1], inp[IN_XS + 2], inp[IN_XS + 3] = x, y, v0, v1
-    inp[IN_XS + 4], inp[IN_XS + 5] = a0, a1
+    _load(inp, plan, tau, q, qd, f_h)
     step2(law, inp, theta, dt, out)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def session_step_xy(
+    law: Vec,
+    inp: Vec,
+    theta: Vec,
+    dt: float,
+    out: Vec,
+    plan: Vec,
+    tau: float,
+    q: Vec,
+    qd: Vec,
+    f_h: Vec,
+) -> None:
+    """:func:`session_step` on an XY gantry (``q`` m, ``q̇`` m/s):
+    :func:`~controller.law.fastxy.step_xy` of the law packed by ``pack_xy``."""
+    _load(inp, plan, tau, q, qd, f_h)
+    step_xy(law, inp, theta, dt, out)

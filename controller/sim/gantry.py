@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -33,12 +34,15 @@ from controller.law.step import Desired, LawState, control_step
 from controller.paths.trajectories import Circle, Trajectory
 from controller.sim import loop as L
 from controller.sim import patients as pt
-from controller.sim.plant import human_force
+from controller.sim.plant import DriveArrays, _table_drive, human_force
 from controller.sim.scenarios import SCENARIOS, Scenario
 
 #: Where the gantry's hand is at ``q = 0``: the centre of the exercises' circle (m), so
 #: the carriages run ±15 cm about their middle.
 GANTRY_ORIGIN = (0.0, 0.45)
+#: The simulated gantry's reach of the hand, ``(x_lo, x_hi, y_lo, y_hi)`` m: the example
+#: rig file's (controller/hardware/examples/xy-gantry.toml, ``[workspace]``).
+GANTRY_WORKSPACE = (-0.25, 0.25, 0.25, 0.65)
 #: The gantry the controller believes in (the example rig file's nominal masses, N·s/m).
 NOMINAL_GANTRY = XYParams(
     mass_x=6.0, mass_y=2.5, viscous_x=8.0, viscous_y=5.0, origin=GANTRY_ORIGIN
@@ -106,6 +110,89 @@ class GantryPlant:
     def friction_model(self) -> JointFriction:
         """The plant's friction as the law would feed it forward (measured on the rig)."""
         return JointFriction((self.arm.viscous_x, self.arm.viscous_y), self.coulomb, self.v_eps)
+
+    def adaptation_deadzone(self, k_s: tuple[float, ...]) -> float:
+        """The adaptation's dead-zone (N) for sliding gains ``k_s`` (N·s/m), friction being
+        fed forward: the spread of ``‖K_s s‖`` the velocity noise alone produces (as
+        :meth:`controller.sim.plant.PlantParams.adaptation_deadzone`, compensated)."""
+        k = (k_s * 2)[:2] if len(k_s) == 1 else k_s
+        return math.hypot(self.velocity_noise * k[0], self.velocity_noise * k[1])
+
+    def pack(self) -> NDArray[np.float64]:
+        """``[m(2) kg, b(2) N·s/m, S(2), x0(2) m, F_c(2) N, v_ε m/s, peak(2) N]`` (indices
+        0–12) for the compiled rig (:func:`gantry_rig_step`)."""
+        a = self.arm
+        return np.array(
+            [
+                a.mass_x,
+                a.mass_y,
+                a.viscous_x,
+                a.viscous_y,
+                *a.scale,
+                *a.origin,
+                *self.coulomb,
+                self.v_eps,
+                *self.force_peak,
+            ],
+            dtype=np.float64,
+        )
+
+
+@numba.njit(cache=True, inline="always")
+def _gantry_force_into(
+    P: NDArray[np.float64], y: NDArray[np.float64], k: int, drive: DriveArrays
+) -> None:
+    """``y[4:6] =`` the patient's force (N) of drive step ``k`` at the carriages' state
+    ``y[0:4] = [q m (2), q̇ m/s (2)]`` (the hand at ``S q + x0``)."""
+    x0, x1 = P[4] * y[0] + P[6], P[5] * y[1] + P[7]
+    y[4], y[5] = human_force(k, x0, x1, P[4] * y[2], P[5] * y[3], drive)
+
+
+@numba.njit(cache=True)
+def gantry_rig_force(
+    P: NDArray[np.float64],
+    table: NDArray[np.float64],
+    spastic: NDArray[np.float64],
+    y: NDArray[np.float64],
+    k: int,
+) -> None:
+    """:func:`controller.sim.plant.rig_force` of the gantry packed in ``P``
+    (:meth:`GantryPlant.pack`)."""
+    _gantry_force_into(P, y, k, _table_drive(table, spastic))
+
+
+@numba.njit(cache=True)
+def gantry_rig_step(
+    P: NDArray[np.float64],
+    table: NDArray[np.float64],
+    spastic: NDArray[np.float64],
+    y: NDArray[np.float64],
+    t0: float,
+    t1: float,
+    dt: float,
+    substeps: int,
+    k: int,
+    k_next: int,
+) -> None:
+    """:func:`controller.sim.plant.rig_step` of the gantry: the motor forces ``(t0, t1)``
+    (N; non-finite → 0, clipped at the motors' peak) and the patient's force ``y[4:6]``
+    (N, through ``Sᵀ``) held over one period, :meth:`GantryPlant.step`'s semi-implicit
+    Euler; then the force of drive row ``k_next`` at the new state when ``k_next >= 0``."""
+    if not (math.isfinite(t0) and math.isfinite(t1)):
+        t0 = 0.0
+        t1 = 0.0
+    u0 = min(P[11], max(-P[11], t0)) + P[4] * y[4]
+    u1 = min(P[12], max(-P[12], t1)) + P[5] * y[5]
+    q0, q1, w0, w1 = y[0], y[1], y[2], y[3]
+    h = dt / substeps
+    for _ in range(substeps):
+        w0 += h * (u0 - P[2] * w0 - P[8] * math.tanh(w0 / P[10])) / P[0]
+        w1 += h * (u1 - P[3] * w1 - P[9] * math.tanh(w1 / P[10])) / P[1]
+        q0 += h * w0
+        q1 += h * w1
+    y[0], y[1], y[2], y[3] = q0, q1, w0, w1
+    if k_next >= 0:
+        _gantry_force_into(P, y, k_next, _table_drive(table, spastic))
 
 
 @dataclass

@@ -99,7 +99,7 @@ def test_an_exception_in_the_exercise_latches_a_fault_and_the_ticks_go_on(
         core.plan.packed = None
         core.plan.desired = broken  # type: ignore[method-assign,assignment]
     else:
-        monkeypatch.setattr("controller.runtime.core.session_step", broken)
+        monkeypatch.setattr(core, "_session_step", broken)  # the rig's compiled tick
     ticks, writes = core.ticks, len(rig.log)
     for _ in range(200):
         core.tick()
