@@ -300,7 +300,9 @@ class LiveView(View):
 
 class Recording:
     """A stored session, decimated for playback: samples at ``REPLAY_HZ``-ish and the radii
-    in force at each (the start parameters, then every applied change)."""
+    in force at each (the start parameters, then every applied change). ``gantry``: the
+    rig is an xy gantry of this reach ``(x_lo, x_hi, y_lo, y_hi)`` (m; from its status),
+    drawn instead of an arm fitted to the joints."""
 
     def __init__(
         self,
@@ -309,13 +311,15 @@ class Recording:
         exercise: Exercise,
         samples: np.ndarray,
         changes: list[tuple[int, tuple[float, float, float]]],
+        gantry: tuple[float, float, float, float] | None = None,
     ) -> None:
         self.session_id, self.rig, self.exercise = session_id, rig, exercise
+        self.gantry = gantry
         stride = 20  # 1 kHz → 50 Hz
         self.samples = samples[::stride] if samples.size else samples
         self.changes = sorted(changes)
         arm = None
-        if samples.size:
+        if samples.size and gantry is None:
             pick = samples[:: max(1, samples.size // 2000)]
             arm = g.arm_lengths(pick["q"], pick["x"])
         self.arm = arm or DEFAULT_ARM
@@ -348,7 +352,10 @@ class _Playback:
             title=f"session {rec.session_id[:8]}",
             flush=client.flush,
         )
-        self.scene.set_arm(*rec.arm)
+        if rec.gantry is not None:
+            self.scene.set_gantry(rec.gantry)
+        else:
+            self.scene.set_arm(*rec.arm)
         self.scene.set_geometry(rec.exercise, rec.changes[0][1])
         gui = client.gui
         self.play = gui.add_button("Play / pause")

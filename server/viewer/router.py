@@ -399,7 +399,20 @@ def load_recording(app: Any, session_id: str) -> Recording:
             exercise = Exercise.model_validate(row.exercise or {})
         except ValueError:
             exercise = Exercise()
-        return Recording(session_id, row.rig_id, exercise, samples, changes)
+        return Recording(
+            session_id, row.rig_id, exercise, samples, changes, gantry=_gantry_of(app, row.rig_id)
+        )
+
+
+def _gantry_of(app: Any, rig_id: str) -> tuple[float, float, float, float] | None:
+    """The reach of the rig if its status (the bridge's, while it is heard) says it is an xy
+    gantry; a stored session does not record its rig's kinematics."""
+    from server.rigs.router import geometry_of
+
+    bridge = getattr(app.state, "bridge", None)
+    live = bridge.live.get(rig_id) if bridge is not None else None
+    box = geometry_of(live.status).workspace_m if live is not None and live.status else None
+    return None if box is None else (box.x_lo_m, box.x_hi_m, box.y_lo_m, box.y_hi_m)
 
 
 def live_view(app: Any, rig_id: str) -> LiveView | None:

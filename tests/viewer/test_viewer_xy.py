@@ -5,6 +5,7 @@ links nor annulus, although the latest state still carries link lengths."""
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -12,7 +13,11 @@ import numpy as np
 import pytest
 from pydantic import SecretStr
 
+from controller.law.presets import SIM_DEFAULT
+from controller.protocol import Exercise
 from server.app import create_app
+from server.db import utcnow
+from server.sessions.models import SessionState, TherapySession
 from server.settings import Settings
 from server.viewer import geometry as g
 from server.viewer.router import hub_of, live_view
@@ -89,3 +94,35 @@ def test_an_xy_rig_shows_its_rectangle_and_carriages_and_no_arm(
     finally:
         watcher.close()
     assert rig.statuses > 0
+
+
+def test_a_stored_session_of_an_xy_rig_replays_with_its_gantry(
+    xy: tuple[Stack, FakeXYRig],
+) -> None:
+    s, _ = xy
+    with s.sign_in("tina") as client:
+        stage = client.get("/api/stages").json()[0]["id"]
+        r = client.post("/api/patients", json={"code": "XY-R", "name": "Rex", "stage_id": stage})
+        pid = r.json()["id"]
+    sid = str(uuid.uuid4())
+    with s.app.state.db.writer() as db:
+        now = utcnow()
+        db.add(
+            TherapySession(
+                id=sid, patient_id=pid, rig_id="rig-xy", exercise=Exercise().model_dump(),
+                params=SIM_DEFAULT.to_dict(), state=SessionState.COMPLETED.value,
+                created_at=now, started_at=now, ended_at=now, created_by="tina",
+            )
+        )  # fmt: skip
+        db.commit()
+    watcher = Watcher(_ws_url(s, f"/viewer/session/{sid}"), s.cookie_header("tina"))
+    try:
+        view = wait_for(lambda: hub_of(s.app).views.get(f"session:{sid}"), 30.0)
+        playback = wait_for(lambda: next(iter(view.playbacks.values()), None), 30.0)
+        assert view.rec.gantry == WORKSPACE
+        scene = playback.scene
+        assert scene.kinematics == "xy" and scene.gantry == WORKSPACE and scene.arm is None
+        nodes = set(playback.client.scene._handle_from_node_name)
+        assert "/gantry/beam" in nodes and "/arm/base" not in nodes
+    finally:
+        watcher.close()
