@@ -8,12 +8,14 @@ from __future__ import annotations
 import math
 import threading
 import time
+import uuid
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any
 
 import zenoh
 
+from controller.law.presets import SIM_DEFAULT
 from controller.protocol import Exercise, RigKeys, encode
 from controller.protocol.live import LiveState
 from controller.protocol.messages import LoopStats, Status
@@ -100,3 +102,24 @@ class FakeXYRig:
                 self._session.put(keys.status, encode(self._status(seq, t)))
                 self.statuses += 1
             self._session.put(keys.state, encode(self._live(seq, t)))
+
+
+def stored_session(app: Any, patient_id: int, rig: str = "rig-xy") -> str:
+    """A completed session of ``patient_id`` on ``rig``, without samples, in ``app``'s
+    database (its live page and its replay open): its id."""
+    from server.db import utcnow
+    from server.sessions.models import SessionState, TherapySession
+
+    sid = str(uuid.uuid4())
+    with app.state.db.writer() as db:
+        now = utcnow()
+        db.add(
+            TherapySession(
+                id=sid, patient_id=patient_id, rig_id=rig, exercise=Exercise().model_dump(),
+                params=SIM_DEFAULT.replace(a_h=0.03).to_dict(),
+                state=SessionState.COMPLETED.value, reason="test", created_at=now,
+                started_at=now, ended_at=now, created_by="tina",
+            )
+        )  # fmt: skip
+        db.commit()
+    return sid

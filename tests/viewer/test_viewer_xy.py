@@ -5,7 +5,6 @@ links nor annulus, although the latest state still carries link lengths."""
 
 from __future__ import annotations
 
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -13,11 +12,7 @@ import numpy as np
 import pytest
 from pydantic import SecretStr
 
-from controller.law.presets import SIM_DEFAULT
-from controller.protocol import Exercise
 from server.app import create_app
-from server.db import utcnow
-from server.sessions.models import SessionState, TherapySession
 from server.settings import Settings
 from server.viewer import geometry as g
 from server.viewer.router import hub_of, live_view
@@ -25,7 +20,7 @@ from tests.server.conftest import SECRET
 from tests.viewer.stack import Stack, prepare_database, serve
 from tests.viewer.test_viewer_live import Watcher, _ws_url
 from tests.waiting import wait_for
-from tests.xyrig import WORKSPACE, FakeXYRig
+from tests.xyrig import WORKSPACE, FakeXYRig, stored_session
 
 
 @pytest.fixture(scope="module")
@@ -104,17 +99,7 @@ def test_a_stored_session_of_an_xy_rig_replays_with_its_gantry(
         stage = client.get("/api/stages").json()[0]["id"]
         r = client.post("/api/patients", json={"code": "XY-R", "name": "Rex", "stage_id": stage})
         pid = r.json()["id"]
-    sid = str(uuid.uuid4())
-    with s.app.state.db.writer() as db:
-        now = utcnow()
-        db.add(
-            TherapySession(
-                id=sid, patient_id=pid, rig_id="rig-xy", exercise=Exercise().model_dump(),
-                params=SIM_DEFAULT.to_dict(), state=SessionState.COMPLETED.value,
-                created_at=now, started_at=now, ended_at=now, created_by="tina",
-            )
-        )  # fmt: skip
-        db.commit()
+    sid = stored_session(s.app, pid)
     watcher = Watcher(_ws_url(s, f"/viewer/session/{sid}"), s.cookie_header("tina"))
     try:
         view = wait_for(lambda: hub_of(s.app).views.get(f"session:{sid}"), 30.0)

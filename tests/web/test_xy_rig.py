@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import io
 import time
-import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import partial
@@ -22,11 +21,7 @@ from PIL import Image
 from playwright.sync_api import Locator, Page, expect
 from pydantic import SecretStr
 
-from controller.law.presets import SIM_DEFAULT
-from controller.protocol import Exercise
 from server.app import create_app
-from server.db import utcnow
-from server.sessions.models import SessionState, TherapySession
 from server.settings import Settings
 from server.viewer.router import live_view
 from server.viewer.scene import RigScene
@@ -36,7 +31,7 @@ from tests.server.conftest import PASSWORD, SECRET
 from tests.web.conftest import Stack, _prepare, _serve, sign_in, wait_until
 from tests.web.test_viewer_note import SLOW
 from tests.web.widths import WIDTHS
-from tests.xyrig import FakeXYRig
+from tests.xyrig import FakeXYRig, stored_session
 
 SHOTS = Path("/work/scratch/xyweb")
 
@@ -174,18 +169,7 @@ def test_the_live_page_shows_the_gantry_in_the_3d_view(
 ) -> None:
     stack, rig = xy
     pid, _ = _patient_and_rig(stack, "XY-2")
-    sid = str(uuid.uuid4())
-    with stack.app.state.db.writer() as db:
-        now = utcnow()
-        db.add(
-            TherapySession(
-                id=sid, patient_id=pid, rig_id="rig-xy", exercise=Exercise().model_dump(),
-                params=SIM_DEFAULT.replace(a_h=0.03).to_dict(),
-                state=SessionState.COMPLETED.value, reason="test", created_at=now,
-                started_at=now, ended_at=now, created_by="tina",
-            )
-        )  # fmt: skip
-        db.commit()
+    sid = stored_session(stack.app, pid)
     sign_in(tab, stack.base, path=f"/sessions/{sid}/live")
     for width, size in WIDTHS:
         tab.set_viewport_size(size)
