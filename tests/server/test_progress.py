@@ -345,3 +345,144 @@ def test_a_session_is_named_by_its_day_in_the_clinics_time_zone() -> None:
     sydney = recommend_a_h(history, 0.02, zone=ZoneInfo("Australia/Sydney"))["reason"]
     assert "sessions 1 (10 Dec), 2 (11 Dec), 3 (12 Dec)" in utc
     assert "sessions 1 (11 Dec), 2 (12 Dec), 3 (13 Dec)" in sydney
+
+
+# --------------------------------------------------------------------------- worked sentences
+# What the therapist reads, word for word, in each branch of the rule (mutation testing found
+# the reasons' words and the windows' edges untested: a reason set to None, a window taken
+# from the wrong end, a default limit changed all survived).
+
+THREE_GOOD = [session(), session(), session()]
+NUMBERS_GOOD = (
+    "sessions 1, 2, 3 had 90%, 90%, 90% of the time in H-DR; safety stops 0, 0, 0; RMS error "
+    "1.0 cm (within the {lim} limit), 1.0 cm (within the {lim} limit), 1.0 cm (within the "
+    "{lim} limit) (the typical distance from the path)"
+)
+WANTED = (
+    "at least 80% of the time in H-DR (the free band), no safety stop and an RMS error within "
+    "0.8 × a_h"
+)
+
+
+def test_widen_in_words_with_80_percent_exactly() -> None:
+    history = [session(0.82, rms=0.014), session(0.80, rms=0.015), session(0.91, rms=0.016)]
+    rec = recommend_a_h(history, 0.020)
+    assert rec["reason"] == (
+        f"Widen a_h from 2.0 cm to 2.5 cm: each of the last 3 sessions had {WANTED}: sessions "
+        "1, 2, 3 had 82%, 80%, 91% of the time in H-DR; safety stops 0, 0, 0; RMS error 1.4 cm "
+        "(within the 1.6 cm limit), 1.5 cm (within the 1.6 cm limit), 1.6 cm (within the 1.6 "
+        "cm limit) (the typical distance from the path)."
+    )
+
+
+def test_narrow_in_words_every_cause_of_the_last_two() -> None:
+    history = [session(), session(), session(0.4, 1), session(0.45, 2)]
+    rec = recommend_a_h(history, 0.030)
+    assert (rec["change"], rec["based_on"]) == ("narrow", [2, 3])
+    assert rec["reason"] == (
+        "Narrow a_h from 3.0 cm to 2.5 cm: session 3 had 1 safety stop; session 3 spent 40% of "
+        "the time in H-DR (below 50%); session 4 had 2 safety stops; session 4 spent 45% of "
+        "the time in H-DR (below 50%)."
+    )
+
+
+def test_the_narrowing_window_is_the_last_two_of_five() -> None:
+    """A stop in session 3 of 5 is outside the last two: it blocks widening (the last
+    three) but does not narrow."""
+    history = [session(), session(), session(0.9, 1), session(), session()]
+    rec = recommend_a_h(history, 0.020)
+    assert (rec["change"], rec["based_on"]) == ("keep", [2, 3, 4])
+    assert rec["reason"] == (
+        f"Keep a_h at 2.0 cm: widening needs, in each of the last 3 sessions, {WANTED}; "
+        "narrowing needs a safety stop, or under 50% of the time in H-DR, in one of the last 2. "
+        "Neither holds: sessions 3, 4, 5 had 90%, 90%, 90% of the time in H-DR; safety stops 1, "
+        "0, 0; RMS error 1.0 cm (within the 1.6 cm limit), 1.0 cm (within the 1.6 cm limit), "
+        "1.0 cm (within the 1.6 cm limit) (the typical distance from the path)."
+    )
+
+
+def test_the_default_upper_limit_is_30_cm_in_words() -> None:
+    rec = recommend_a_h(THREE_GOOD, 0.298)
+    assert rec["recommended_a_h"] == pytest.approx(0.30)
+    assert rec["reason"] == (
+        "Widen a_h from 29.8 cm to 30.0 cm (the upper limit; 30.3 cm was due): each of the "
+        f"last 3 sessions had {WANTED}: {NUMBERS_GOOD.format(lim='23.8 cm')}."
+    )
+    at = recommend_a_h(THREE_GOOD, 0.30)
+    assert (at["change"], at["recommended_a_h"]) == ("keep", pytest.approx(0.30))
+    assert at["reason"] == (
+        "Keep a_h at 30.0 cm, the upper limit, although the rule says widen: each of the last "
+        f"3 sessions had {WANTED}: {NUMBERS_GOOD.format(lim='24.0 cm')}."
+    )
+
+
+def test_a_value_outside_the_limits_in_words_and_a_single_allowed_value() -> None:
+    rec = recommend_a_h(THREE_GOOD, 0.35)
+    assert (rec["change"], rec["recommended_a_h"]) == ("narrow", pytest.approx(0.30))
+    assert rec["reason"] == (
+        "Set a_h from 35.0 cm to the upper limit 30.0 cm, outside which it was; the rule says "
+        f"widen: each of the last 3 sessions had {WANTED}: {NUMBERS_GOOD.format(lim='28.0 cm')}."
+    )
+    one = recommend_a_h(THREE_GOOD, 0.05, lo=0.05, hi=0.05)  # lo = hi is allowed
+    assert (one["change"], one["recommended_a_h"]) == ("keep", pytest.approx(0.05))
+
+
+def test_not_enough_sessions_in_words() -> None:
+    rec = recommend_a_h([session()], 0.02)
+    assert rec["reason"] == (
+        "Keep a_h at 2.0 cm: not enough sessions of at least a minute yet (1 of the 3 needed; "
+        "shorter or unfinished ones are not counted)."
+    )
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"current_a_h": float("nan")}, "current_a_h = nan must be finite"),
+        ({"hi": float("nan")}, "hi = nan must be finite"),
+        ({"lo": float("inf")}, "lo = inf must be finite"),
+        ({"step": float("nan")}, "step = nan must be finite"),
+        ({"step": -1.0}, "step = -1.0 must be ≥ 0"),
+        ({"lo": 0.2, "hi": 0.1}, "lo = 0.2 must not exceed hi = 0.1"),
+    ],
+)
+def test_a_bad_argument_is_named_in_words(kwargs: dict[str, float], message: str) -> None:
+    args: dict[str, Any] = {"current_a_h": 0.02} | kwargs
+    with pytest.raises(ValueError) as caught:
+        recommend_a_h([], **args)
+    assert str(caught.value) == message
+
+
+def test_missing_or_non_finite_figures_read_n_a_and_block_widening() -> None:
+    """A NaN RMS error (a sensor fault) or a missing H-DR share is unknown, not a number:
+    "n/a" in the reason, and no widening on it."""
+    history = [session(), session(rms=float("nan")), session()]
+    history[2]["time_fraction"] = {"R-DR": 1.0}
+    rec = recommend_a_h(history, 0.020)
+    assert rec["change"] == "keep"
+    assert "had 90%, 90%, n/a of the time in H-DR" in rec["reason"]
+    assert "1.0 cm (within the 1.6 cm limit), n/a (limit 1.6 cm), 1.0 cm" in rec["reason"]
+    series = progress_series(history)
+    assert series["rms_error_m"] == [0.010, None, 0.010]
+    assert series["time_fraction_hdr"] == [0.9, 0.9, None]
+
+
+def test_lengths_are_rounded_to_a_tenth_of_a_cm_not_up() -> None:
+    rec = recommend_a_h([session()], 0.02449)
+    assert rec["reason"].startswith("Keep a_h at 2.4 cm:")
+
+
+def test_an_entrys_own_a_h_wins_over_its_params_and_a_bad_start_time_names_no_day() -> None:
+    entry = session(ident="own", a_h=0.03) | {"params": {"a_h": 0.05}}
+    assert progress_series([entry])["a_h"] == [0.03]
+    odd = session(0.3) | {"started_at": "not a time"}
+    rec = recommend_a_h([session(), odd], 0.02)
+    assert rec["change"] == "keep" and "session 2 spent" not in rec["reason"]  # 2 of 3 needed
+    rec = recommend_a_h([session(), session(), odd], 0.02)
+    assert "session 3 spent 30% of the time in H-DR" in rec["reason"]
+
+
+def test_work_per_minute_of_a_session_under_a_second() -> None:
+    entry = session(work=1.0) | {"duration_s": 0.5}
+    assert progress_series([entry])["work_patient_J_per_min"] == [pytest.approx(120.0)]
+    assert progress_series([session() | {"duration_s": 0.0}])["work_patient_J_per_min"] == [None]
