@@ -19,7 +19,7 @@ from pydantic import SecretStr
 from controller.protocol import Exercise
 from server.app import create_app
 from server.auth.service import create_user
-from server.rigs.reach import box_problem
+from server.rigs.reach import path_problem
 from server.rigs.router import PATH_MARGIN_M, Rectangle, geometry_of
 from server.settings import Settings
 from tests.server.conftest import PASSWORD, SECRET, migrate
@@ -102,8 +102,7 @@ def test_a_new_sessions_path_is_checked_against_the_rigs_rectangle(tina: TestCli
     refused = _create(tina, pid, wide)
     assert refused.status_code == 422, refused.text
     detail = refused.json()["detail"]
-    assert "gantry's reach" in detail and "rectangle" in detail
-    assert "0.0050 m outside" in detail
+    assert "0.0050 m outside the gantry's reach" in detail
     assert tina.get("/api/sessions").json() == []  # nothing was created
     # 5 mm inside it, closer to the edge than the patient's a_t: accepted (the rectangle's
     # edges are travel limits, not singularities; the rig checks the same, margin only).
@@ -131,21 +130,25 @@ def test_geometry_of_an_xy_status() -> None:
     cx=st.floats(-0.3, 0.3),
     cy=st.floats(0.2, 0.7),
     r=st.floats(0.01, 0.2),
-    clearance=st.floats(0.0, 0.1),
+    a_t=st.floats(0.0, 0.1),
 )
-def test_a_circle_fits_the_box_exactly_when_its_bounding_square_does(
-    cx: float, cy: float, r: float, clearance: float
+def test_on_an_xy_rig_a_circle_fits_exactly_when_its_bounding_square_does(
+    cx: float, cy: float, r: float, a_t: float
 ) -> None:
+    """The server's check of an xy rig's path: the rig's margin inside the rectangle,
+    whatever the patient's a_t (the edges are travel limits, not singularities)."""
+    geometry = geometry_of(SimpleNamespace(kinematics="xy", workspace=WORKSPACE))
+    m = PATH_MARGIN_M
     room = min(
-        cx - r - (BOX.x_lo_m + clearance), BOX.x_hi_m - clearance - (cx + r),
-        cy - r - (BOX.y_lo_m + clearance), BOX.y_hi_m - clearance - (cy + r),
+        cx - r - (BOX.x_lo_m + m), BOX.x_hi_m - m - (cx + r),
+        cy - r - (BOX.y_lo_m + m), BOX.y_hi_m - m - (cy + r),
     )  # fmt: skip
     if abs(room) < 1e-4:
         return  # on the edge, to the sampling's precision
     ex = Exercise.model_construct(
         kind="circle", center=(cx, cy), size=(r, r), angle=0.0, period=8.0
     )
-    problem = box_problem(ex, BOX, clearance)
+    problem = path_problem(ex, geometry, a_t)
     assert (problem == "") == (room > 0), (room, problem)
     if problem:
-        assert f"{-room:.4f} m outside" in problem or "empty" in problem
+        assert f"{-room:.4f} m outside the gantry's reach" in problem

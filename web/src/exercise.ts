@@ -130,7 +130,7 @@ export function inPageWords(message: string, reach: Reach): string {
   let m = (rig ? rig[2] : message).replace(/^exercise: /, "").replace(/Value error, /g, "");
   const out = m.match(/leaves the workspace .*?point \((-?[\d.]+), (-?[\d.]+)\) m is ([\d.]+) m from the base/);
   const near = m.match(/comes within ([\d.]+) m of the (outer|inner|base)/);
-  const box = m.match(/leaves the gantry's reach .*?point \((-?[\d.]+), (-?[\d.]+)\) m is ([\d.]+) m outside/);
+  const box = m.match(/leaves the workspace .*?point \((-?[\d.]+), (-?[\d.]+)\) m is ([\d.]+) m outside the gantry's reach/);
   const fast = m.match(/peak speed ([\d.e+-]+) m\/s exceeds ([\d.e+-]+) m\/s/);
   if (out) m = `the path leaves what the arm can reach: the point (${cmOf(out[1])}, ${cmOf(out[2])}) is ${cmOf(out[3])} from the base. ${green}`;
   else if (box) m = `the path leaves what the gantry can reach: the point (${cmOf(box[1])}, ${cmOf(box[2])}) is ${cmOf(box[3])} outside the green rectangle. ${green}`;

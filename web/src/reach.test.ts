@@ -66,7 +66,7 @@ describe("a path on an xy gantry", () => {
   it("says the server's refusal in cm, with the rectangle to keep in", () => {
     const r = reachOf(gantry, 0.04);
     const words = inPageWords(
-      "exercise: the path leaves the gantry's reach at t = 1.234 s: point (0.2500, 0.4500) m is 0.0200 m outside the rectangle x -0.2300 to 0.2300 m, y 0.2700 to 0.6300 m (0.0200 m inside its edges)",
+      "exercise: trajectory 'circle' leaves the workspace at t = 1.234 s (phase 0.000 rad): point (0.2500, 0.4500) m is 0.0200 m outside the gantry's reach x in [-0.2300, 0.2300] m, y in [0.2700, 0.6300] m (margin = 0.02 m)",
       r,
     );
     expect(words).toBe(
