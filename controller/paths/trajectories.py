@@ -60,8 +60,26 @@ _MAX_SPEED_SAMPLES = 4096  # multiple of 4: phases 0, π/2, π, 3π/2 are sample
 _VALIDATE_SAMPLES = 4000  # samples per period used by `validate`
 
 
+#: Why a path is refused, for a machine (the message says it in words): it leaves the
+#: workspace, it comes too close to a singularity of the arm, or it is otherwise invalid.
+PATH_OUTSIDE_REACH = "path-outside-reach"
+PATH_NEAR_SINGULARITY = "path-near-singularity"
+PATH_INVALID = "path-invalid"
+
+
 class TrajectoryError(ValueError):
-    """Invalid trajectory parameter, sample time or infeasible path."""
+    """Invalid trajectory parameter, sample time or infeasible path: ``code`` names the
+    cause (``PATH_*``), ``values`` its numbers (SI: m, s) or words."""
+
+    def __init__(
+        self,
+        message: str,
+        code: str = PATH_INVALID,
+        values: dict[str, float | str] | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.code = code
+        self.values: dict[str, float | str] = dict(values or {})
 
 
 @dataclass(frozen=True)
@@ -618,7 +636,14 @@ def validate_box(
         raise TrajectoryError(
             f"trajectory {traj.name!r} leaves the workspace at t = {t[i]:.3f} s (phase "
             f"{math.fmod(phi[i], 2.0 * math.pi):.3f} rad): point ({x[i, 0]:.4f}, "
-            f"{x[i, 1]:.4f}) m is {excess[i]:.4f} m outside the gantry's reach {reach}"
+            f"{x[i, 1]:.4f}) m is {excess[i]:.4f} m outside the gantry's reach {reach}",
+            PATH_OUTSIDE_REACH,
+            {
+                "x_m": float(x[i, 0]),
+                "y_m": float(x[i, 1]),
+                "outside_m": float(excess[i]),
+                "shape": "rectangle",
+            },
         )
 
 
@@ -674,7 +699,15 @@ def validate(traj: Trajectory, *, l1: float, l2: float, a_t: float, margin: floa
     if excess[i] > 0.0:
         raise TrajectoryError(
             f"trajectory {traj.name!r} leaves the workspace {where(i)}, {excess[i]:.4f} m "
-            f"outside the reachable annulus [{r_lo:.4f}, {r_hi:.4f}] m ({arm})"
+            f"outside the reachable annulus [{r_lo:.4f}, {r_hi:.4f}] m ({arm})",
+            PATH_OUTSIDE_REACH,
+            {
+                "x_m": float(x[i, 0]),
+                "y_m": float(x[i, 1]),
+                "outside_m": float(excess[i]),
+                "from_base_m": float(r[i]),
+                "shape": "annulus",
+            },
         )
 
     clearance = a_t + margin
@@ -682,10 +715,11 @@ def validate(traj: Trajectory, *, l1: float, l2: float, a_t: float, margin: floa
     d_inner = np.abs(r - inner)
     i_out, i_in = int(np.argmin(d_outer)), int(np.argmin(d_inner))
     if d_outer[i_out] <= d_inner[i_in]:
-        i, dist = i_out, float(d_outer[i_out])
+        i, dist, edge = i_out, float(d_outer[i_out]), "outer"
         which = f"outer-reach singularity ‖x‖ = l1 + l2 = {reach:.4f} m"
     else:
         i, dist = i_in, float(d_inner[i_in])
+        edge = "base" if inner == 0.0 else "inner"
         which = (
             "base-point singularity ‖x‖ = 0 (l1 = l2)"
             if inner == 0.0
@@ -696,7 +730,15 @@ def validate(traj: Trajectory, *, l1: float, l2: float, a_t: float, margin: floa
             f"trajectory {traj.name!r} comes within {dist:.4f} m of the {which} {where(i)}; "
             f"a singularity must be at least a_t + margin = {clearance:.4f} m from the path "
             f"(a_t = {a_t:.4g} m, margin = {margin:.4g} m) so that it lies in the "
-            f"safety-stop region, not in the free, restoring or transitional region"
+            f"safety-stop region, not in the free, restoring or transitional region",
+            PATH_NEAR_SINGULARITY,
+            {
+                "distance_m": dist,
+                "clearance_m": clearance,
+                "edge": edge,
+                "x_m": float(x[i, 0]),
+                "y_m": float(x[i, 1]),
+            },
         )
 
 

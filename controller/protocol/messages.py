@@ -16,6 +16,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from controller.arm.planar2 import TwoLinkParams
 from controller.law.params import BOUNDS
 from controller.paths.trajectories import (
+    PATH_INVALID,
+    PATH_NEAR_SINGULARITY,
+    PATH_OUTSIDE_REACH,
     Circle,
     Ellipse,
     FigureEight,
@@ -133,6 +136,52 @@ class Exercise(BaseModel):
         return FigureEight(center=c, width=self.size[0], height=self.size[1], period=self.period)
 
 
+#: Why an exercise is refused, by code (the ``code`` of :class:`ExerciseProblem`, the API's
+#: problem type ``urn:rehab:problem:<code>``), with a title for each: one list for the
+#: wire, the server and the dashboard (generated into ``web/src/api/constants.ts``).
+EXERCISE_PROBLEMS: dict[str, str] = {
+    "not-finite": "a value of the path is not a finite number",
+    "coordinates-out-of-range": "the centre or the size is out of range",
+    "size-not-positive": "the size of the path is not above zero",
+    "period-out-of-range": "the time per repetition is out of range",
+    "duration-out-of-range": "the duration is out of range",
+    "repetitions-out-of-range": "the number of repetitions is out of range",
+    "session-too-long": "the repetitions take longer than the longest session",
+    "kind-unknown": "the kind of path is unknown",
+    PATH_OUTSIDE_REACH: "the path leaves what the rig can reach",
+    PATH_NEAR_SINGULARITY: "the path comes too close to where the arm is stretched or folded",
+    "path-too-fast": "the hand would move faster than the rig allows",
+    PATH_INVALID: "the path cannot be built",
+}
+ExerciseProblemCode = Literal[
+    "not-finite", "coordinates-out-of-range", "size-not-positive", "period-out-of-range",
+    "duration-out-of-range", "repetitions-out-of-range", "session-too-long", "kind-unknown",
+    "path-outside-reach", "path-near-singularity", "path-too-fast", "path-invalid",
+]  # fmt: skip
+
+
+class ExerciseProblem(BaseModel):
+    """Why an exercise cannot run on a rig: ``code`` (one of :data:`EXERCISE_PROBLEMS`),
+    ``detail`` in words (SI units), and the numbers it rests on in ``values`` (m, m/s, s;
+    a few words, such as the edge a path comes near, as strings)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    code: ExerciseProblemCode
+    detail: str = Field(max_length=2000)
+    values: dict[str, float | str] = Field(default_factory=dict)
+
+
+def problem_of(exc: Exception) -> ExerciseProblem | None:
+    """The :class:`ExerciseProblem` a refusal raised as ``TrajectoryError`` carries (its
+    code and numbers), or ``None`` for any other error."""
+    if not isinstance(exc, TrajectoryError):
+        return None
+    code = exc.code if exc.code in EXERCISE_PROBLEMS else PATH_INVALID
+    return ExerciseProblem.model_validate(
+        {"code": code, "detail": str(exc)[:2000], "values": exc.values}
+    )
+
+
 def exercise_problem(
     ex: Exercise,
     *,
@@ -142,39 +191,75 @@ def exercise_problem(
     max_speed: float = MAX_PATH_SPEED,
     workspace: tuple[float, float, float, float] | None = None,
 ) -> str:
+    """What makes ``ex`` impossible, in words, or ``""`` (:func:`exercise_issue`'s detail)."""
+    issue = exercise_issue(ex, l1=l1, l2=l2, a_t=a_t, max_speed=max_speed, workspace=workspace)
+    return issue.detail if issue is not None else ""
+
+
+def exercise_issue(
+    ex: Exercise,
+    *,
+    l1: float = WORKSPACE.l1,
+    l2: float = WORKSPACE.l2,
+    a_t: float = 0.0,
+    max_speed: float = MAX_PATH_SPEED,
+    workspace: tuple[float, float, float, float] | None = None,
+) -> ExerciseProblem | None:
     """What makes ``ex`` impossible on an arm of links ``l1, l2`` (m) with a TS-SR radius
-    ``a_t`` (m), or ``""``; with ``workspace = (x_lo, x_hi, y_lo, y_hi)`` (m) on an xy
+    ``a_t`` (m), or ``None``; with ``workspace = (x_lo, x_hi, y_lo, y_hi)`` (m) on an xy
     gantry whose hand reaches that rectangle instead (``l1, l2`` unused; the path 2 cm
     inside it, :func:`~controller.paths.trajectories.validate_box`). Checks the values
     themselves (for objects built without validation), the session's length, the path's
     workspace and singularities, and its peak speed (m/s)."""
+
+    def issue(code: ExerciseProblemCode, detail: str, **values: float | str) -> ExerciseProblem:
+        return ExerciseProblem(code=code, detail=detail, values=values)
+
     values = (*ex.center, *ex.size, ex.angle, ex.period)
     if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
-        return "center, size, angle and period must be finite numbers"
+        return issue("not-finite", "center, size, angle and period must be finite numbers")
     if any(abs(v) > MAX_COORDINATE for v in (*ex.center, *ex.size)):
-        return f"center and size must lie within ±{MAX_COORDINATE:g} m"
+        return issue(
+            "coordinates-out-of-range",
+            f"center and size must lie within ±{MAX_COORDINATE:g} m",
+            max_m=MAX_COORDINATE,
+        )
     if min(ex.size) <= 0.0:
-        return "size must be positive"
+        return issue("size-not-positive", "size must be positive")
     if not PERIOD_RANGE[0] <= ex.period <= PERIOD_RANGE[1]:
-        return f"period = {ex.period!r} s must lie in [{PERIOD_RANGE[0]:g}, {PERIOD_RANGE[1]:g}] s"
+        return issue(
+            "period-out-of-range",
+            f"period = {ex.period!r} s must lie in [{PERIOD_RANGE[0]:g}, {PERIOD_RANGE[1]:g}] s",
+            period_s=float(ex.period), min_s=PERIOD_RANGE[0], max_s=PERIOD_RANGE[1],
+        )  # fmt: skip
     if ex.duration is not None and not (
         math.isfinite(ex.duration) and MIN_DURATION <= ex.duration <= MAX_SESSION
     ):
-        return (
+        return issue(
+            "duration-out-of-range",
             f"duration = {ex.duration!r} s must lie in [{MIN_DURATION:g}, {MAX_SESSION:g}] s "
-            "(the path needs 1 s to speed up and 1 s to come to rest)"
-        )
+            "(the path needs 1 s to speed up and 1 s to come to rest)",
+            min_s=MIN_DURATION, max_s=MAX_SESSION,
+        )  # fmt: skip
     if ex.repetitions is not None:
         low, high = REPETITIONS_RANGE
         if not low <= ex.repetitions <= high:
-            return f"repetitions = {ex.repetitions!r} must lie in [{low}, {high}]"
+            return issue(
+                "repetitions-out-of-range",
+                f"repetitions = {ex.repetitions!r} must lie in [{low}, {high}]",
+                min=low, max=high,
+            )  # fmt: skip
         if ex.duration is None and ex.repetitions * ex.period > MAX_SESSION:
-            return (
+            return issue(
+                "session-too-long",
                 f"repetitions × period = {ex.repetitions * ex.period:g} s exceeds the longest "
-                f"session, {MAX_SESSION:g} s"
-            )
+                f"session, {MAX_SESSION:g} s",
+                session_s=float(ex.repetitions * ex.period), max_s=MAX_SESSION,
+            )  # fmt: skip
     if ex.kind not in ("circle", "ellipse", "line", "figure8"):
-        return f"kind = {ex.kind!r} is not one of circle, ellipse, line, figure8"
+        return issue(
+            "kind-unknown", f"kind = {ex.kind!r} is not one of circle, ellipse, line, figure8"
+        )
     center = (float(ex.center[0]), float(ex.center[1]))
     size = (float(ex.size[0]), float(ex.size[1]))
     geometry = (ex.kind, center, size, float(ex.angle), float(ex.period))
@@ -190,8 +275,8 @@ def _path_problem(
     a_t: float,
     max_speed: float,
     box: tuple[float, ...] | None = None,
-) -> str:
-    """The path part of :func:`exercise_problem` (the dense sampling, a few ms), cached:
+) -> ExerciseProblem | None:
+    """The path part of :func:`exercise_issue` (the dense sampling, a few ms), cached:
     every status message carries the rig's exercise."""
     kind, center, size, angle, period = geometry
     ex = Exercise.model_construct(kind=kind, center=center, size=size, angle=angle, period=period)
@@ -203,13 +288,15 @@ def _path_problem(
             validate_box(path, box=(box[0], box[1], box[2], box[3]))
         speed = path.max_speed()
     except TrajectoryError as exc:
-        return str(exc)
+        return problem_of(exc)
     if speed > max_speed:
-        return (
-            f"the path's peak speed {speed:.3g} m/s exceeds {max_speed:.3g} m/s: "
-            "make it smaller or the period longer"
+        return ExerciseProblem(
+            code="path-too-fast",
+            detail=f"the path's peak speed {speed:.3g} m/s exceeds {max_speed:.3g} m/s: "
+            "make it smaller or the period longer",
+            values={"speed_m_s": float(speed), "max_m_s": float(max_speed)},
         )
-    return ""
+    return None
 
 
 class ConfigRequest(Message):
@@ -242,6 +329,9 @@ class ConfigAck(Message):
     request_id: str
     accepted: bool
     reason: str = ""
+    problem: ExerciseProblem | None = Field(
+        default=None, description="a refused exercise: why, for a machine (code and numbers)"
+    )
     params: dict[str, Any] = Field(default_factory=dict)
     exercise: Exercise | None = None
 

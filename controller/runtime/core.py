@@ -59,6 +59,7 @@ from controller.protocol.messages import (
     ConfigRequest,
     Event,
     Exercise,
+    problem_of,
 )
 from controller.runtime.braking import Brake
 from controller.runtime.exercise import ExercisePlan
@@ -333,6 +334,7 @@ class ControlCore:
                     request_id=request.request_id,
                     accepted=False,
                     reason=str(exc),
+                    problem=problem_of(exc),
                     params=self.params.to_dict(),
                     exercise=self.exercise,
                 )

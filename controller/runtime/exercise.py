@@ -22,7 +22,7 @@ from controller.paths.trajectories import (
     build_trajectory,
     ramped_phase,
 )
-from controller.protocol.messages import MAX_PATH_SPEED, Exercise, exercise_problem
+from controller.protocol.messages import MAX_PATH_SPEED, Exercise, exercise_issue
 
 __all__ = [
     "APPROACH_MIN",
@@ -224,13 +224,14 @@ def check_exercise(
     and its hand-speed limit (m/s; the path may use at most half of it, and never more than
     the wire's :data:`MAX_PATH_SPEED`): the values, the session's length, the workspace,
     singularities outside TS-SR, the peak speed, and a dry run of the plan (approach, path,
-    slow-down). Returns the path; raises ``TrajectoryError`` with the reason."""
+    slow-down). Returns the path; raises ``TrajectoryError`` with the reason (its ``code``
+    and ``values`` those of :class:`~controller.protocol.messages.ExerciseProblem`)."""
     max_speed = MAX_PATH_SPEED if speed_limit is None else min(MAX_PATH_SPEED, 0.5 * speed_limit)
-    problem = exercise_problem(
+    problem = exercise_issue(
         exercise, l1=l1, l2=l2, a_t=a_t, max_speed=max_speed, workspace=workspace
     )
-    if problem:
-        raise TrajectoryError(problem)
+    if problem is not None:
+        raise TrajectoryError(problem.detail, problem.code, problem.values)
     trajectory = build_trajectory(exercise)
     plan = ExercisePlan(exercise, trajectory, trajectory.sample(np.array([0.0])).x[0])
     horizon = plan.end if math.isfinite(plan.end) else plan.approach + trajectory.ramp + 1.0
