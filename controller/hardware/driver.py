@@ -26,10 +26,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.arm.planar2 import TwoLinkParams
+from controller.arm.xy import XYParams
 from controller.hardware import cia402
 from controller.hardware.drives import DriveBus, DriveError, DriveFault
 from controller.hardware.netft import ForceSample, NetFT, StaleForce
-from controller.hardware.rigfile import RigFile, TwoLinkDynamics
+from controller.hardware.rigfile import RigFile, TwoLinkDynamics, XYDynamics
 from controller.runtime.rig import HardwareCalibration, HardwareRig, RigFault
 
 
@@ -291,14 +292,15 @@ def calibration(rig: RigFile) -> HardwareCalibration:
     )
 
 
-def arm_params(rig: RigFile) -> TwoLinkParams:
-    """The nominal arm the law starts from."""
+def arm_params(rig: RigFile) -> TwoLinkParams | XYParams:
+    """The nominal arm the law starts from: a 2-link arm, or an XY gantry whose axes are
+    calibrated in metres of the hand (``S = I``, the hand at the origin at ``q = 0``)."""
     d = rig.dynamics
-    if not isinstance(d, TwoLinkDynamics):
-        raise NotReady(
-            f"rig {rig.rig.id}: the runtime's compiled law drives two-link rigs; an xy gantry "
-            "is not supported by rehab controller yet"
+    if isinstance(d, XYDynamics):
+        return XYParams(
+            mass_x=d.mass_x, mass_y=d.mass_y, viscous_x=d.viscous_x, viscous_y=d.viscous_y
         )
+    assert isinstance(d, TwoLinkDynamics)
     return TwoLinkParams(
         l1=d.l1,
         l2=d.l2,
@@ -314,4 +316,5 @@ def arm_params(rig: RigFile) -> TwoLinkParams:
 
 def hardware_rig(driver: CanopenRigDriver) -> HardwareRig:
     """The runtime's rig over this driver (configure and home the driver first)."""
-    return HardwareRig(driver, calibration(driver.rig), arm_params(driver.rig))
+    rig = driver.rig
+    return HardwareRig(driver, calibration(rig), arm_params(rig), workspace=rig.workspace_box())

@@ -303,6 +303,16 @@ class RigFile(_Model):
         local = self.base_dir / path
         return local if local.exists() else EXAMPLES / path
 
+    def workspace_box(self) -> tuple[float, float, float, float] | None:
+        """An xy gantry's reach of the hand, ``(x_lo, x_hi, y_lo, y_hi)`` m: the file's
+        ``[workspace]`` rectangle, else its axes' limits; ``None`` for a 2-link arm."""
+        if self.kinematics != "xy":
+            return None
+        w = self.workspace
+        x = w.x if w.x is not None else self.axes[0].limits
+        y = w.y if w.y is not None else self.axes[1].limits
+        return (float(x[0]), float(x[1]), float(y[0]), float(y[1]))
+
     def torque_limits(self) -> tuple[float, float]:
         """Per-axis torque (N·m or N) the runtime clips to: the safety torque, or the
         current limit times the joint's torque per ampere when that is smaller."""

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from controller.protocol import Command, RigKeys, TelemetryFrame, decode
 from controller.runtime.link import zenoh_config
-from controller.runtime.node import RigNode, simulated_rig
+from controller.runtime.node import RigNode, simulated_rig, simulated_xy_rig
 
 
 def _free_endpoint() -> str:
@@ -371,11 +371,14 @@ def bench_hardware(
     """The loop on the rig of ``rig_file`` (the HIL bench's simulated CiA 402 drives and
     Net F/T with ``simulate``): tick work and period jitter with the CANopen and UDP I/O
     in the tick, the SYNC period as the drives receive it, overruns at the file's rate;
-    then the simulated rig's figures over the same time, beside them."""
+    then the simulated rig's figures (of the file's kinematics) over the same time, beside
+    them."""
     from controller.hardware.run import open_hardware, runtime_limits
 
     out: dict[str, Any] = machine_reference()
-    with open_hardware(rig_file, simulate=simulate, process=True) as setup:
+    # the bench's simulated drives home themselves (a gantry's incremental encoders); a real
+    # rig is homed by its engineer (rehab controller --home), never by a benchmark
+    with open_hardware(rig_file, simulate=simulate, process=True, home=simulate) as setup:
         node = RigNode(
             setup.rig_file.rig.id,
             setup.rig,
@@ -393,6 +396,8 @@ def bench_hardware(
             if setup.bench_process is not None:
                 jitter = setup.bench_process.sync_jitter_us()
                 out.update({f"hardware_{k}": v for k, v in jitter.items()})
-    with RigNode("bench-sim", simulated_rig("passive"), listen=[_free_endpoint()]) as node:
+        kind = node.core.kinematics.name
+    twin = simulated_xy_rig("passive") if kind == "xy" else simulated_rig("passive")
+    with RigNode("bench-sim", twin, listen=[_free_endpoint()]) as node:
         out.update(_session_figures(node, seconds, "simulated"))
     return out

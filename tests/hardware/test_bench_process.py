@@ -121,8 +121,8 @@ def test_a_session_runs_on_drives_in_another_process_and_their_emcy_stops_it(
 
 def test_a_bench_that_cannot_start_says_why() -> None:
     xy = load_rig_file(EXAMPLES / "xy-gantry.toml")
-    with pytest.raises(BenchError, match="the bench simulates two-link rigs"):
-        BenchProcess(xy)
+    with pytest.raises(BenchError, match="did not start: PatientError: unknown patient model"):
+        BenchProcess(xy, patient="nobody")
 
 
 def test_the_bench_process_ends_with_its_parent(

@@ -11,13 +11,22 @@ from pathlib import Path
 
 import pytest
 
+from controller.hardware.rigfile import EXAMPLES
 from tests.hardware.conftest import HIL
 from tests.runtime.conftest import free_port
 
 pytestmark = pytest.mark.slow
 
 
-def test_the_command_runs_the_rig_file_on_the_bench(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("path", "rig", "extra"),
+    [(HIL, "rig-2", []), (EXAMPLES / "xy-gantry.toml", "rig-3", ["--home"])],
+    ids=["two-link", "xy"],
+)
+def test_the_command_runs_the_rig_file_on_the_bench(
+    tmp_path: Path, path: Path, rig: str, extra: list[str]
+) -> None:
+    """Also the XY gantry's file as it is (incremental encoders: ``--home``)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen(
         [
@@ -26,8 +35,9 @@ def test_the_command_runs_the_rig_file_on_the_bench(tmp_path: Path) -> None:
             "controller.cli",
             "controller",
             "--hardware",
-            str(HIL),
+            str(path),
             "--simulate-hardware",
+            *extra,
             "--listen",
             endpoint,
             "--journal",
@@ -41,7 +51,7 @@ def test_the_command_runs_the_rig_file_on_the_bench(tmp_path: Path) -> None:
     assert proc.stdout is not None
     try:
         first = proc.stdout.readline()  # the start line, once the drives are active
-        assert first.startswith("rig rig-2: hardware "), first
+        assert first.startswith(f"rig {rig}: hardware "), first
         assert "HIL bench" in first and "1000 Hz" in first
         status = proc.stdout.readline()  # the 5-s status line names the rig's lifecycle
         assert "rig active" in status, status

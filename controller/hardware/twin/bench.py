@@ -23,6 +23,7 @@ import math
 import threading
 import time
 import uuid
+from dataclasses import replace
 
 import can
 import canopen
@@ -33,15 +34,38 @@ from controller.hardware.rigfile import RigFile
 from controller.hardware.twin.drive import SimDrive
 from controller.hardware.twin.netft import SimNetFT
 from controller.hardware.twin.udpcan import UdpCanBus
-from controller.paths.trajectories import build_trajectory
+from controller.paths.trajectories import Trajectory, build_trajectory
 from controller.protocol.messages import Exercise
-from controller.runtime.rig import RigReading, SimulatedRig
+from controller.runtime.rig import RigReading, SimulatedRig, SimulatedXYRig
 from controller.sim import patients as pt
+from controller.sim.gantry import TRUE_GANTRY, GantryPlant
 from controller.sim.plant import PlantParams
 from controller.sim.scenarios import TRUE_ARM
 
 #: EMCY code of a lost heartbeat (CiA 301: life guard / heartbeat error)
 HEARTBEAT_ERROR = 0x8130
+
+
+#: The bench's true gantry: the simulator's (heavier, stiffer than the file's nominal),
+#: its axes calibrated in metres of the hand as a rig file's are (the hand at ``q``).
+BENCH_GANTRY = GantryPlant(arm=replace(TRUE_GANTRY, origin=(0.0, 0.0)))
+
+
+def _plant(
+    rig: RigFile,
+    plant: PlantParams | None,
+    patient: pt.PatientModel,
+    path: Trajectory,
+    dt: float,
+    seed: int,
+) -> SimulatedRig:
+    """The bench's physics for ``rig``'s kinematics: the 2-link simulator's true arm
+    (``plant`` when given) or the simulated gantry (:data:`BENCH_GANTRY`)."""
+    if rig.kinematics == "xy":
+        box = rig.workspace_box()
+        assert box is not None
+        return SimulatedXYRig(BENCH_GANTRY, patient, path, workspace=box, dt=dt, seed=seed)
+    return SimulatedRig(plant or PlantParams(arm=TRUE_ARM), patient, path, dt=dt, seed=seed)
 
 
 class BenchBus(VirtualBus):
@@ -79,9 +103,6 @@ class HilBench:
         plant: PlantParams | None = None,
         bus: UdpCanBus | None = None,
     ) -> None:
-
-        if rig.kinematics != "two-link":
-            raise ValueError("the bench simulates two-link rigs (the xy plant is not built yet)")
         self.rig = rig
         self.channel = channel or f"hil-{rig.rig.id}-{uuid.uuid4().hex[:8]}"
         self.period = 1.0 / rig.rate_hz
@@ -97,17 +118,10 @@ class HilBench:
         self.drives = [SimDrive(self.network, rig, i) for i in range(len(rig.axes))]
         self.sensor = SimNetFT()
         self.sensor_address = self.sensor.address
-        self.plant = SimulatedRig(
-            plant or PlantParams(arm=TRUE_ARM),
-            pt.make_patient(patient),
-            build_trajectory(exercise or Exercise()),
-            dt=self.period,
-            seed=seed,
-        )
+        path = build_trajectory(exercise or Exercise())
+        self.plant = _plant(rig, plant, pt.make_patient(patient), path, self.period, seed)
         self.plant.enable()  # the drives decide the torque; the plant applies what it gets
-        scratch = SimulatedRig(
-            self.plant.plant, self.plant.patient, self.plant.exercise, dt=self.period
-        )
+        scratch = _plant(rig, plant, self.plant.patient, path, self.period, 0)
         scratch.read()
         scratch.write(np.zeros(2))  # load the compiled step before the first SYNC needs it
         self._lock = threading.Lock()
