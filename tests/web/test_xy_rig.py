@@ -1,8 +1,10 @@
 """An xy gantry rig on the dashboard (issue 21), with the real server and its Zenoh bridge on
-loopback, a rig that publishes an xy status and latest state (tests/xyrig.py) and headless
-Chromium, at 1280 and 768 px: the new-session page draws the gantry's rectangle, its rails,
-beam and carriage (no arm, no ring) and checks the path against the rectangle as the server
-does; the live page's 3D view shows the gantry. Screenshots in /work/scratch/xyweb/."""
+loopback and headless Chromium, at 1280 and 768 px. With a rig that publishes an xy status
+and latest state (tests/xyrig.py): the new-session page draws the gantry's rectangle, its
+rails, beam and carriage (no arm, no ring) and checks the path against the rectangle as the
+server does; the live page's 3D view shows the gantry. With the runtime driving a simulated
+gantry: a session started from the page runs and its live page shows the gantry with the
+hand moving. Screenshots in /work/scratch/xyweb/."""
 
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ from PIL import Image
 from playwright.sync_api import Locator, Page, expect
 from pydantic import SecretStr
 
+from controller.runtime.node import RigNode, default_law, default_limits, simulated_xy_rig
+from controller.sim.gantry import GANTRY_WORKSPACE
 from server.app import create_app
 from server.settings import Settings
 from server.viewer.router import live_view
@@ -40,20 +44,26 @@ SHOTS = Path("/work/scratch/xyweb")
 def xy(database_url: str, dashboard: Path) -> Iterator[tuple[Stack, FakeXYRig]]:
     """The server with its bridge connected to the fake xy rig ``rig-xy``."""
     _prepare(database_url)
-    with FakeXYRig() as rig:
-        settings = Settings(
-            database_url=database_url, secret_key=SecretStr(SECRET), zenoh_connect=[rig.endpoint]
-        )
-        app = create_app(settings, bridge=True)
-        attach(app)
-        port = free_port()
-        server, thread = _serve(app, port)
-        try:
-            yield Stack(base=f"http://127.0.0.1:{port}", app=app), rig
-        finally:
-            server.should_exit = True
-            thread.join(timeout=15.0)
-            app.state.db.engine.dispose()
+    with FakeXYRig() as rig, _served(database_url, rig.endpoint) as stack:
+        yield stack, rig
+
+
+@contextmanager
+def _served(database_url: str, endpoint: str, node: RigNode | None = None) -> Iterator[Stack]:
+    """The server (bridge connected to ``endpoint``, the dashboard) on a loopback port."""
+    settings = Settings(
+        database_url=database_url, secret_key=SecretStr(SECRET), zenoh_connect=[endpoint]
+    )
+    app = create_app(settings, bridge=True)
+    attach(app)
+    port = free_port()
+    server, thread = _serve(app, port)
+    try:
+        yield Stack(base=f"http://127.0.0.1:{port}", app=app, rig=node)
+    finally:
+        server.should_exit = True
+        thread.join(timeout=15.0)
+        app.state.db.engine.dispose()
 
 
 @contextmanager
@@ -99,6 +109,11 @@ def _drawn(slot: Locator, path: Path, timeout: float = 90.0) -> None:
 
 def _drawing_the_gantry(scene: RigScene) -> bool:
     return scene.kinematics == "xy" and scene.samples_shown > 10
+
+
+def _carriage_moved(scene: RigScene, start: tuple[float, ...]) -> bool:
+    """The carriage is more than 2 cm from ``start`` (m)."""
+    return bool(np.hypot(*np.subtract(scene._carriage.position, start)[:2]) > 0.02)
 
 
 def _cm(m: float) -> str:
@@ -186,3 +201,54 @@ def test_the_live_page_shows_the_gantry_in_the_3d_view(
         _drawn(slot, SHOTS / f"xy-live-3d-{width}.png")
         _shot(tab, f"xy-live-{width}", full=False)
         tab.get_by_test_id("viewer-toggle").click()
+
+
+@pytest.fixture
+def sim_xy(database_url: str, tmp_path: Path, dashboard: Path) -> Iterator[Stack]:
+    """The server with its bridge and the runtime driving a simulated gantry ``rig-xy``."""
+    _prepare(database_url)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    rig = simulated_xy_rig("tremor")
+    node = RigNode(
+        "rig-xy", rig, params=default_law(rig), listen=[endpoint], journal_dir=tmp_path / "j",
+        limits=default_limits(rig, overrun_streak=100_000, watchdog_s=30.0),  # not real-time
+    )  # fmt: skip
+    with node, _served(database_url, endpoint, node) as stack:
+        yield stack
+
+
+def test_a_session_on_a_simulated_gantry_starts_from_the_page_and_is_watched(
+    sim_xy: Stack, tab: Page
+) -> None:
+    pid, geometry = _patient_and_rig(sim_xy, "XY-3")
+    box = geometry["workspace_m"]
+    assert geometry["kinematics"] == "xy" and geometry["source"] == "rig"
+    assert (box["x_lo_m"], box["x_hi_m"], box["y_lo_m"], box["y_hi_m"]) == GANTRY_WORKSPACE
+    sign_in(tab, sim_xy.base, path=f"/sessions/new?patient={pid}")
+    tab.set_viewport_size(WIDTHS[0][1])
+    drawing = tab.get_by_test_id("exercise-drawing")
+    expect(drawing.locator("svg")).to_have_attribute("data-reach", "box")
+    expect(drawing.get_by_test_id("gantry-rail")).to_have_count(2)
+    tab.get_by_test_id("start").click()
+    tab.wait_for_url("**/sessions/*/live", timeout=30_000)
+    expect(tab.get_by_test_id("rig-state")).to_have_text("running", timeout=30_000)
+    sid = tab.url.split("/sessions/")[1].split("/")[0]
+    try:
+        for width, size in WIDTHS:
+            tab.set_viewport_size(size)
+            tab.get_by_test_id("viewer-toggle").click()
+            slot = tab.locator(".viewer-slot")
+            slot.scroll_into_view_if_needed()
+            frame = tab.frame_locator("[data-testid=viewer-frame]")
+            expect(frame.locator("canvas").first).to_be_attached(timeout=SLOW)
+            view = wait_until(lambda: live_view(sim_xy.app, "rig-xy"), 30.0)
+            wait_until(partial(_drawing_the_gantry, view.scene))
+            assert view.scene.gantry == GANTRY_WORKSPACE and view.scene.arm is None
+            # the carriage follows the simulated hand: two different places
+            wait_until(partial(_carriage_moved, view.scene, tuple(view.scene._carriage.position)))
+            _drawn(slot, SHOTS / f"xy-sim-live-3d-{width}.png")
+            _shot(tab, f"xy-sim-live-{width}", full=False)
+            tab.get_by_test_id("viewer-toggle").click()
+    finally:
+        with _client(sim_xy) as client:
+            client.post(f"/api/sessions/{sid}/stop", json={"reason": "test done"})
