@@ -37,6 +37,13 @@ TOO_LARGE = _URN + "body-too-large"
 UNAVAILABLE = _URN + "unavailable"
 INTERNAL = _URN + "internal-error"
 
+
+def problem_type(code: str) -> str:
+    """The problem type of a cause named by ``code`` (an exercise's, for one:
+    ``controller.protocol.messages.EXERCISE_PROBLEMS``)."""
+    return _URN + code
+
+
 _BY_STATUS = {
     401: NOT_SIGNED_IN,
     403: FORBIDDEN,

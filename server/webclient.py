@@ -47,7 +47,7 @@ def glossary_module() -> str:
 def constants_module() -> str:
     """``web/src/api/constants.ts``: what the dashboard shares with the law, the wire schema
     and the rig — the law's parameter bounds, the exercise's limits, the regions' names and
-    colours, the telemetry flags — written from their Python definitions, so that no figure
+    colours, the telemetry flags, the exercise problems' codes — written from their Python definitions, so that no figure
     is typed twice in two languages."""
 
     def const(name: str, doc: str, value: object) -> str:
@@ -86,6 +86,12 @@ def constants_module() -> str:
                 },
             ),
             const("TELEMETRY_FLAGS", "A sample's flag bits (protocol.telemetry).", flags),
+            const(
+                "EXERCISE_PROBLEMS",
+                "Why an exercise is refused, by code (the API's problem type "
+                "urn:rehab:problem:<code>, the rig's ConfigAck.problem): its title.",
+                m.EXERCISE_PROBLEMS,
+            ),
         ]
     )
 

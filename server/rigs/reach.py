@@ -4,8 +4,8 @@ path the rig would refuse before a session is created."""
 
 from __future__ import annotations
 
-from controller.protocol.messages import Exercise, exercise_problem
-from server.errors import DomainError
+from controller.protocol.messages import Exercise, ExerciseProblem, exercise_issue
+from server.errors import DomainError, problem_type
 from server.ports import BridgePort
 from server.rigs.router import RigGeometry, geometry_of
 
@@ -18,23 +18,35 @@ def check_reach(bridge: BridgePort | None, rig_id: str, exercise: Exercise, a_t:
     status = live.status if live is not None else None
     if status is None:
         return
-    problem = path_problem(exercise, geometry_of(status), a_t)
-    if problem:
-        raise DomainError(422, f"exercise: {problem}")
+    problem = path_issue(exercise, geometry_of(status), a_t)
+    if problem is not None:
+        raise exercise_refused(422, f"exercise: {problem.detail}", problem)
 
 
-def path_problem(exercise: Exercise, geometry: RigGeometry, a_t: float) -> str:
+def exercise_refused(status: int, message: str, problem: ExerciseProblem) -> DomainError:
+    """A refused exercise as a problem of its own type (``urn:rehab:problem:<code>``) with
+    the problem's ``code`` and ``values`` (SI) beside the words, for the page to say it in
+    its own."""
+    return DomainError(
+        status,
+        message,
+        type=problem_type(problem.code),
+        extra={"code": problem.code, "values": problem.values},
+    )
+
+
+def path_issue(exercise: Exercise, geometry: RigGeometry, a_t: float) -> ExerciseProblem | None:
     """What keeps ``exercise`` off the rig of ``geometry`` for a patient whose TS-SR radius is
-    ``a_t`` (m), or ``""``: ``controller.protocol.exercise_problem``, what the rig runs. A
+    ``a_t`` (m), or ``None``: ``controller.protocol.exercise_issue``, what the rig runs. A
     two-link arm with the rig's links (the path ``margin_m`` inside the annulus, its singular
     edges ``a_t + margin_m`` away); an xy gantry with its rectangle (the path ``margin_m``
     inside it: its edges are travel limits, not singularities). An xy rig that does not
     report its rectangle is left to the rig's own check."""
     if geometry.kinematics == "two-link":
         assert geometry.l1_m is not None and geometry.l2_m is not None
-        return exercise_problem(exercise, l1=geometry.l1_m, l2=geometry.l2_m, a_t=a_t)
+        return exercise_issue(exercise, l1=geometry.l1_m, l2=geometry.l2_m, a_t=a_t)
     box = geometry.workspace_m
     if box is None:
-        return ""
+        return None
     workspace = (box.x_lo_m, box.x_hi_m, box.y_lo_m, box.y_hi_m)
-    return exercise_problem(exercise, a_t=a_t, workspace=workspace)
+    return exercise_issue(exercise, a_t=a_t, workspace=workspace)

@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session
 
 from controller.law import radii
 from controller.protocol import Exercise, RegionParams
+from controller.protocol.messages import ExerciseProblem
 from server.audit.service import record
 from server.auth.models import User
 from server.db import utcnow
@@ -27,7 +28,8 @@ from server.patients.models import Patient
 from server.patients.service import effective_params
 from server.ports import BridgePort
 from server.rigs.models import Rig
-from server.rigs.reach import check_reach
+from server.rigs.reach import check_reach, exercise_refused, path_issue
+from server.rigs.router import geometry_of
 from server.sessions import service
 from server.sessions.models import SessionState, TherapySession
 from server.sessions.schemas import SessionCreate
@@ -129,14 +131,18 @@ def start(
     region = RegionParams(**{k: v for k, v in params.items() if k in RegionParams.model_fields})
     db.commit()
 
-    def fail(reason: str, message: str) -> DomainError:
+    def fail(reason: str, message: str, problem: ExerciseProblem | None = None) -> DomainError:
         if created_here:
             row.state, row.ended_at = SessionState.CANCELLED.value, utcnow()
             row.reason = f"not started: {reason}"
         record(db, user, "session_start_failed", entity="session", entity_id=row.id,
                new={"rig_id": row.rig_id}, reason=reason)  # fmt: skip
         db.commit()
-        return DomainError(409, message)
+        return (
+            DomainError(409, message)
+            if problem is None
+            else exercise_refused(409, message, problem)
+        )
 
     try:
         ack = port.configure(
@@ -151,6 +157,7 @@ def start(
             raise fail(
                 f"rig refused: {ack.reason}",
                 f"rig {row.rig_id} refused the configuration: {ack.reason}",
+                ack.problem,
             )
         started = port.command(row.rig_id, "start", row.id)
     except TimeoutError as exc:
@@ -290,3 +297,20 @@ def cancel(db: Session, row: TherapySession, user: User, reason: str) -> None:
     record(db, user, "session_cancelled", entity="session", entity_id=row.id,
            old={"state": SessionState.CREATED.value}, new={"state": row.state},
            reason=reason)  # fmt: skip
+
+
+def check_exercise(
+    db: Session, bridge: BridgePort | None, patient_id: int, rig_id: str, exercise: Exercise
+) -> tuple[ExerciseProblem | None, Literal["rig", "nominal"]]:
+    """What keeps ``exercise`` (built without its own check) off ``rig_id`` for the patient
+    (their ``a_t``), as the rig itself would check it: the values, the session's length,
+    the rig's own reach (from its status; the product's nominal arm while it has not been
+    heard) and the path's speed. ``None`` when it can run; and what it was checked against.
+    422 for a patient archived or unknown."""
+    patient = db.get(Patient, patient_id)
+    if patient is None or patient.archived:
+        raise DomainError(422, f"patient {patient_id} does not exist or is archived")
+    live = bridge.live.get(rig_id) if bridge is not None else None
+    geometry = geometry_of(live.status if live is not None else None)
+    a_t = radii(effective_params(patient)).a_t
+    return path_issue(exercise, geometry, a_t), geometry.source

@@ -14,6 +14,7 @@ from fastapi.responses import Response, StreamingResponse
 from sqlalchemy import select
 
 from controller.law import radii
+from controller.protocol.messages import EXERCISE_PROBLEMS
 from server.audit.service import record
 from server.auth.models import Role, User, sees_patients
 from server.auth.service import require_role
@@ -37,6 +38,9 @@ from server.sessions.models import SessionNote, SessionState, TherapySession
 from server.sessions.progress import counts as counts_in_progress
 from server.sessions.schemas import (
     CommandResult,
+    ExerciseCheckIn,
+    ExerciseCheckOut,
+    ExerciseProblemOut,
     NoteIn,
     NoteOut,
     OverviewOut,
@@ -102,6 +106,22 @@ def create_session(body: SessionCreate, request: Request, user: Therapist, db: D
     ``start`` (default) configure the rig and start it, reporting the rig's answer."""
     row = control.create(db, bridge_of(request), user, body)
     return _out(row, user)
+
+
+@router.post("/exercise-check", response_model=ExerciseCheckOut)
+def check_exercise(body: ExerciseCheckIn, request: Request, user: Therapist, db: DB) -> Any:
+    """Would the rig take this exercise for this patient? The rig's own check (the values,
+    the session's length, its reach with the patient's ``a_t``, the path's speed), without
+    creating anything: the new-session page asks it as the therapist types. A refusal is
+    an answer (``feasible`` false, the problem's code, words and numbers), not an error."""
+    problem, against = control.check_exercise(
+        db, bridge_of(request), body.patient_id, body.rig_id, body.exercise.exercise()
+    )
+    out = None
+    if problem is not None:
+        title = EXERCISE_PROBLEMS[problem.code]
+        out = ExerciseProblemOut(title=title, **problem.model_dump())
+    return ExerciseCheckOut(feasible=problem is None, problem=out, checked_against=against)
 
 
 @router.post("/sessions/{session_id}/start", response_model=SessionOut)

@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator
 
 from controller.protocol import Exercise
 from server.glossary import RADII, radius_description
-from server.inputs import NONBLANK_TEXT_PATTERN, RIG_ID_PATTERN, Id, Line, Name, StrictBool
+from server.inputs import (
+    NONBLANK_TEXT_PATTERN,
+    RIG_ID_PATTERN,
+    Id,
+    Line,
+    Name,
+    Number,
+    StrictBool,
+)
 
 
 class SessionCreate(BaseModel):
@@ -18,6 +26,52 @@ class SessionCreate(BaseModel):
     rig_id: Annotated[str, Name(64, pattern=RIG_ID_PATTERN)]
     exercise: Exercise = Field(default_factory=Exercise)
     start: StrictBool = True
+
+
+class ExerciseDraft(BaseModel):
+    """An exercise as the new-session form has it, before any check: the fields of
+    :class:`~controller.protocol.Exercise` (m, rad, s), their types only; what is wrong with
+    the values is the check's answer, not a 422."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    kind: Annotated[str, Line(32)] = "circle"
+    center: tuple[Number, Number] = (0.0, 0.45)
+    size: tuple[Number, Number] = (0.10, 0.10)
+    angle: Number = 0.0
+    period: Number = 8.0
+    repetitions: Annotated[int, Strict()] | None = None
+    duration: Number | None = None
+
+    def exercise(self) -> Exercise:
+        """The exercise these fields describe, built without the exercise's own check."""
+        return Exercise.model_construct(**self.model_dump())
+
+
+class ExerciseCheckIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    patient_id: Id
+    rig_id: Annotated[str, Name(64, pattern=RIG_ID_PATTERN)]
+    exercise: ExerciseDraft = Field(default_factory=ExerciseDraft)
+
+
+class ExerciseProblemOut(BaseModel):
+    """Why the exercise cannot run: ``code`` (the problem types' list,
+    ``web/src/api/constants.ts`` EXERCISE_PROBLEMS), its ``title``, the rig's ``detail`` in
+    words (SI units) and the numbers it rests on (m, m/s, s)."""
+
+    code: str
+    title: str
+    detail: str
+    values: dict[str, float | str]
+
+
+class ExerciseCheckOut(BaseModel):
+    feasible: bool = Field(description="the rig would take this exercise for this patient")
+    problem: ExerciseProblemOut | None = Field(description="why not, when it would not")
+    checked_against: Literal["rig", "nominal"] = Field(
+        description="'rig': the rig's own reach, from its status; 'nominal': the product's "
+        "nominal arm, while the rig has not been heard (it checks again when configured)"
+    )
 
 
 class SessionOut(BaseModel):

@@ -12,14 +12,14 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from httpx import Response
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from pydantic import SecretStr
 
 from controller.protocol import Exercise
 from server.app import create_app
 from server.auth.service import create_user
-from server.rigs.reach import path_problem
+from server.rigs.reach import path_issue
 from server.rigs.router import PATH_MARGIN_M, Rectangle, geometry_of
 from server.settings import Settings
 from tests.server.conftest import PASSWORD, SECRET, migrate
@@ -143,12 +143,13 @@ def test_on_an_xy_rig_a_circle_fits_exactly_when_its_bounding_square_does(
         cx - r - (BOX.x_lo_m + m), BOX.x_hi_m - m - (cx + r),
         cy - r - (BOX.y_lo_m + m), BOX.y_hi_m - m - (cy + r),
     )  # fmt: skip
-    if abs(room) < 1e-4:
-        return  # on the edge, to the sampling's precision
+    assume(abs(room) >= 1e-4)  # not on the edge, to the sampling's precision
     ex = Exercise.model_construct(
         kind="circle", center=(cx, cy), size=(r, r), angle=0.0, period=8.0
     )
-    problem = path_problem(ex, geometry, a_t)
-    assert (problem == "") == (room > 0), (room, problem)
-    if problem:
-        assert f"{-room:.4f} m outside the gantry's reach" in problem
+    problem = path_issue(ex, geometry, a_t)
+    assert (problem is None) == (room > 0), (room, problem)
+    if problem is not None:
+        assert problem.code == "path-outside-reach" and problem.values["shape"] == "rectangle"
+        assert problem.values["outside_m"] == pytest.approx(-room, abs=1e-4)
+        assert f"{-room:.4f} m outside the gantry's reach" in problem.detail

@@ -120,3 +120,19 @@ export const TELEMETRY_FLAGS = {
   "session": 64,
   "config_ramp": 128
 } as const;
+
+/** Why an exercise is refused, by code (the API's problem type urn:rehab:problem:<code>, the rig's ConfigAck.problem): its title. */
+export const EXERCISE_PROBLEMS = {
+  "not-finite": "a value of the path is not a finite number",
+  "coordinates-out-of-range": "the centre or the size is out of range",
+  "size-not-positive": "the size of the path is not above zero",
+  "period-out-of-range": "the time per repetition is out of range",
+  "duration-out-of-range": "the duration is out of range",
+  "repetitions-out-of-range": "the number of repetitions is out of range",
+  "session-too-long": "the repetitions take longer than the longest session",
+  "kind-unknown": "the kind of path is unknown",
+  "path-outside-reach": "the path leaves what the rig can reach",
+  "path-near-singularity": "the path comes too close to where the arm is stretched or folded",
+  "path-too-fast": "the hand would move faster than the rig allows",
+  "path-invalid": "the path cannot be built"
+} as const;

@@ -264,6 +264,29 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/exercise-check": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Check Exercise
+         * @description Would the rig take this exercise for this patient? The rig's own check (the values,
+         *     the session's length, its reach with the patient's ``a_t``, the path's speed), without
+         *     creating anything: the new-session page asks it as the therapist types. A refusal is
+         *     an answer (``feasible`` false, the problem's code, words and numbers), not an error.
+         */
+        post: operations["check_exercise_api_exercise_check_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/patients": {
         parameters: {
             query?: never;
@@ -1256,6 +1279,97 @@ export interface components {
                 number,
                 number
             ];
+        };
+        /** ExerciseCheckIn */
+        ExerciseCheckIn: {
+            exercise?: components["schemas"]["ExerciseDraft"];
+            /** Patient Id */
+            patient_id: number;
+            /** Rig Id */
+            rig_id: string;
+        };
+        /** ExerciseCheckOut */
+        ExerciseCheckOut: {
+            /**
+             * Checked Against
+             * @description 'rig': the rig's own reach, from its status; 'nominal': the product's nominal arm, while the rig has not been heard (it checks again when configured)
+             * @enum {string}
+             */
+            checked_against: "rig" | "nominal";
+            /**
+             * Feasible
+             * @description the rig would take this exercise for this patient
+             */
+            feasible: boolean;
+            /** @description why not, when it would not */
+            problem: components["schemas"]["ExerciseProblemOut"] | null;
+        };
+        /**
+         * ExerciseDraft
+         * @description An exercise as the new-session form has it, before any check: the fields of
+         *     :class:`~controller.protocol.Exercise` (m, rad, s), their types only; what is wrong with
+         *     the values is the check's answer, not a 422.
+         */
+        ExerciseDraft: {
+            /**
+             * Angle
+             * @default 0
+             */
+            angle: number;
+            /**
+             * Center
+             * @default [
+             *       0,
+             *       0.45
+             *     ]
+             */
+            center: [
+                number,
+                number
+            ];
+            /** Duration */
+            duration?: number | null;
+            /**
+             * Kind
+             * @default circle
+             */
+            kind: string;
+            /**
+             * Period
+             * @default 8
+             */
+            period: number;
+            /** Repetitions */
+            repetitions?: number | null;
+            /**
+             * Size
+             * @default [
+             *       0.1,
+             *       0.1
+             *     ]
+             */
+            size: [
+                number,
+                number
+            ];
+        };
+        /**
+         * ExerciseProblemOut
+         * @description Why the exercise cannot run: ``code`` (the problem types' list,
+         *     ``web/src/api/constants.ts`` EXERCISE_PROBLEMS), its ``title``, the rig's ``detail`` in
+         *     words (SI units) and the numbers it rests on (m, m/s, s).
+         */
+        ExerciseProblemOut: {
+            /** Code */
+            code: string;
+            /** Detail */
+            detail: string;
+            /** Title */
+            title: string;
+            /** Values */
+            values: {
+                [key: string]: number | string;
+            };
         };
         /** FieldError */
         FieldError: {
@@ -2978,6 +3092,50 @@ export interface operations {
                 };
                 content: {
                     "text/event-stream": string;
+                };
+            };
+            /** @description the request was refused (problem details) */
+            "4XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+            /** @description the server failed (problem details) */
+            "5XX": {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["Problem"];
+                    "application/problem+json": components["schemas"]["Problem"];
+                };
+            };
+        };
+    };
+    check_exercise_api_exercise_check_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["ExerciseCheckIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ExerciseCheckOut"];
                 };
             };
             /** @description the request was refused (problem details) */
