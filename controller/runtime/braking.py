@@ -35,8 +35,10 @@ class Brake:
             raise ValueError("give the arm's mass terms or a constant mass matrix, not both")
         self.limits = limits
         self.dt = dt
-        self.theta_nominal = theta_nominal
+        self.theta_nominal = theta_nominal or (0.0, 0.0, 0.0)
         self.constant_mass = constant_mass
+        if constant_mass is not None:  # no branch on the arm's hot path
+            self.mass = lambda q1: constant_mass  # type: ignore[method-assign]
         self.damping = 0.0  # N·s/m, the escalated task-space damping of a stop
         self.saturated_since = 0  # tick the damping last sat below its ceiling
         self.stop_tick = 0  # tick the stop began
@@ -58,9 +60,6 @@ class Brake:
     def mass(self, q1: float) -> tuple[float, float, float]:
         """The nominal arm's mass matrix at elbow angle ``q1`` (rad): ``(m00, m01, m11)``,
         kg·m² (a gantry's constant one, kg)."""
-        if self.constant_mass is not None:
-            return self.constant_mass
-        assert self.theta_nominal is not None
         t1, t2, t3 = self.theta_nominal
         c2 = math.cos(q1)
         return t1 + 2.0 * t3 * c2, t2 + t3 * c2, t2
