@@ -1,8 +1,9 @@
 """The new-session form checks the exercise as the server and the rig do, in cm and s: a
 negative size, a period of 0 or a path outside the green ring turn Start off with the
-reason in words and draw nothing misleading; the page's verdict agrees with the rig's own
-check (controller.protocol.exercise_problem with the patient's a_t); a refusal that still
-comes back is shown in centimetres and the green ring's words, not metres and radians."""
+reason in words and draw nothing misleading; the page asks the rig's own check
+(POST /api/exercise-check: controller.protocol.exercise_issue with the patient's a_t) and
+its verdict agrees with it; a refusal that still comes back is shown in centimetres and
+the green ring's words, by its problem's code, not metres and radians."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import math
 import httpx
 from playwright.sync_api import Page, Route, expect
 
-from controller.protocol.messages import WORKSPACE, Exercise, exercise_problem
+from controller.protocol.messages import WORKSPACE, Exercise, exercise_issue, exercise_problem
 from tests.web.conftest import Stack, shot, sign_in, wait_until
 from tests.web.test_dashboard import DESKTOP, TABLET, _api, _new_patient
 
@@ -30,6 +31,9 @@ def _ring(client: httpx.Client, pid: int) -> tuple[float, float, float]:
 
 
 def _reasons(page: Page) -> list[str]:
+    """Why Start is off, once the rig's check (asked of the server as the fields change)
+    has answered for the exercise now on the form."""
+    expect(page.get_by_test_id("start-blocked")).to_have_attribute("data-checking", "no")
     return page.get_by_test_id("start-blocked").locator("li").all_inner_texts()
 
 
@@ -70,8 +74,12 @@ def test_the_exercise_is_checked_inline_as_the_rig_checks_it(stack: Stack, tab: 
 
     # Radius 45 cm around (0, 45): outside the same green ring the legend states.
     tab.get_by_label(RADIUS).fill("45")
-    ring = f"({lo:.0f} to {hi:.0f} cm from the base)"
-    expect(tab.get_by_test_id("start-blocked")).to_contain_text("outside the green ring " + ring)
+    # (The rig measures the point against its reach, 12 cm past it; the green ring keeps a_t
+    # more from the edges.)
+    ring = f"green ring, {lo:.0f} to {hi:.0f} cm from the base"
+    blocked = tab.get_by_test_id("start-blocked")
+    expect(blocked).to_contain_text("Part of the path is 12.0 cm beyond what the arm can reach")
+    expect(blocked).to_contain_text("Keep the whole path in the " + ring)
     expect(tab.get_by_test_id("workspace-legend")).to_contain_text(f"{lo:.0f} cm to {hi:.0f} cm")
     for size in (DESKTOP, TABLET):
         tab.set_viewport_size(size)
@@ -134,16 +142,21 @@ def test_a_refusal_is_shown_in_the_pages_units(rig_stack: Stack, tab: Page) -> N
     expect(tab.get_by_test_id("created-session")).to_have_count(0)
 
     # A rig whose own check still refuses (say, its arm differs from what it reported)
-    # answers with its wording in metres and radians; the page says it in cm.
+    # answers with its wording in metres and radians, and the problem's code and numbers
+    # (what the server sends for a rig's ConfigAck.problem); the page says it in cm, by the
+    # code, not by reading the English.
     path = Exercise.model_construct(kind="circle", center=(0.0, 0.45), size=(0.45, 0.45))
-    words = "rig rig-web refused the configuration: " + exercise_problem(path)
+    issue = exercise_issue(path)
+    assert issue is not None and issue.code == "path-outside-reach"
+    words = "rig rig-web refused the configuration: " + issue.detail
     assert " m " in words and "rad" in words
 
     def refuse(route: Route) -> None:
         if route.request.method != "POST":
             route.fallback()
             return
-        body = {"type": "about:blank", "title": "Conflict", "status": 409, "detail": words}
+        body = {"type": f"urn:rehab:problem:{issue.code}", "title": "Conflict", "status": 409,
+                "detail": words, "code": issue.code, "values": issue.values}  # fmt: skip
         route.fulfill(status=409, content_type="application/problem+json", body=json.dumps(body))
 
     tab.route("**/api/sessions", refuse)

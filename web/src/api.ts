@@ -17,6 +17,10 @@ export type User = Ok<"/api/auth/me">;
 export type Audit = Ok<"/api/audit">[number];
 export type Regions = Ok<"/api/regions">;
 
+/** What names a refusal's cause for a machine: the problem's ``type`` and, for a refused
+ * exercise, its ``code`` and the numbers it rests on (SI). */
+export type ProblemCause = { type: string; code?: string; values?: Record<string, number | string> };
+
 /** An error from the server, in words. */
 export class ApiError extends Error {
   constructor(
@@ -24,9 +28,20 @@ export class ApiError extends Error {
     readonly status: number,
     /** A refusal's message per invalid field (the 422's ``errors``: field → words). */
     readonly fields: Record<string, string> = {},
+    /** The problem's type, code and numbers, when the body says them. */
+    readonly problem?: ProblemCause,
   ) {
     super(message);
   }
+}
+
+/** The problem's type, code and values of an error body (RFC 9457), if it has a type. */
+export function causeOf(body: unknown): ProblemCause | undefined {
+  if (!body || typeof body !== "object") return undefined;
+  const b = body as Record<string, unknown>;
+  if (typeof b.type !== "string") return undefined;
+  const values = b.values && typeof b.values === "object" ? (b.values as Record<string, number | string>) : undefined;
+  return { type: b.type, code: typeof b.code === "string" ? b.code : undefined, values };
 }
 
 /** The 422's ``errors`` of a body as field → message (the server's words). */
@@ -84,7 +99,7 @@ const conventions: Middleware = {
     }
     const message = messageOf(body, response.status);
     if (response.status === 401 && !request.url.endsWith("/api/auth/login")) auth.onExpired(message);
-    throw new ApiError(message, response.status, fieldsOf(body));
+    throw new ApiError(message, response.status, fieldsOf(body), causeOf(body));
   },
   onError({ error }) {
     if (error instanceof ApiError) return error;

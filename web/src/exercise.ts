@@ -1,8 +1,12 @@
-// An exercise as the new-session form describes it: the path's points and peak speed, the
-// fields' checks against the limits the server and the rig apply, and a refusal in the
-// page's words. Pure functions (no Preact), unit-tested in exercise.test.ts.
-import { EXERCISE_LIMITS } from "./api/constants";
-import { farthestOutside, keepWords, reachWords, type Reach } from "./reach";
+// An exercise as the new-session form describes it: the path's points and peak speed (for
+// the drawing), the fields' checks as typed (numbers, and the limits the wire schema states,
+// from api/constants.ts), and an exercise's problem in the page's words by its code. Whether
+// the path fits the rig and is slow enough is the rig's own check, asked of the server
+// (POST /api/exercise-check), not worked out again here. Pure functions (no Preact),
+// unit-tested in exercise.test.ts.
+import { ApiError } from "./api";
+import { EXERCISE_LIMITS, EXERCISE_PROBLEMS } from "./api/constants";
+import { keepWords, reachWords, type Reach } from "./reach";
 
 export type ExerciseForm = {
   kind: "circle" | "ellipse" | "line" | "figure8";
@@ -72,7 +76,7 @@ export function peakSpeedCmS(ex: ExerciseForm): number {
 const within = (v: number | null, [lo, hi]: readonly [number, number]) => v !== null && v >= lo && v <= hi;
 
 /** The exercise the fields describe (m, rad, s) and what is wrong with them, in the page's units. */
-export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limit, reach: Reach): { exercise: ExerciseForm | null; problems: Problem[] } {
+export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limit): { exercise: ExerciseForm | null; problems: Problem[] } {
   const problems: Problem[] = [];
   const sizeName = kind === "circle" ? "Radius" : kind === "line" ? "Half-length" : kind === "ellipse" ? "Semi-axis x" : "Width";
   const twoSizes = kind === "ellipse" || kind === "figure8";
@@ -112,32 +116,57 @@ export function checkExercise(kind: ExerciseForm["kind"], f: Fields, limit: Limi
     repetitions: limit === "repetitions" ? reps : null,
     duration: limit === "duration" && minutes !== null ? minutes * 60 : null,
   };
-  const out = farthestOutside(reach, pathPoints(exercise, 720));
-  if (out > 0) problems.push({ field: "path", text: `Part of the path is ${(out * 100).toFixed(1)} cm outside ${reachWords(reach)}: move the centre or make the path smaller.` });
-  const speed = peakSpeedCmS(exercise);
-  if (speed > MAX_SPEED_CM_S)
-    problems.push({ field: "path", text: `Too fast: the hand would move at up to ${speed.toFixed(0)} cm/s; the rig allows ${MAX_SPEED_CM_S} cm/s. Make the path smaller or the seconds per repetition at least ${Math.ceil((exercise.period * speed) / MAX_SPEED_CM_S * 10) / 10}.` });
   return { exercise, problems };
 }
 
-const cmOf = (m: string) => `${(Number(m) * 100).toFixed(1)} cm`;
+const cmOf = (m: number | string | undefined) => `${(Number(m) * 100).toFixed(1)} cm`;
+const num = (v: number | string | undefined) => (typeof v === "number" ? v : Number(v));
 
-/** A refusal from the server or the rig in the page's words: cm, cm/s, the green ring or rectangle. */
-export function inPageWords(message: string, reach: Reach): string {
-  const green = keepWords(reach);
-  const rig = message.match(/^rig (\S+) refused the configuration: (.*)$/s);
-  const who = rig ? `${rig[1]} refused the exercise: ` : "";
-  let m = (rig ? rig[2] : message).replace(/^exercise: /, "").replace(/Value error, /g, "");
-  const out = m.match(/leaves the workspace .*?point \((-?[\d.]+), (-?[\d.]+)\) m is ([\d.]+) m from the base/);
-  const near = m.match(/comes within ([\d.]+) m of the (outer|inner|base)/);
-  const box = m.match(/leaves the workspace .*?point \((-?[\d.]+), (-?[\d.]+)\) m is ([\d.]+) m outside the gantry's reach/);
-  const fast = m.match(/peak speed ([\d.e+-]+) m\/s exceeds ([\d.e+-]+) m\/s/);
-  if (out) m = `the path leaves what the arm can reach: the point (${cmOf(out[1])}, ${cmOf(out[2])}) is ${cmOf(out[3])} from the base. ${green}`;
-  else if (box) m = `the path leaves what the gantry can reach: the point (${cmOf(box[1])}, ${cmOf(box[2])}) is ${cmOf(box[3])} outside the green rectangle. ${green}`;
-  else if (near) m = `the path comes within ${cmOf(near[1])} of where the arm is ${near[2] === "outer" ? "fully stretched" : "folded"}. ${green}`;
-  else if (fast) m = `too fast: the hand would move at up to ${(Number(fast[1]) * 100).toFixed(0)} cm/s; the rig allows ${(Number(fast[2]) * 100).toFixed(0)} cm/s. Make the path smaller or the seconds per repetition longer.`;
-  else if (/^period = /.test(m)) m = `seconds per repetition must be from ${PERIOD_S[0]} to ${PERIOD_S[1]}.`;
-  else if (/size must be positive/.test(m)) m = "the size of the path must be above 0 cm.";
-  else m = m.replace(/(-?\d+\.\d+) m\b/g, (_, v: string) => cmOf(v));
-  return who ? who + m : m.charAt(0).toUpperCase() + m.slice(1);
+/** An exercise's problem (its `code` and `values`, SI: the server's check or the rig's
+ * refusal, controller/protocol/messages.py) in the page's words — cm, cm/s, the green ring
+ * or rectangle — by its code, never by reading the English of its `detail`; a code the page
+ * does not know reads as its title (EXERCISE_PROBLEMS) or, failing that, the detail.
+ * `refused`: said as the rig's refusal of a configured exercise rather than the form's check. */
+export function problemWords(problem: { code: string; values: Record<string, number | string>; detail?: string }, reach: Reach, period: number | null, refused = false): string {
+  const v = problem.values;
+  switch (problem.code) {
+    case "path-outside-reach":
+      if (refused) {
+        const where = v.shape === "rectangle" ? `${cmOf(v.outside_m)} outside the green rectangle` : `${cmOf(v.from_base_m)} from the base`;
+        return `the path leaves what the ${v.shape === "rectangle" ? "gantry" : "arm"} can reach: the point (${cmOf(v.x_m)}, ${cmOf(v.y_m)}) is ${where}. ${keepWords(reach)}`;
+      }
+      // A gantry's green rectangle is what the rig checks; an arm's green ring keeps a_t
+      // more from its edges than the reach the rig measures the point against.
+      if (v.shape === "rectangle") return `Part of the path is ${cmOf(v.outside_m)} outside ${reachWords(reach)}: move the centre or make the path smaller.`;
+      return `Part of the path is ${cmOf(v.outside_m)} beyond what the arm can reach. ${keepWords(reach)} Move the centre or make the path smaller.`;
+    case "path-near-singularity": {
+      const how = v.edge === "outer" ? "fully stretched" : "folded";
+      return `${refused ? "the path" : "The path"} comes within ${cmOf(v.distance_m)} of where the arm is ${how}. ${keepWords(reach)}`;
+    }
+    case "path-too-fast": {
+      const speed = num(v.speed_m_s) * 100;
+      const most = num(v.max_m_s) * 100;
+      const slower = period !== null && most > 0 ? ` at least ${Math.ceil(((period * speed) / most) * 10) / 10}` : " longer";
+      return `${refused ? "too fast" : "Too fast"}: the hand would move at up to ${speed.toFixed(0)} cm/s; the rig allows ${most.toFixed(0)} cm/s. Make the path smaller or the seconds per repetition${slower}.`;
+    }
+    case "period-out-of-range":
+      return `${refused ? "seconds" : "Seconds"} per repetition must be from ${num(v.min_s)} to ${num(v.max_s)}.`;
+    case "size-not-positive":
+      return `${refused ? "the" : "The"} size of the path must be above 0 cm.`;
+    default: {
+      const title = (EXERCISE_PROBLEMS as Record<string, string>)[problem.code] ?? problem.detail ?? problem.code;
+      return refused ? `${title}.` : `${title.charAt(0).toUpperCase()}${title.slice(1)}.`;
+    }
+  }
+}
+
+/** A refused request in the page's words: a refused exercise by its problem's code (the
+ * rig's refusal, 409, names `rig`), anything else as the server said it. */
+export function refusalWords(error: unknown, reach: Reach, period: number | null, rig: string): string {
+  if (!(error instanceof Error)) return String(error);
+  const problem = error instanceof ApiError ? error.problem : undefined;
+  if (!problem?.code || !(problem.code in EXERCISE_PROBLEMS)) return error.message;
+  const cause = { code: problem.code, values: problem.values ?? {}, detail: error.message };
+  if (error instanceof ApiError && error.status === 409) return `${rig} refused the exercise: ${problemWords(cause, reach, period, true)}`;
+  return problemWords(cause, reach, period);
 }

@@ -1,5 +1,6 @@
 import { describe, expect, it } from "vitest";
-import { checkExercise, inPageWords, type Fields } from "./exercise";
+import { ApiError } from "./api";
+import { problemWords, refusalWords } from "./exercise";
 import { farthestOutside, gantryParts, keepWords, outsideBy, reachOf, reachWords, type Geometry } from "./reach";
 
 /** The example xy gantry (controller/hardware/examples/xy-gantry.toml) as GET /api/rigs says it. */
@@ -15,7 +16,6 @@ const gantry: Geometry = {
   source: "rig",
 };
 const arm: Geometry = { kinematics: "two-link", l1_m: 0.4, l2_m: 0.4, reach_min_m: 0, reach_max_m: 0.8, base_m: [0, 0], workspace_m: null, margin_m: 0.02, source: "rig" };
-const fields: Fields = { size0: "10", size1: "10", cx: "0", cy: "45", angle: "0", period: "8", repetitions: "10", minutes: "5" };
 
 describe("the reach of a rig", () => {
   it("is an xy gantry's rectangle less the margin (a_t does not widen travel limits)", () => {
@@ -54,23 +54,20 @@ describe("the reach of a rig", () => {
 });
 
 describe("a path on an xy gantry", () => {
-  it("is checked against the green rectangle, in the page's words", () => {
+  it("is said against the green rectangle, from the rig's check (its code and numbers)", () => {
     const r = reachOf(gantry, 0.04);
-    expect(checkExercise("circle", fields, "open", r).problems).toEqual([]);
     // 10 cm circle around x = 15 cm: its right edge at 25 cm, 2 cm past 23 cm
-    const far = checkExercise("circle", { ...fields, cx: "15" }, "open", r);
-    expect(far.problems.map((p) => p.text)).toEqual([
+    const far = { code: "path-outside-reach", values: { x_m: 0.25, y_m: 0.45, outside_m: 0.02, shape: "rectangle" } };
+    expect(problemWords(far, r, 8)).toBe(
       "Part of the path is 2.0 cm outside the green rectangle (x −23 to 23 cm, y 27 to 63 cm): move the centre or make the path smaller.",
-    ]);
+    );
   });
   it("says the server's refusal in cm, with the rectangle to keep in", () => {
     const r = reachOf(gantry, 0.04);
-    const words = inPageWords(
-      "exercise: trajectory 'circle' leaves the workspace at t = 1.234 s (phase 0.000 rad): point (0.2500, 0.4500) m is 0.0200 m outside the gantry's reach x in [-0.2300, 0.2300] m, y in [0.2700, 0.6300] m (margin = 0.02 m)",
-      r,
-    );
-    expect(words).toBe(
-      "The path leaves what the gantry can reach: the point (25.0 cm, 45.0 cm) is 2.0 cm outside the green rectangle. Keep the whole path in the green rectangle, x −23 to 23 cm, y 27 to 63 cm.",
+    const values = { x_m: 0.25, y_m: 0.45, outside_m: 0.02, shape: "rectangle" };
+    const refused = new ApiError("exercise: … 0.0200 m outside the gantry's reach …", 409, {}, { type: "urn:rehab:problem:path-outside-reach", code: "path-outside-reach", values });
+    expect(refusalWords(refused, r, 8, "rig-3")).toBe(
+      "rig-3 refused the exercise: the path leaves what the gantry can reach: the point (25.0 cm, 45.0 cm) is 2.0 cm outside the green rectangle. Keep the whole path in the green rectangle, x −23 to 23 cm, y 27 to 63 cm.",
     );
     expect(keepWords(reachOf(arm, 0.06))).toBe("Keep the whole path in the green ring, 8 to 72 cm from the base.");
   });

@@ -1,12 +1,12 @@
 // Start a session: pick an online rig (busy rigs show the session that holds them), set the
 // exercise (drawn to scale in the workspace), start; a created session can be cancelled.
-import { useState } from "preact/hooks";
-import { api, data, type Session } from "../api";
+import { useEffect, useState } from "preact/hooks";
+import { api, data, type Schemas, type Session } from "../api";
 import { useRigs } from "../rigs";
 import { navigate } from "../router";
 import { ErrorBox, Loading, busyWords, inView, useLoad } from "../ui";
 import { Workspace, type ExerciseForm } from "../workspace";
-import { DURATION_S, MAX_SPEED_CM_S, PERIOD_S, REPETITIONS, checkExercise, inPageWords, peakSpeedCmS, type Fields, type Limit } from "../exercise";
+import { DURATION_S, MAX_SPEED_CM_S, PERIOD_S, REPETITIONS, checkExercise, peakSpeedCmS, problemWords, refusalWords, type Fields, type Limit } from "../exercise";
 import { reachOf } from "../reach";
 import { cm } from "../regions";
 
@@ -32,15 +32,41 @@ export function NewSession({ patientId }: { patientId: number }) {
   const geometry = online.find((r) => r.id === chosen)?.geometry ?? rigs[0]?.geometry;
   const p = patient.value;
   const area = reachOf(geometry, p?.effective.radii.a_t ?? 0);
-  const { exercise: ex, problems } = checkExercise(kind, fields, limit, area);
+  const { exercise: ex, problems: typed } = checkExercise(kind, fields, limit);
+  // The rig's own check of the exercise as typed (its reach with this patient's a_t, the
+  // path's speed), asked of the server a moment after the fields last changed: the answer
+  // for the exercise and rig now on the form is what Start waits for.
+  const exercise = ex && { ...ex, size: kind === "circle" ? ([ex.size[0], ex.size[0]] as [number, number]) : ex.size };
+  const asking = exercise ? JSON.stringify([chosen, exercise]) : "";
+  const [checked, setChecked] = useState<{ key: string; problem: Schemas["ExerciseProblemOut"] | null; error: string }>({ key: "", problem: null, error: "" });
+  useEffect(() => {
+    if (!exercise || !patientId) return;
+    const key = asking;
+    const timer = setTimeout(async () => {
+      try {
+        const out = data(await api.POST("/api/exercise-check", { body: { patient_id: patientId, rig_id: chosen || "nominal", exercise } }));
+        setChecked({ key, problem: out.problem ?? null, error: "" });
+      } catch (e) {
+        setChecked({ key, problem: null, error: e instanceof Error ? e.message : String(e) });
+      }
+    }, 150);
+    return () => clearTimeout(timer);
+  }, [asking, patientId]);
+  const pending = !!exercise && checked.key !== asking;
+  const rigSays = !pending && exercise ? checked : null;
+  const problems = [
+    ...typed,
+    ...(pending ? [{ field: "path" as const, text: "Checking the exercise against the rig…" }] : []),
+    ...(rigSays?.problem ? [{ field: "path" as const, text: problemWords(rigSays.problem, area, exercise?.period ?? null) }] : []),
+    ...(rigSays?.error ? [{ field: "path" as const, text: `The exercise could not be checked: ${rigSays.error}` }] : []),
+  ];
   const problem = (field: keyof Fields) => problems.find((q) => q.field === field)?.text;
 
   const create = async (start: boolean) => {
-    if (!ex || problems.length) return;
+    if (!exercise || problems.length) return;
     setBusy(true);
     setError(null);
     try {
-      const exercise = { ...ex, size: kind === "circle" ? ([ex.size[0], ex.size[0]] as [number, number]) : ex.size };
       const s = data(await api.POST("/api/sessions", { body: { patient_id: patientId, rig_id: chosen, exercise, start } }));
       if (start) navigate(`/sessions/${s.id}/live`);
       else setCreated(s);
@@ -98,7 +124,7 @@ export function NewSession({ patientId }: { patientId: number }) {
   // Why Start is off, in words: no free rig, then each problem of the exercise.
   const reasons = [...(chosen ? [] : [online.length ? "Every online rig is busy: wait for it or pick another." : "No rig is online."]), ...problems.map((q) => q.text)];
   const blocked = reasons.length > 0;
-  const refusal = error ? (error instanceof Error ? inPageWords(error.message, area) : String(error)) : "";
+  const refusal = error ? refusalWords(error, area, exercise?.period ?? null, chosen) : "";
 
   return (
     <main>
@@ -216,7 +242,7 @@ export function NewSession({ patientId }: { patientId: number }) {
         ) : (
           <>
             {blocked && (
-              <div class="note" id="start-blocked" data-testid="start-blocked">
+              <div class="note" id="start-blocked" data-testid="start-blocked" aria-busy={pending} data-checking={pending ? "yes" : "no"}>
                 <p>Start is off until:</p>
                 <ul>
                   {reasons.map((text) => (
