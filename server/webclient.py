@@ -47,8 +47,8 @@ def glossary_module() -> str:
 def constants_module() -> str:
     """``web/src/api/constants.ts``: what the dashboard shares with the law, the wire schema
     and the rig — the law's parameter bounds, the exercise's limits, the regions' names and
-    colours, the telemetry flags, the exercise problems' codes — written from their Python definitions, so that no figure
-    is typed twice in two languages."""
+    colours, the telemetry flags, the exercise problems' codes — written from their Python
+    definitions, so that no figure is typed twice in two languages."""
 
     def const(name: str, doc: str, value: object) -> str:
         body = json.dumps(value, indent=2, ensure_ascii=False)
