@@ -45,6 +45,7 @@ from controller.protocol.messages import (
     LoopStats,
     Status,
 )
+from controller.protocol.ranges import subtract
 from controller.protocol.telemetry import TelemetryFrame
 from controller.protocol.transport import zenoh_config
 from controller.runtime.core import ControlCore
@@ -154,26 +155,10 @@ def frames_for(core: ControlCore, first: int, last: int, session: str) -> Iterat
     for frame in core.ring.collect(first, last):
         if session and frame.session != session:
             continue
-        for lo, hi in _uncovered(frame.first_seq, frame.last_seq, covered):
+        for lo, hi in subtract((frame.first_seq, frame.last_seq), covered):
             part = trim(frame, lo, hi)
             if part is not None:
                 yield part
-
-
-def _uncovered(lo: int, hi: int, covered: list[tuple[int, int]]) -> Iterator[tuple[int, int]]:
-    cursor = lo
-    for a, b in covered:
-        if b < cursor:
-            continue
-        if a > hi:
-            break
-        if a > cursor:
-            yield cursor, a - 1
-        cursor = max(cursor, b + 1)
-        if cursor > hi:
-            return
-    if cursor <= hi:
-        yield cursor, hi
 
 
 class RigLink:

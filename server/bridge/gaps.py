@@ -17,8 +17,9 @@ from collections.abc import Callable
 from typing import Any
 
 from controller.protocol import ReplayRequest, TelemetryFrame, decode, encode
+from controller.protocol.ranges import merge, subtract
 from server.bridge.bus import BusAdapter
-from server.bridge.ingest import SessionTrack, merge, subtract
+from server.bridge.ingest import SessionTrack
 
 log = logging.getLogger("rehab.bridge")
 REPLAY_PIECE = 100_000  # most samples per replay query (a session starts at 20 000)

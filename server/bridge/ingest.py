@@ -12,43 +12,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.protocol import telemetry as tm
+from controller.protocol.ranges import Interval, merge, subtract
 
-Interval = tuple[int, int]  # inclusive
 #: Sample flags of a rig that stopped on its own (safety stop, fault, emergency stop).
 STOP_FLAGS = tm.FLAG_STOPPED | tm.FLAG_ESTOP
 #: Stored samples kept to compare a late copy with (a few seconds at 1 kHz).
 RECENT_SAMPLES = 2000
-
-
-def merge(intervals: list[Interval]) -> list[Interval]:
-    """Sorted, non-overlapping, non-adjacent union of inclusive intervals."""
-    out: list[Interval] = []
-    for a, b in sorted(intervals):
-        if out and a <= out[-1][1] + 1:
-            out[-1] = (out[-1][0], max(out[-1][1], b))
-        else:
-            out.append((a, b))
-    return out
-
-
-def subtract(span: Interval, covered: list[Interval]) -> list[Interval]:
-    """The parts of ``span`` not in ``covered`` (sorted, merged)."""
-    lo, hi = span
-    gaps: list[Interval] = []
-    cursor = lo
-    for a, b in covered:
-        if b < cursor:
-            continue
-        if a > hi:
-            break
-        if a > cursor:
-            gaps.append((cursor, min(a - 1, hi)))
-        cursor = max(cursor, b + 1)
-        if cursor > hi:
-            break
-    if cursor <= hi:
-        gaps.append((cursor, hi))
-    return gaps
 
 
 def runs(seq: NDArray[np.uint64]) -> list[tuple[int, int]]:

@@ -16,8 +16,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from controller.protocol import Exercise
+from controller.protocol.ranges import Interval
 from controller.protocol.telemetry import SAMPLE_DTYPE
-from server.bridge.ingest import Interval
 from server.db import utcnow
 from server.patients.models import Patient
 from server.rigs.models import Rig

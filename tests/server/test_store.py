@@ -21,8 +21,9 @@ from numpy.typing import NDArray
 from controller.analysis.metrics import session_metrics
 from controller.arm.planar2 import TwoLinkParams
 from controller.protocol import telemetry as tm
+from controller.protocol.ranges import merge, subtract
 from controller.protocol.telemetry import COLUMNS, SAMPLE_DTYPE
-from server.bridge.ingest import SessionTrack, merge, subtract
+from server.bridge.ingest import SessionTrack
 from server.db import Database
 from server.sessions import export
 from server.sessions.service import load_samples
