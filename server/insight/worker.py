@@ -354,18 +354,10 @@ def summaries(db: Any, session_id: str) -> Any:
     keeps (so the rate stays uniform). What the fit and the recorded metrics read: a 30-minute
     session is 90 000 points instead of 1.8 million samples to decode."""
     import numpy as np
-    from sqlalchemy import select
 
-    from server.sessions.models import TelemetryChunk
-    from server.sessions.store import SUMMARY_DTYPE, read_summary
+    from server.sessions.service import summary_samples
 
-    rows = db.execute(
-        select(TelemetryChunk.summary)
-        .where(TelemetryChunk.session_id == session_id)
-        .order_by(TelemetryChunk.first_seq)
-    ).scalars()
-    parts = [read_summary(raw) for raw in rows]
-    data = np.concatenate(parts) if parts else np.zeros(0, dtype=SUMMARY_DTYPE)
+    data = summary_samples(db, session_id)
     if data.size > 2:
         gaps = np.diff(data["t"])
         typical = float(np.median(gaps))

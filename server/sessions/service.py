@@ -96,13 +96,7 @@ def iter_chunks(db: Session, session_id: str) -> Iterator[NDArray[np.void]]:
 
 def series(db: Session, session_id: str, max_points: int = 2000) -> dict[str, list[Any]]:
     """Decimated plot series from the chunk summaries (50 Hz), at most ``max_points``."""
-    rows = db.execute(
-        select(TelemetryChunk.summary)
-        .where(TelemetryChunk.session_id == session_id)
-        .order_by(TelemetryChunk.first_seq)
-    ).scalars()
-    parts = [read_summary(s) for s in rows]
-    data = np.concatenate(parts) if parts else np.zeros(0, dtype=SUMMARY_DTYPE)
+    data = summary_samples(db, session_id)
     if data.size > max_points:
         data = data[np.linspace(0, data.size - 1, max_points).round().astype(int)]
     error = np.hypot(*(data["x"] - data["x_des"]).T) if data.size else np.zeros(0)
@@ -145,7 +139,8 @@ def _stored_key(db: Session, session_id: str) -> tuple[int, int, int]:
 
 
 def summary_samples(db: Session, session_id: str) -> NDArray[np.void]:
-    """Every chunk summary of a session (one sample per 20 ms at 1 kHz), in order."""
+    """Every chunk summary of a session (one sample per 20 ms at 1 kHz), in order: the one
+    reader of the stored 50 Hz summaries (the plots, the exports' summary CSV, what-if)."""
     rows = db.execute(
         select(TelemetryChunk.summary)
         .where(TelemetryChunk.session_id == session_id)
