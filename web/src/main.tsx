@@ -321,7 +321,7 @@ function App() {
   const askSignOut = async () => {
     if (!user) return;
     const mine: { id: string; who: string }[] = [];
-    for (const r of rigsStore.rigs.filter((x) => x.online && x.state === "running")) {
+    for (const r of rigsStore.rigs.value.filter((x) => x.online && x.state === "running")) {
       if (!r.session_id) continue;
       try {
         const s = data(await api.GET("/api/sessions/{session_id}", { params: { path: { session_id: r.session_id } } }));

@@ -1,54 +1,40 @@
 // The rigs as the dashboard sees them (polled while signed in) and the emergency stop: what
 // the entry module's bar and the pages share, in a module of its own so that no page
 // imports the entry module (main.tsx).
-import { useEffect, useState } from "preact/hooks";
+import { signal } from "@preact/signals";
+import { useEffect } from "preact/hooks";
 import { ApiError, api, data, messageOf, postJson, type Rig } from "./api";
 import { POLL_TIMEOUT_MS, failureWords, nextPollIn, pollFailed, pollStarted, pollSucceeded, type PollStatus } from "./rigstatus";
 
 /** The rigs, polled while signed in (the emergency-stop bar and rig pickers use it), and
- * how fresh they are: when a poll last succeeded and the last failure's reason. */
+ * how fresh they are: when a poll last succeeded and the last failure's reason. Signals
+ * (@preact/signals): a component that reads one re-renders when it changes. */
 export const rigsStore = {
-  rigs: [] as Rig[],
-  status: pollStarted(Date.now()) as PollStatus,
-  listeners: new Set<(r: Rig[]) => void>(),
-  statusListeners: new Set<(s: PollStatus) => void>(),
-  set(r: Rig[]) {
-    this.rigs = r;
-    for (const f of this.listeners) f(r);
-  },
-  setStatus(s: PollStatus) {
-    this.status = s;
-    for (const f of this.statusListeners) f(s);
-  },
+  rigs: signal<Rig[]>([]),
+  status: signal<PollStatus>(pollStarted(Date.now())),
 };
 
+/** The rigs as last polled (the component re-renders on every new poll's answer). */
 export function useRigs(): Rig[] {
-  const [rigs, setRigs] = useState(rigsStore.rigs);
-  useEffect(() => {
-    rigsStore.listeners.add(setRigs);
-    return () => void rigsStore.listeners.delete(setRigs);
-  }, []);
-  return rigs;
+  return rigsStore.rigs.value;
 }
 
-/** The poll's status, and the page's clock read every second (so that a status turns
- * stale on screen even while no poll answers at all). */
+/** The page's clock (ms), read every second, so that a status turns stale on screen even
+ * while no poll answers at all. */
+const clock = signal(Date.now());
+let ticking = false;
+
+/** The poll's status, and the page's clock read every second. */
 export function useRigStatus(): { status: PollStatus; now: number } {
-  const [status, setStatus] = useState(rigsStore.status);
-  const [now, setNow] = useState(Date.now());
   useEffect(() => {
-    const update = (s: PollStatus) => {
-      setStatus(s);
-      setNow(Date.now());
-    };
-    rigsStore.statusListeners.add(update);
-    const id = setInterval(() => setNow(Date.now()), 1000);
-    return () => {
-      rigsStore.statusListeners.delete(update);
-      clearInterval(id);
-    };
+    if (ticking) return;
+    ticking = true; // one clock for the page, for as long as it is open
+    setInterval(() => {
+      clock.value = Date.now();
+    }, 1000);
   }, []);
-  return { status, now };
+  const status = rigsStore.status.value;
+  return { status, now: Math.max(clock.value, status.lastOk ?? status.since) };
 }
 
 /** One poll of the rigs: the store keeps the rigs and the outcome (a failure's reason in
@@ -57,13 +43,13 @@ export async function pollRigs(): Promise<void> {
   const signal = AbortSignal.timeout(POLL_TIMEOUT_MS);
   try {
     const rigs = data(await api.GET("/api/rigs", { signal }));
-    rigsStore.set(rigs);
-    rigsStore.setStatus(pollSucceeded(rigsStore.status, Date.now()));
+    rigsStore.rigs.value = rigs;
+    rigsStore.status.value = pollSucceeded(rigsStore.status.value, Date.now());
   } catch (e) {
     const reason = signal.aborted
       ? `the server did not answer within ${POLL_TIMEOUT_MS / 1000} s`
       : failureWords((e as Error).message, e instanceof ApiError ? e.status : 0);
-    rigsStore.setStatus(pollFailed(rigsStore.status, reason));
+    rigsStore.status.value = pollFailed(rigsStore.status.value, reason);
     return;
   }
   void keepStopCapability(runningRigs());
@@ -74,10 +60,10 @@ export async function pollRigs(): Promise<void> {
 export function startRigPolling(): () => void {
   let stopped = false;
   let timer: ReturnType<typeof setTimeout> | undefined;
-  rigsStore.setStatus(pollStarted(Date.now()));
+  rigsStore.status.value = pollStarted(Date.now());
   const next = async () => {
     await pollRigs();
-    if (!stopped) timer = setTimeout(next, nextPollIn(rigsStore.status.failures));
+    if (!stopped) timer = setTimeout(next, nextPollIn(rigsStore.status.value.failures));
   };
   void next();
   return () => {
@@ -88,7 +74,7 @@ export function startRigPolling(): () => void {
 
 /** The ids of the rigs the emergency-stop bar shows (online and running). */
 export function runningRigs(): string[] {
-  return rigsStore.rigs.filter((r) => r.online && r.state === "running").map((r) => r.id);
+  return rigsStore.rigs.value.filter((r) => r.online && r.state === "running").map((r) => r.id);
 }
 
 /** A stop-only capability (server/auth/stopcap.py): asked for while signed in, for the rigs
