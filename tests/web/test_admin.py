@@ -21,7 +21,7 @@ from tests.web.widths import each_width, screenshot
 
 DESKTOP: ViewportSize = {"width": 1280, "height": 900}
 TABLET: ViewportSize = {"width": 768, "height": 1024}
-#: Rows the audit page fetches per step (``AUDIT_PAGE`` in web/src/pages/admin.tsx).
+#: Rows the audit page fetches per step (``AUDIT_PAGE`` in web/src/pages/audit.tsx).
 PAGE = 50
 
 

@@ -268,6 +268,10 @@ def test_the_exercise_is_drawn_in_the_rigs_workspace(stack: Stack, tab: Page) ->
     # A path that reaches past the usable ring is shown as refused before starting.
     tab.get_by_label("Centre y (cm, away from the base)").fill("75")
     expect(drawing.get_by_role("alert")).to_contain_text("outside the green ring")
+    # ... and the rig's check, asked of the server, says why Start is off.
+    blocked = tab.get_by_test_id("start-blocked")
+    expect(blocked).to_have_attribute("data-checking", "no")
+    expect(blocked).to_contain_text("beyond what the arm can reach")
     shot(tab, "15-new-session-out-of-reach")
     assert offsite == []
 

@@ -5,7 +5,7 @@
 import { useRef, useState } from "preact/hooks";
 import { ApiError, api, data, type Schemas, type User } from "../api";
 import { Confirm, ErrorBox, Loading, fmtDate, inView, useLoad } from "../ui";
-import { NotAllowed } from "./admin";
+import { NotAllowed } from "./notallowed";
 
 type Token = Schemas["TokenOut"];
 type Created = Schemas["TokenCreated"];
