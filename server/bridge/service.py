@@ -586,6 +586,13 @@ class Bridge:
                 row.health = status.loop.model_dump() | {
                     "seq": status.seq,
                     "stop_reason": status.stop_reason,
+                    # What the rig is, kept for when it is not heard (a session's replay
+                    # after a restart draws its gantry or arm: server.viewer.router).
+                    "geometry": {
+                        "kinematics": status.kinematics,
+                        "workspace": list(status.workspace) if status.workspace else None,
+                        "arm": list(status.arm) if status.arm else None,
+                    },
                 }
                 db.add(row)
                 db.commit()

@@ -16,6 +16,7 @@ import socket
 import time
 from functools import lru_cache
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 from urllib.parse import quote, urlsplit
 
@@ -399,19 +400,31 @@ def load_recording(app: Any, session_id: str) -> Recording:
             exercise = Exercise.model_validate(row.exercise or {})
         except ValueError:
             exercise = Exercise()
-        return Recording(
-            session_id, row.rig_id, exercise, samples, changes, gantry=_gantry_of(app, row.rig_id)
-        )
+        rig = db.get(Rig, row.rig_id)
+        stored = rig.health.get("geometry") if rig is not None and rig.health else None
+        gantry = _gantry_of(app, row.rig_id, stored if isinstance(stored, dict) else None)
+        return Recording(session_id, row.rig_id, exercise, samples, changes, gantry=gantry)
 
 
-def _gantry_of(app: Any, rig_id: str) -> tuple[float, float, float, float] | None:
-    """The reach of the rig if its status (the bridge's, while it is heard) says it is an xy
-    gantry; a stored session does not record its rig's kinematics."""
+def _gantry_of(
+    app: Any, rig_id: str, stored: dict[str, Any] | None = None
+) -> tuple[float, float, float, float] | None:
+    """The reach of the rig if it is an xy gantry: by its status while the bridge has heard
+    it, else by what the bridge last recorded of it (``Rig.health["geometry"]``: the rig's
+    kinematics and reach, kept across restarts)."""
     from server.rigs.router import geometry_of
 
     bridge = getattr(app.state, "bridge", None)
     live = bridge.live.get(rig_id) if bridge is not None else None
-    box = geometry_of(live.status).workspace_m if live is not None and live.status else None
+    status: Any = live.status if live is not None and live.status else None
+    if status is None and stored is not None:
+        workspace = stored.get("workspace")
+        status = SimpleNamespace(
+            kinematics=stored.get("kinematics", "two-link"),
+            workspace=tuple(workspace) if isinstance(workspace, list) else None,
+            arm=None,
+        )
+    box = geometry_of(status).workspace_m if status is not None else None
     return None if box is None else (box.x_lo_m, box.x_hi_m, box.y_lo_m, box.y_hi_m)
 
 

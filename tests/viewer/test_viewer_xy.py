@@ -111,3 +111,38 @@ def test_a_stored_session_of_an_xy_rig_replays_with_its_gantry(
         assert "/gantry/beam" in nodes and "/arm/base" not in nodes
     finally:
         watcher.close()
+
+
+def test_a_replay_after_a_restart_still_draws_the_gantry(xy: tuple[Stack, FakeXYRig]) -> None:
+    """The bridge keeps what the rig is in its row (Rig.health["geometry"]); a server that no
+    longer hears the rig (here: a second app on the same database, without a bridge) replays
+    an xy session with its rectangle, not an arm fitted to the carriages."""
+    from server.rigs.models import Rig
+    from server.viewer.router import load_recording
+
+    s, _ = xy
+
+    def recorded() -> dict[str, object] | None:
+        with s.app.state.db.sessions() as db:
+            row = db.get(Rig, "rig-xy")
+            geometry = row.health.get("geometry") if row is not None and row.health else None
+            return geometry if isinstance(geometry, dict) else None
+
+    geometry = wait_for(recorded, 30.0)
+    assert geometry["kinematics"] == "xy" and geometry["workspace"] == list(WORKSPACE)
+    with s.sign_in("tina") as client:
+        stage = client.get("/api/stages").json()[0]["id"]
+        r = client.post("/api/patients", json={"code": "XY-S", "name": "Sam", "stage_id": stage})
+        pid = r.json()["id"]
+    sid = stored_session(s.app, pid)
+    with s.app.state.db.writer() as db:  # a two-link rig, as its row records it
+        db.add(Rig(id="rig-two", health={"geometry": {"kinematics": "two-link"}}))
+        db.commit()
+    other = stored_session(s.app, pid, rig="rig-two")
+    restarted = create_app(s.app.state.settings, bridge=False)
+    try:
+        assert restarted.state.bridge is None
+        assert load_recording(restarted, sid).gantry == WORKSPACE
+        assert load_recording(restarted, other).gantry is None
+    finally:
+        restarted.state.db.engine.dispose()
