@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -151,7 +152,19 @@ def _stack(database_url: str, tmp_path: Path, with_rig: bool) -> Iterator[Stack]
         zenoh_enabled=with_rig,
         zenoh_connect=connect,
     )
-    app = create_app(settings, bridge=with_rig)
+    try:
+        with served(settings, node) as stack:
+            yield stack
+    finally:
+        if node is not None:
+            node.__exit__(None, None, None)
+
+
+@contextmanager
+def served(settings: Settings, node: RigNode | None = None) -> Iterator[Stack]:
+    """The server of ``settings`` (its bridge when Zenoh is enabled, the dashboard) on a
+    loopback port; ``node`` is the rig the stack names."""
+    app = create_app(settings, bridge=settings.zenoh_enabled)
     attach(app)
     port = free_port()
     server, thread = _serve(app, port)
@@ -161,8 +174,6 @@ def _stack(database_url: str, tmp_path: Path, with_rig: bool) -> Iterator[Stack]
         server.should_exit = True
         thread.join(timeout=15.0)
         app.state.db.engine.dispose()
-        if node is not None:
-            node.__exit__(None, None, None)
 
 
 @pytest.fixture

@@ -25,14 +25,12 @@ from pydantic import SecretStr
 
 from controller.runtime.node import RigNode, default_law, default_limits, simulated_xy_rig
 from controller.sim.gantry import GANTRY_WORKSPACE
-from server.app import create_app
 from server.settings import Settings
 from server.viewer.router import live_view
 from server.viewer.scene import RigScene
-from server.web import attach
 from tests.runtime.conftest import free_port
 from tests.server.conftest import PASSWORD, SECRET
-from tests.web.conftest import Stack, _prepare, _serve, sign_in, wait_until
+from tests.web.conftest import Stack, _prepare, served, sign_in, wait_until
 from tests.web.test_viewer_note import SLOW
 from tests.web.widths import WIDTHS
 from tests.xyrig import FakeXYRig, stored_session
@@ -54,16 +52,8 @@ def _served(database_url: str, endpoint: str, node: RigNode | None = None) -> It
     settings = Settings(
         database_url=database_url, secret_key=SecretStr(SECRET), zenoh_connect=[endpoint]
     )
-    app = create_app(settings, bridge=True)
-    attach(app)
-    port = free_port()
-    server, thread = _serve(app, port)
-    try:
-        yield Stack(base=f"http://127.0.0.1:{port}", app=app, rig=node)
-    finally:
-        server.should_exit = True
-        thread.join(timeout=15.0)
-        app.state.db.engine.dispose()
+    with served(settings, node) as stack:
+        yield stack
 
 
 @contextmanager
