@@ -4,6 +4,7 @@ its API — sessions recorded with zero missing samples, also across a server re
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -138,8 +139,12 @@ def test_a_session_is_recorded_with_no_missing_samples(
         for code, name in enumerate(("H-DR", "R-DR", "TS-SR", "SS-SR")):
             share = float(np.mean(own["region"] == code))
             assert body["metrics"]["time_fraction"][name] == pytest.approx(share, abs=1e-9)
-        assert body["metrics"]["max_error_m"] == pytest.approx(  # to the storage's step
-            float(np.max(np.hypot(*(own["x"] - own["x_des"]).T))), rel=1e-5, abs=2.0 ** STEPS["x"]
+        # To the storage's step: x and x_des are each stored within half a step per
+        # coordinate, so each coordinate of x − x_des within one step, its norm within √2.
+        assert body["metrics"]["max_error_m"] == pytest.approx(
+            float(np.max(np.hypot(*(own["x"] - own["x_des"]).T))),
+            rel=1e-5,
+            abs=math.sqrt(2.0) * 2.0 ** STEPS["x"],
         )
         csv = client.get(f"/api/sessions/{session['id']}/export.csv")
         assert csv.status_code == 200 and len(csv.text.splitlines()) == expected + 1
